@@ -1,0 +1,196 @@
+//! One entry point for every source: [`DatasetConfig`] → [`SplitData`] (windows + counts).
+//!
+//! This is the `[data]` section of a training config. `dataset` picks the source and the other
+//! keys are that source's settings; unknown keys are errors.
+//!
+//! ```toml
+//! [data]
+//! dataset = "eth_ucy"
+//! scene = "hotel"
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use burn::data::dataset::InMemDataset;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{DataError, Result};
+use crate::ethucy::{EthUcyConfig, count_frames};
+use crate::sdd::SddConfig;
+use crate::split::Split;
+use crate::tracks::TracksConfig;
+use crate::window::{Unit, Window};
+use crate::windowing::{Row, WindowSpec};
+
+/// A data source and its settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "dataset", rename_all = "snake_case")]
+pub enum DatasetConfig {
+    /// ETH/UCY leave-one-out (`<data_dir>/eth_ucy/<scene>/`).
+    EthUcy(EthUcyConfig),
+    /// Stanford Drone Dataset, TrajNet split (`<data_dir>/sdd/`).
+    Sdd(SddConfig),
+    /// A user's own tracks CSV.
+    Tracks(TracksConfig),
+}
+
+impl DatasetConfig {
+    /// Short name: `eth_ucy`, `sdd` or `tracks`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            DatasetConfig::EthUcy(_) => "eth_ucy",
+            DatasetConfig::Sdd(_) => "sdd",
+            DatasetConfig::Tracks(_) => "tracks",
+        }
+    }
+
+    /// The scene label used for run directories and tables.
+    pub fn scene_label(&self) -> String {
+        match self {
+            DatasetConfig::EthUcy(c) => c.scene.name().into(),
+            DatasetConfig::Sdd(_) => "sdd".into(),
+            DatasetConfig::Tracks(c) => c.name.clone(),
+        }
+    }
+
+    /// Unit of the native coordinates, and of every metric on this source.
+    pub fn unit(&self) -> Unit {
+        match self {
+            DatasetConfig::EthUcy(_) => Unit::Meters,
+            DatasetConfig::Sdd(_) => Unit::Pixels,
+            DatasetConfig::Tracks(c) => c.unit(),
+        }
+    }
+
+    /// Loads one split; `data_dir` is where relative dataset paths are resolved.
+    pub fn load(&self, data_dir: &Path, split: Split) -> Result<SplitData> {
+        match self {
+            DatasetConfig::EthUcy(c) => c.load(data_dir, split),
+            DatasetConfig::Sdd(c) => c.load(data_dir, split),
+            DatasetConfig::Tracks(c) => c.load(data_dir, split),
+        }
+    }
+}
+
+/// The windows of one split, with what they came from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SplitData {
+    /// Human-readable name, e.g. `eth_ucy hotel/val`.
+    pub name: String,
+    /// Which split this is.
+    pub split: Split,
+    /// Files read, in order.
+    pub files: Vec<PathBuf>,
+    /// Distinct frame ids, summed over files (or scenes).
+    pub frames: usize,
+    /// Data rows read.
+    pub rows: usize,
+    /// The windows, file by file in order of start frame.
+    pub windows: Vec<Window>,
+}
+
+impl SplitData {
+    /// An empty split to fill with [`SplitData::add_file`].
+    pub fn new(name: String, split: Split) -> Self {
+        Self {
+            name,
+            split,
+            files: Vec::new(),
+            frames: 0,
+            rows: 0,
+            windows: Vec::new(),
+        }
+    }
+
+    /// Records one file's rows and windows.
+    pub fn add_file(&mut self, path: PathBuf, rows: &[Row], windows: Vec<Window>) {
+        self.files.push(path);
+        self.frames += count_frames(rows);
+        self.rows += rows.len();
+        self.windows.extend(windows);
+    }
+
+    /// Errors when no window came out ("a split that yields no window").
+    pub fn ensure_windows(&self, spec: &WindowSpec) -> Result<()> {
+        if self.windows.is_empty() {
+            return Err(DataError::NoWindows {
+                what: self.name.clone(),
+                detail: format!(
+                    "{} file(s), {} rows; a window needs {} consecutive frames with at least {} \
+                     agent(s) present in all of them",
+                    self.files.len(),
+                    self.rows,
+                    spec.seq_len(),
+                    spec.min_agents
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Counts for tables and `sgm-data stats`.
+    pub fn stats(&self) -> SplitStats {
+        SplitStats {
+            files: self.files.len(),
+            windows: self.windows.len(),
+            agents: self.windows.iter().map(Window::num_agents).sum(),
+            frames: self.frames,
+            rows: self.rows,
+            max_agents: self
+                .windows
+                .iter()
+                .map(Window::num_agents)
+                .max()
+                .unwrap_or(0),
+        }
+    }
+
+    /// The windows as a Burn dataset, for a `DataLoader`.
+    pub fn into_dataset(self) -> InMemDataset<Window> {
+        InMemDataset::new(self.windows)
+    }
+}
+
+/// Counts of one split.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SplitStats {
+    /// Files (ETH/UCY) or scenes (SDD) read.
+    pub files: usize,
+    /// Scene windows.
+    pub windows: usize,
+    /// Agent-windows: the number of trajectories a metric averages over.
+    pub agents: usize,
+    /// Distinct frame ids, summed over files.
+    pub frames: usize,
+    /// Data rows read.
+    pub rows: usize,
+    /// Largest number of agents in one window (the padded N of a batch holding it).
+    pub max_agents: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn config_sections_parse_with_defaults_and_reject_unknown_keys() {
+        let c: DatasetConfig =
+            toml::from_str("dataset = \"eth_ucy\"\nscene = \"hotel\"\n").unwrap();
+        let DatasetConfig::EthUcy(e) = &c else {
+            panic!("{c:?}")
+        };
+        assert_eq!(e, &EthUcyConfig::new(crate::split::EthUcyScene::Hotel));
+        assert_eq!(c.scene_label(), "hotel");
+
+        let err = toml::from_str::<DatasetConfig>(
+            "dataset = \"eth_ucy\"\nscene = \"hotel\"\nmin_agent = 3\n",
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("min_agent"), "{err}");
+        let err = toml::from_str::<DatasetConfig>("dataset = \"eth_ucy\"\nscene = \"mars\"\n")
+            .unwrap_err();
+        assert!(err.to_string().contains("mars"), "{err}");
+        let err = toml::from_str::<DatasetConfig>("dataset = \"kitti\"\n").unwrap_err();
+        assert!(err.to_string().contains("kitti"), "{err}");
+    }
+}
