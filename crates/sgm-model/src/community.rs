@@ -1,0 +1,324 @@
+//! Community-aware encoding (paper Sec. III-F, Alg. 2, Eqs. 11-13; DECISIONS 7).
+//!
+//! ```text
+//! d_i = Σ_j A_ij,  S = softmax(MLP([Z_last ; d]))     [B, N, C]  slots ≥ n masked to −∞,
+//!                                                                padded rows zeroed
+//! |C_c| = Σ_j S_jc,  S̃_ic = S_ic / |C_c|
+//! c_proto = S·P,  c_agg = S̃ (Sᵀ Z_last)              [B, N, d]
+//! Z'_t = LN(Z_t + MLP([Z_t ; c_proto + c_agg]))      every step t, same c per agent
+//! H^comm_i = Σ_c S_ic |C_c| / n + 0.5·H(s_i) / log C  (Eq. 11)
+//! L_cut = −Tr(SᵀAS) / (Tr(SᵀDS) + ε)                   (Eq. 12)
+//! L_conf = −(1/n) Σ_i Σ_c S_ic log S_ic                (Eq. 13)
+//! L_comm = mean over scenes of L_cut + 0.5·L_conf
+//! ```
+//!
+//! n is the scene's real agent count, A the symmetrised adjacency of the last observed step.
+//! The entropy is normalised by the log of the usable slots, min(C, n) (C when the paper's
+//! N ≥ C; a scene with one agent has entropy 0). The abstract's "group-conditioned contrastive
+//! embedding loss" is never defined in the method section and is not part of the loss.
+//!
+//! Dimension legend: B scenes, N agents, T observed steps, d model, C max communities.
+
+use burn::module::Param;
+use burn::nn::{Initializer, LayerNorm, LayerNormConfig};
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+
+use crate::mlp::{Mlp, MlpConfig};
+
+/// Configuration of the [`CommunityEncoder`].
+#[derive(Config, Debug)]
+pub struct CommunityEncoderConfig {
+    /// Model width d.
+    pub d_model: usize,
+    /// Maximum number of communities C.
+    #[config(default = 8)]
+    pub max_communities: usize,
+    /// ε in the MinCut denominator.
+    #[config(default = 1e-8)]
+    pub eps: f64,
+}
+
+/// Soft community discovery and feature enrichment.
+#[derive(Module, Debug)]
+pub struct CommunityEncoder {
+    /// `[Z_last ; d] → C` assignment logits.
+    pub assign: Mlp,
+    /// Community prototypes P `[C, d]`.
+    pub prototypes: Param<Tensor<2>>,
+    /// `[Z ; c] → d` residual update.
+    pub fuse: Mlp,
+    /// LayerNorm after the residual fusion.
+    pub norm: LayerNorm,
+    /// ε of the MinCut denominator.
+    pub eps: f64,
+}
+
+/// What the community module gives the rest of the model.
+#[derive(Debug, Clone)]
+pub struct CommunityOutput {
+    /// Enriched features Z' `[B, N, T, d]`.
+    pub features: Tensor<4>,
+    /// Soft assignments S `[B, N, C]` (rows of padded agents are zero).
+    pub assignments: Tensor<3>,
+    /// Prototype context c_proto = S·P `[B, N, d]` (the decoder's conditioning).
+    pub prototype_context: Tensor<3>,
+    /// Community centrality H^comm `[B, N]` (Eq. 11; zero for padded agents).
+    pub centrality: Tensor<2>,
+    /// L_cut per scene `[B]`.
+    pub cut_loss: Tensor<1>,
+    /// L_conf per scene `[B]`.
+    pub confidence_loss: Tensor<1>,
+}
+
+impl CommunityOutput {
+    /// L_comm = mean over scenes of L_cut + 0.5·L_conf, `[1]`.
+    pub fn loss(&self) -> Tensor<1> {
+        (self.cut_loss.clone() + self.confidence_loss.clone() * 0.5).mean()
+    }
+}
+
+impl CommunityEncoderConfig {
+    /// Builds the module; prototypes start like a linear layer's weights, U(±1/√C).
+    pub fn init(&self, device: &Device) -> CommunityEncoder {
+        let (d, c) = (self.d_model, self.max_communities);
+        let bound = 1.0 / (c as f64).sqrt();
+        CommunityEncoder {
+            assign: MlpConfig::new(d + 1, d, c).init(device),
+            prototypes: Initializer::Uniform {
+                min: -bound,
+                max: bound,
+            }
+            .init([c, d], device),
+            fuse: MlpConfig::new(2 * d, d, d).init(device),
+            norm: LayerNormConfig::new(d).init(device),
+            eps: self.eps,
+        }
+    }
+}
+
+/// Masked softmax over community slots: slots `c ≥ n_b` get −∞ (well, −1e9), padded rows 0.
+///
+/// # Shapes
+/// - `logits`: `[B, N, C]`, `mask`: `[B, N]`
+/// - output: `[B, N, C]`
+pub fn masked_assignments(logits: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<3> {
+    let [b, n, c] = logits.dims();
+    let device = logits.device();
+    let counts = mask.clone().int().sum_dim(1).reshape([b, 1, 1]); // [b,1,1]
+    let slots = Tensor::<1, Int>::arange(0..c as i64, &device).reshape([1, 1, c]);
+    let unusable = slots.greater_equal(counts).expand([b, n, c]);
+    let s = softmax(logits.mask_fill(unusable, -1e9), 2);
+    s * mask.float().reshape([b, n, 1])
+}
+
+/// MinCut loss of Eq. 12 per scene.
+///
+/// # Shapes
+/// - `s`: `[B, N, C]`, `adjacency`: `[B, N, N]` (symmetric, zero for padded agents)
+/// - output: `[B]`
+pub fn mincut_loss(s: Tensor<3>, adjacency: Tensor<3>, eps: f64) -> Tensor<1> {
+    let [b, _, _] = s.dims();
+    let degree = adjacency.clone().sum_dim(2); // [b, n, 1]
+    let cut = (adjacency.matmul(s.clone()) * s.clone())
+        .sum_dims(&[1, 2])
+        .reshape([b]);
+    let volume = (s.powi_scalar(2) * degree).sum_dims(&[1, 2]).reshape([b]);
+    assert_shape!(cut, [b]);
+    cut.neg() / (volume + eps)
+}
+
+/// Assignment confidence loss of Eq. 13 per scene (mean entropy over real agents).
+///
+/// # Shapes
+/// - `s`: `[B, N, C]`, `mask`: `[B, N]`
+/// - output: `[B]`
+pub fn confidence_loss(s: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<1> {
+    let [b, _, _] = s.dims();
+    let n_real = mask.float().sum_dim(1).reshape([b]).clamp_min(1.0);
+    let entropy = (s.clone() * s.clamp_min(1e-12).log())
+        .sum_dims(&[1, 2])
+        .reshape([b])
+        .neg();
+    entropy / n_real
+}
+
+impl CommunityEncoder {
+    /// # Shapes
+    /// - `z`: `[B, N, T, d]` projected node features
+    /// - `adjacency`: `[B, N, N]` symmetrised last-step graph
+    /// - `mask`: `[B, N]`
+    /// - output: see [`CommunityOutput`]
+    pub fn forward(
+        &self,
+        z: Tensor<4>,
+        adjacency: Tensor<3>,
+        mask: Tensor<2, Bool>,
+    ) -> CommunityOutput {
+        let [b, n, t, d] = z.dims();
+        let c = self.prototypes.dims()[0];
+        assert_shape!(adjacency, [b, n, n]);
+        let mask_f = mask.clone().float().reshape([b, n, 1]);
+        let z_last = z.clone().narrow(2, t - 1, 1).reshape([b, n, d]);
+        let degree = adjacency.clone().sum_dim(2); // [b, n, 1]
+
+        let logits = self
+            .assign
+            .forward(Tensor::cat(vec![z_last.clone(), degree], 2));
+        let s = masked_assignments(logits, mask.clone()); // [b, n, c]
+        let sizes = s.clone().sum_dim(1); // [b, 1, c]
+        let s_norm = s.clone() / (sizes.clone() + 1e-8);
+        let prototypes = self
+            .prototypes
+            .val()
+            .unsqueeze_dim::<3>(0)
+            .expand([b, c, d]);
+        let c_proto = s.clone().matmul(prototypes); // [b, n, d]
+        let group_sums = s.clone().swap_dims(1, 2).matmul(z_last * mask_f.clone()); // [b, c, d]
+        let c_agg = s_norm.matmul(group_sums); // [b, n, d]
+        let context = (c_proto.clone() + c_agg)
+            .unsqueeze_dim::<4>(2)
+            .expand([b, n, t, d]);
+        let update = self.fuse.forward(Tensor::cat(vec![z.clone(), context], 3));
+        let features = self.norm.forward(z + update);
+
+        // Eq. 11, with n the real agent count and log of the usable slots.
+        let n_real = mask
+            .clone()
+            .float()
+            .sum_dim(1)
+            .reshape([b, 1])
+            .clamp_min(1.0); // [b, 1]
+        let size_term = (s.clone() * sizes).sum_dim(2).reshape([b, n]) / n_real.clone();
+        let entropy = (s.clone() * s.clone().clamp_min(1e-12).log())
+            .sum_dim(2)
+            .reshape([b, n])
+            .neg();
+        let slots = n_real.clamp_max(c as f64).clamp_min(2.0).log();
+        let centrality = (size_term + entropy / slots * 0.5) * mask_f.clone().reshape([b, n]);
+
+        CommunityOutput {
+            features,
+            cut_loss: mincut_loss(s.clone(), adjacency, self.eps),
+            confidence_loss: confidence_loss(s.clone(), mask),
+            assignments: s,
+            prototype_context: c_proto * mask_f,
+            centrality,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+    use burn::tensor::Distribution;
+
+    fn t3(v: Vec<f32>, s: [usize; 3], device: &Device) -> Tensor<3> {
+        Tensor::from_data(TensorData::new(v, s), device)
+    }
+
+    #[test]
+    fn mincut_is_minus_one_on_an_ideal_partition() {
+        let device = device();
+        // Two cliques {0,1,2} and {3,4} with no edge between them.
+        let n = 5;
+        let group = [0, 0, 0, 1, 1];
+        let mut a = vec![0.0f32; n * n];
+        let mut s = vec![0.0f32; n * 2];
+        for i in 0..n {
+            s[i * 2 + group[i]] = 1.0;
+            for j in 0..n {
+                if i != j && group[i] == group[j] {
+                    a[i * n + j] = 0.7;
+                }
+            }
+        }
+        let loss = mincut_loss(
+            t3(s.clone(), [1, n, 2], &device),
+            t3(a.clone(), [1, n, n], &device),
+            1e-8,
+        );
+        assert!((loss.into_scalar::<f32>() + 1.0).abs() < 1e-6);
+        // Putting everyone in one slot is also -1; splitting a clique is worse (> -1).
+        let mut split = s;
+        split[0] = 0.0;
+        split[1] = 1.0;
+        let worse = mincut_loss(
+            t3(split, [1, n, 2], &device),
+            t3(a, [1, n, n], &device),
+            1e-8,
+        );
+        assert!(worse.into_scalar::<f32>() > -0.99);
+    }
+
+    #[test]
+    fn confidence_is_zero_on_one_hot_and_log_c_on_uniform() {
+        let device = device();
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true, true], [1, 2]), &device);
+        let one_hot = t3(vec![1.0, 0.0, 0.0, 0.0, 0.0, 1.0], [1, 2, 3], &device);
+        assert!(
+            confidence_loss(one_hot, mask.clone())
+                .into_scalar::<f32>()
+                .abs()
+                < 1e-9
+        );
+        let uniform = t3(vec![1.0 / 3.0; 6], [1, 2, 3], &device);
+        let l = confidence_loss(uniform, mask).into_scalar::<f32>();
+        assert!((l - 3f32.ln()).abs() < 1e-5);
+    }
+
+    #[test]
+    fn slots_beyond_the_agent_count_are_masked() {
+        let device = device();
+        device.seed(21);
+        // Scene 0 has 2 real agents (of 3 padded), scene 1 has 3; C = 4.
+        let logits = Tensor::<3>::random([2, 3, 4], Distribution::Normal(0.0, 3.0), &device);
+        let mask = Tensor::<2, Bool>::from_data(
+            TensorData::new(vec![true, true, false, true, true, true], [2, 3]),
+            &device,
+        );
+        let s: Vec<f32> = masked_assignments(logits, mask)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        let row = |b: usize, i: usize| &s[(b * 3 + i) * 4..(b * 3 + i) * 4 + 4];
+        for i in 0..2 {
+            assert!(
+                row(0, i)[2] == 0.0 && row(0, i)[3] == 0.0,
+                "{:?}",
+                row(0, i)
+            );
+            assert!((row(0, i).iter().sum::<f32>() - 1.0).abs() < 1e-5);
+        }
+        assert!(
+            row(0, 2).iter().all(|&v| v == 0.0),
+            "padded row must be zero"
+        );
+        for i in 0..3 {
+            assert_eq!(row(1, i)[3], 0.0);
+            assert!(row(1, i)[2] > 0.0);
+        }
+    }
+
+    #[test]
+    fn forward_shapes_and_centrality_range() {
+        let device = device();
+        device.seed(22);
+        let enc = CommunityEncoderConfig::new(8)
+            .with_max_communities(3)
+            .init(&device);
+        let z = Tensor::<4>::random([2, 4, 5, 8], Distribution::Normal(0.0, 1.0), &device);
+        let a = Tensor::<3>::random([2, 4, 4], Distribution::Uniform(0.0, 1.0), &device);
+        let a = (a.clone() + a.swap_dims(1, 2)) * 0.5;
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 8], [2, 4]), &device);
+        let out = enc.forward(z, a, mask);
+        assert_eq!(out.features.dims(), [2, 4, 5, 8]);
+        assert_eq!(out.assignments.dims(), [2, 4, 3]);
+        let h: Vec<f32> = out.centrality.into_data().try_to_vec::<f32>().unwrap();
+        // Size term ≤ 1, entropy term ≤ 0.5.
+        assert!(h.iter().all(|&v| (0.0..=1.5).contains(&v)), "{h:?}");
+        let l = out.cut_loss.into_data().try_to_vec::<f32>().unwrap();
+        assert!(l.iter().all(|&v| (-1.0..=0.0).contains(&v)), "{l:?}");
+    }
+}

@@ -1,0 +1,235 @@
+//! [`SgmConfig`]: every size and switch of the model, its presets and its validation.
+//!
+//! Presets: [`SgmConfig::paper`] is Sec. IV-B's base configuration (d 256, d_state 16,
+//! d_conv 4, expand 2, 2 Cycle Mamba layers per branch, K 20); [`SgmConfig::cpu`] is small
+//! enough to train on two CPU cores. Switches reproduce the paper's module ablation
+//! (Table "Module ablation"): `global_scan`, `community`, `triplet`, and [`SgmConfig::minimal`]
+//! (graph + embedding + decoder only).
+
+use burn::prelude::*;
+
+use crate::community::CommunityEncoderConfig;
+use crate::decoder::MultimodalDecoderConfig;
+use crate::embed::EmbeddingConfig;
+use crate::gate::SocialGateConfig;
+use crate::global_scan::GlobalInteractionScanConfig;
+use crate::graph::InteractionGraphConfig;
+use crate::mamba::{MambaConfig, ScanKind};
+use crate::model::Sgm;
+use crate::prioritize::NodePrioritizerConfig;
+use crate::triplet::SocialTripletConfig;
+
+/// Which agent the model's frame is centred on (DECISIONS 1).
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum EgoMode {
+    /// The caller's ego index (the robot) where given (≥ 0), else the most central agent.
+    Robot,
+    /// Always the agent with the largest weighted degree at the last observed step.
+    MostCentral,
+}
+
+/// Configuration of the whole [`Sgm`] model.
+#[derive(Config, Debug)]
+pub struct SgmConfig {
+    /// Model width d.
+    #[config(default = 256)]
+    pub d_model: usize,
+    /// Embedding width d_e (the paper does not give it).
+    #[config(default = 64)]
+    pub d_embed: usize,
+    /// Mamba state size.
+    #[config(default = 16)]
+    pub d_state: usize,
+    /// Mamba conv width.
+    #[config(default = 4)]
+    pub d_conv: usize,
+    /// Mamba expansion.
+    #[config(default = 2)]
+    pub expand: usize,
+    /// Cycle Mamba layers per triplet branch.
+    #[config(default = 2)]
+    pub triplet_layers: usize,
+    /// Ego steps read by the goal token.
+    #[config(default = 3)]
+    pub goal_steps: usize,
+    /// Modes K.
+    #[config(default = 20)]
+    pub modes: usize,
+    /// Hidden width of each decoder head.
+    #[config(default = 128)]
+    pub decoder_hidden: usize,
+    /// Observed steps T_obs.
+    #[config(default = 8)]
+    pub t_obs: usize,
+    /// Predicted steps T_pred.
+    #[config(default = 12)]
+    pub t_pred: usize,
+    /// Seconds per step when the input gives none (ETH/UCY: 0.4).
+    #[config(default = 0.4)]
+    pub dt: f64,
+    /// Maximum communities C.
+    #[config(default = 8)]
+    pub max_communities: usize,
+    /// Ego choice.
+    #[config(default = "EgoMode::Robot")]
+    pub ego: EgoMode,
+    /// Training noise on centrality scores (fraction of their std).
+    #[config(default = 0.1)]
+    pub perm_noise: f64,
+    /// Noisy orderings averaged at evaluation (1: the noiseless order only).
+    #[config(default = 1)]
+    pub eval_orderings: usize,
+    /// Global interaction scan on.
+    #[config(default = true)]
+    pub global_scan: bool,
+    /// Community-aware encoding on.
+    #[config(default = true)]
+    pub community: bool,
+    /// Social triplet on (off: fused features are the projected features).
+    #[config(default = true)]
+    pub triplet: bool,
+    /// Scan evaluation inside every Mamba block.
+    #[config(default = "ScanKind::Prefix")]
+    pub scan: ScanKind,
+    /// Edge-weight constants.
+    #[config(default = "InteractionGraphConfig::new()")]
+    pub graph: InteractionGraphConfig,
+}
+
+impl SgmConfig {
+    /// The paper's base configuration (Sec. IV-B).
+    pub fn paper() -> Self {
+        Self::new()
+    }
+
+    /// A CPU-sized model: d 64, one Cycle Mamba layer per branch, smaller heads.
+    pub fn cpu() -> Self {
+        Self::new()
+            .with_d_model(64)
+            .with_d_embed(32)
+            .with_triplet_layers(1)
+            .with_decoder_hidden(64)
+    }
+
+    /// The ablation "minimal": graph + embedding + decoder only.
+    pub fn minimal(self) -> Self {
+        self.with_global_scan(false)
+            .with_community(false)
+            .with_triplet(false)
+    }
+
+    /// The mixer configuration every Mamba block uses.
+    pub fn mamba(&self) -> MambaConfig {
+        MambaConfig::new(self.d_model)
+            .with_d_state(self.d_state)
+            .with_d_conv(self.d_conv)
+            .with_expand(self.expand)
+            .with_scan(self.scan)
+    }
+
+    /// Checks sizes; the message names the offending field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("d_model", self.d_model),
+            ("d_embed", self.d_embed),
+            ("d_state", self.d_state),
+            ("expand", self.expand),
+            ("modes", self.modes),
+            ("decoder_hidden", self.decoder_hidden),
+            ("t_obs", self.t_obs),
+            ("t_pred", self.t_pred),
+            ("max_communities", self.max_communities),
+            ("eval_orderings", self.eval_orderings),
+            ("goal_steps", self.goal_steps),
+            ("graph.top_k", self.graph.top_k),
+        ];
+        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+            return Err(format!("model.{name} must be at least 1"));
+        }
+        if self.d_conv < 2 {
+            return Err("model.d_conv must be at least 2".into());
+        }
+        if self.triplet && self.triplet_layers == 0 {
+            return Err("model.triplet_layers must be at least 1 when the triplet is on".into());
+        }
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(format!(
+                "model.dt must be a positive number of seconds, got {}",
+                self.dt
+            ));
+        }
+        if !(self.perm_noise.is_finite() && self.perm_noise >= 0.0) {
+            return Err(format!(
+                "model.perm_noise must be ≥ 0, got {}",
+                self.perm_noise
+            ));
+        }
+        Ok(())
+    }
+
+    /// Builds the model (panics only on a config that [`validate`](Self::validate) rejects).
+    pub fn init(&self, device: &Device) -> Sgm {
+        if let Err(e) = self.validate() {
+            panic!("invalid SgmConfig: {e}");
+        }
+        let d = self.d_model;
+        let mamba = self.mamba();
+        Sgm {
+            graph: self.graph.init(),
+            embed: EmbeddingConfig::new(self.d_embed, d).init(device),
+            community: self.community.then(|| {
+                CommunityEncoderConfig::new(d)
+                    .with_max_communities(self.max_communities)
+                    .init(device)
+            }),
+            prioritizer: NodePrioritizerConfig::new()
+                .with_perm_noise(self.perm_noise)
+                .init(),
+            triplet: self.triplet.then(|| {
+                SocialTripletConfig::new(mamba.clone())
+                    .with_layers(self.triplet_layers)
+                    .with_goal_steps(self.goal_steps)
+                    .init(device)
+            }),
+            gate: self.triplet.then(|| SocialGateConfig::new(d).init(device)),
+            global_scan: self
+                .global_scan
+                .then(|| GlobalInteractionScanConfig::new(mamba.clone()).init(device)),
+            decoder: MultimodalDecoderConfig::new(d)
+                .with_d_hidden(self.decoder_hidden)
+                .with_modes(self.modes)
+                .with_t_pred(self.t_pred)
+                .with_communities(self.community.then_some(self.max_communities))
+                .init(device),
+            dt: self.dt,
+            ego_mode: self.ego,
+            eval_orderings: self.eval_orderings,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_names_the_field() {
+        assert!(SgmConfig::paper().validate().is_ok());
+        let e = SgmConfig::cpu().with_modes(0).validate().unwrap_err();
+        assert!(e.contains("model.modes"), "{e}");
+        let e = SgmConfig::cpu().with_dt(-1.0).validate().unwrap_err();
+        assert!(e.contains("model.dt"), "{e}");
+    }
+
+    #[test]
+    fn round_trips_through_json() {
+        let cfg = SgmConfig::cpu().minimal().with_ego(EgoMode::MostCentral);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("model_config.json");
+        cfg.save(&path).unwrap();
+        let back = SgmConfig::load(&path).unwrap();
+        assert_eq!(back.d_model, 64);
+        assert!(!back.community && !back.triplet && !back.global_scan);
+        assert_eq!(back.ego, EgoMode::MostCentral);
+    }
+}

@@ -1,0 +1,329 @@
+//! Dynamic interaction graph (paper Sec. III-C, Eqs. 3-4; DECISIONS 2).
+//!
+//! Per observed step t and ordered pair (i, j), with Δp = p_j − p_i and Δv = v_j − v_i:
+//!
+//! ```text
+//! w_ij = α·exp(−|Δp|²/σ_p)                         distance
+//!      + β·max(0, cos(v_i, v_j))                   velocity alignment (0 for a zero velocity)
+//!      + min(γ / (TTC + ε), cap)  if Δp·Δv < 0     time to collision, TTC = |Δp| / |Δv|
+//! E = {(i, j) : |Δp| < d_max, j ∈ top-k(w_i·)},  w_ii = 0,  padded agents have no edges
+//! H_i = Σ_j w_ij                                   weighted-degree centrality (Sec. III-D)
+//! ```
+//!
+//! The graph is data, not a learned quantity: inputs are detached and nothing here has
+//! parameters. Top-k keeps every j whose weight reaches the k-th largest of row i, so exact
+//! ties at the threshold may keep a few more than k (continuous weights make that rare).
+//!
+//! Dimension legend: B scenes, N agents, T observed steps.
+
+use burn::prelude::*;
+use burn::tensor::activation::relu;
+
+/// Constants of the edge weights; defaults are the paper's (Sec. III-C).
+#[derive(Config, Debug)]
+pub struct InteractionGraphConfig {
+    /// α, weight of the distance kernel.
+    #[config(default = 1.0)]
+    pub alpha: f64,
+    /// σ_p, bandwidth of the distance kernel (m²).
+    #[config(default = 2.0)]
+    pub sigma_p: f64,
+    /// β, weight of the velocity alignment.
+    #[config(default = 0.5)]
+    pub beta: f64,
+    /// γ, numerator of the inverse TTC.
+    #[config(default = 2.0)]
+    pub gamma: f64,
+    /// ε added to TTC (s).
+    #[config(default = 1e-3)]
+    pub ttc_eps: f64,
+    /// Cap on the TTC term.
+    #[config(default = 10.0)]
+    pub ttc_cap: f64,
+    /// Edges only between agents closer than this (m).
+    #[config(default = 10.0)]
+    pub d_max: f64,
+    /// Neighbours kept per agent.
+    #[config(default = 20)]
+    pub top_k: usize,
+    /// Speeds (m/s) below this count as zero velocity.
+    #[config(default = 1e-6)]
+    pub speed_eps: f64,
+}
+
+/// The parameter-free graph builder.
+#[derive(Module, Debug)]
+pub struct InteractionGraph {
+    /// α.
+    pub alpha: f64,
+    /// σ_p.
+    pub sigma_p: f64,
+    /// β.
+    pub beta: f64,
+    /// γ.
+    pub gamma: f64,
+    /// ε of TTC.
+    pub ttc_eps: f64,
+    /// TTC cap.
+    pub ttc_cap: f64,
+    /// d_max.
+    pub d_max: f64,
+    /// top-k.
+    pub top_k: usize,
+    /// Zero-speed threshold.
+    pub speed_eps: f64,
+}
+
+impl InteractionGraphConfig {
+    /// Builds the graph builder.
+    pub fn init(&self) -> InteractionGraph {
+        InteractionGraph {
+            alpha: self.alpha,
+            sigma_p: self.sigma_p,
+            beta: self.beta,
+            gamma: self.gamma,
+            ttc_eps: self.ttc_eps,
+            ttc_cap: self.ttc_cap,
+            d_max: self.d_max,
+            top_k: self.top_k,
+            speed_eps: self.speed_eps,
+        }
+    }
+}
+
+/// The graph of every observed step.
+#[derive(Debug, Clone)]
+pub struct GraphOutput {
+    /// Pruned edge weights `[B, T, N, N]` (row i: agent i's neighbours).
+    pub weights: Tensor<4>,
+    /// Weighted-degree centrality `[B, T, N]`.
+    pub degree: Tensor<3>,
+}
+
+impl GraphOutput {
+    /// Weights of the last observed step `[B, N, N]`.
+    pub fn last_weights(&self) -> Tensor<3> {
+        let [b, t, n, _] = self.weights.dims();
+        self.weights.clone().narrow(1, t - 1, 1).reshape([b, n, n])
+    }
+
+    /// The symmetrised adjacency A = (W + Wᵀ)/2 of the last step `[B, N, N]` (DECISIONS 2).
+    pub fn last_adjacency(&self) -> Tensor<3> {
+        let w = self.last_weights();
+        (w.clone() + w.swap_dims(1, 2)) * 0.5
+    }
+
+    /// Degree centrality at the last observed step `[B, N]`.
+    pub fn last_degree(&self) -> Tensor<2> {
+        let [b, t, n] = self.degree.dims();
+        self.degree.clone().narrow(1, t - 1, 1).reshape([b, n])
+    }
+}
+
+/// Finite-difference velocities (DECISIONS 1): `v_t = (p_t − p_{t−1}) / dt`, and `v_1 = v_2`.
+///
+/// # Shapes
+/// - `positions`: `[B, N, T, 2]`
+/// - `dt`: `[B]` seconds per step
+/// - output: `[B, N, T, 2]` (zeros when T = 1)
+pub fn velocities(positions: Tensor<4>, dt: Tensor<1>) -> Tensor<4> {
+    let [b, n, t, _] = positions.dims();
+    if t < 2 {
+        return positions.zeros_like();
+    }
+    let diff = positions.clone().narrow(2, 1, t - 1) - positions.narrow(2, 0, t - 1);
+    let v = diff / dt.reshape([b, 1, 1, 1]);
+    let v = Tensor::cat(vec![v.clone().narrow(2, 0, 1), v], 2);
+    assert_shape!(v, [b, n, t, 2]);
+    v
+}
+
+impl InteractionGraph {
+    /// Unpruned weights `w_ij` of Eq. 3 for every ordered pair, without masking.
+    ///
+    /// # Shapes
+    /// - `p`, `v`: `[B, T, N, 2]`
+    /// - output: weights `[B, T, N, N]` and distances `[B, T, N, N]`
+    pub fn pair_weights(&self, p: Tensor<4>, v: Tensor<4>) -> (Tensor<4>, Tensor<4>) {
+        let [b, t, n, _] = p.dims();
+        let shape = [b, t, n, n];
+        let dp = p.clone().unsqueeze_dim::<5>(2) - p.unsqueeze_dim::<5>(3); // [b,t,i,j,2] = p_j − p_i
+        let dv = v.clone().unsqueeze_dim::<5>(2) - v.clone().unsqueeze_dim::<5>(3);
+        let dist2 = dp.clone().powi_scalar(2).sum_dim(4).reshape(shape);
+        let dist = dist2.clone().sqrt();
+        let w_dist = (dist2 / (-self.sigma_p)).exp() * self.alpha;
+
+        let speed = v.clone().powi_scalar(2).sum_dim(3).sqrt(); // [b,t,n,1]
+        let speed_i = speed.clone().reshape([b, t, n, 1]);
+        let speed_j = speed.reshape([b, t, 1, n]);
+        let dot = (v.clone().unsqueeze_dim::<5>(3) * v.unsqueeze_dim::<5>(2))
+            .sum_dim(4)
+            .reshape(shape);
+        let moving = speed_i
+            .clone()
+            .greater_elem(self.speed_eps)
+            .bool_and(speed_j.clone().greater_elem(self.speed_eps));
+        let cos = dot / (speed_i * speed_j).clamp_min(self.speed_eps * self.speed_eps);
+        let w_vel = relu(cos).mask_fill(moving.bool_not(), 0.0) * self.beta;
+
+        let rel_speed = dv.clone().powi_scalar(2).sum_dim(4).reshape(shape).sqrt();
+        let closing = (dp * dv).sum_dim(4).reshape(shape).lower_elem(0.0);
+        let ttc = dist.clone() / rel_speed.clamp_min(self.speed_eps);
+        let w_ttc = ((ttc + self.ttc_eps).recip() * self.gamma)
+            .clamp_max(self.ttc_cap)
+            .mask_fill(closing.bool_not(), 0.0);
+        (w_dist + w_vel + w_ttc, dist)
+    }
+
+    /// The pruned graph of every observed step.
+    ///
+    /// # Shapes
+    /// - `positions`: `[B, N, T, 2]` (model units ≈ m)
+    /// - `velocities`: `[B, N, T, 2]` (m/s)
+    /// - `mask`: `[B, N]` real agents
+    /// - output: weights `[B, T, N, N]`, degree `[B, T, N]`
+    pub fn forward(
+        &self,
+        positions: Tensor<4>,
+        velocities: Tensor<4>,
+        mask: Tensor<2, Bool>,
+    ) -> GraphOutput {
+        let [b, n, t, _] = positions.dims();
+        assert_shape!(velocities, [b, n, t, 2]);
+        assert_shape!(mask, [b, n]);
+        let device = positions.device();
+        let p = positions.detach().swap_dims(1, 2); // [b, t, n, 2]
+        let v = velocities.detach().swap_dims(1, 2);
+        let (w, dist) = self.pair_weights(p, v);
+
+        let real = mask
+            .clone()
+            .reshape([b, 1, n, 1])
+            .bool_and(mask.reshape([b, 1, 1, n]));
+        let off_diagonal = Tensor::<2>::eye(n, &device)
+            .equal_elem(0.0)
+            .reshape([1, 1, n, n]);
+        let keep = real
+            .expand([b, t, n, n])
+            .bool_and(off_diagonal.expand([b, t, n, n]))
+            .bool_and(dist.lower_elem(self.d_max));
+        let mut w = w.mask_fill(keep.bool_not(), 0.0);
+        if self.top_k < n.saturating_sub(1) {
+            let kth = w.clone().topk(self.top_k, 3).narrow(3, self.top_k - 1, 1); // [b,t,n,1]
+            let below = w.clone().lower(kth.expand([b, t, n, n]));
+            w = w.mask_fill(below, 0.0);
+        }
+        let degree = w.clone().sum_dim(3).reshape([b, t, n]);
+        GraphOutput { weights: w, degree }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+
+    /// One step, agents given as (x, y, vx, vy).
+    fn graph_of(agents: &[[f32; 4]], top_k: usize) -> Vec<f32> {
+        let device = device();
+        let n = agents.len();
+        let pos: Vec<f32> = agents.iter().flat_map(|a| [a[0], a[1]]).collect();
+        let vel: Vec<f32> = agents.iter().flat_map(|a| [a[2], a[3]]).collect();
+        let p = Tensor::<4>::from_data(TensorData::new(pos, [1, n, 1, 2]), &device);
+        let v = Tensor::<4>::from_data(TensorData::new(vel, [1, n, 1, 2]), &device);
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; n], [1, n]), &device);
+        let g = InteractionGraphConfig::new().with_top_k(top_k).init();
+        g.forward(p, v, mask)
+            .weights
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    }
+
+    fn close(a: f32, b: f32) {
+        assert!((a - b).abs() < 1e-4, "{a} vs {b}");
+    }
+
+    #[test]
+    fn approaching_pair_gets_the_ttc_term() {
+        // 2 m apart, walking at each other at 1 m/s each: TTC = 2 / 2 = 1 s, cos = −1.
+        let w = graph_of(&[[0.0, 0.0, 1.0, 0.0], [2.0, 0.0, -1.0, 0.0]], 20);
+        let expected = (-4.0f32 / 2.0).exp() + 2.0 / (1.0 + 1e-3);
+        close(w[1], expected);
+        close(w[2], expected);
+        close(w[0], 0.0); // no self loop
+    }
+
+    #[test]
+    fn receding_pair_has_no_ttc_and_aligned_pair_has_velocity_term() {
+        let receding = graph_of(&[[0.0, 0.0, -1.0, 0.0], [2.0, 0.0, 1.0, 0.0]], 20);
+        close(receding[1], (-2.0f32).exp());
+        // Side by side, same velocity: cos = 1, relative velocity 0 → no TTC.
+        let aligned = graph_of(&[[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 1.0, 0.0]], 20);
+        close(aligned[1], (-0.5f32).exp() + 0.5);
+    }
+
+    #[test]
+    fn ttc_is_capped_and_zero_velocity_has_no_alignment() {
+        // 0.01 m apart closing at 2 m/s: γ/(0.005 + ε) = 333 → capped at 10.
+        let w = graph_of(&[[0.0, 0.0, 1.0, 0.0], [0.01, 0.0, -1.0, 0.0]], 20);
+        close(w[1], (-0.0001f32 / 2.0).exp() + 10.0);
+        // One agent standing: cos is 0; the walker approaches it, so TTC = 2 / 1.
+        let w = graph_of(&[[0.0, 0.0, 0.0, 0.0], [2.0, 0.0, -1.0, 0.0]], 20);
+        close(w[1], (-2.0f32).exp() + 2.0 / (2.0 + 1e-3));
+    }
+
+    #[test]
+    fn d_max_and_top_k_prune_edges() {
+        // Agent 2 is 12 m away: no edge either way.
+        let w = graph_of(
+            &[
+                [0.0, 0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0, 0.0],
+                [12.0, 0.0, 0.0, 0.0],
+            ],
+            20,
+        );
+        close(w[2], 0.0);
+        close(w[6], 0.0);
+        assert!(w[1] > 0.0);
+        // top-1: agent 0 keeps only its nearest neighbour (1 at 1 m, not 2 at 2 m).
+        let w = graph_of(
+            &[
+                [0.0, 0.0, 0.0, 0.0],
+                [1.0, 0.0, 0.0, 0.0],
+                [-2.0, 0.0, 0.0, 0.0],
+            ],
+            1,
+        );
+        close(w[1], (-0.5f32).exp());
+        close(w[2], 0.0);
+        // Pruning is per row: agent 2's nearest is 0 (2 m) rather than 1 (3 m).
+        close(w[6], (-2.0f32).exp());
+        close(w[7], 0.0);
+    }
+
+    #[test]
+    fn padded_agents_have_no_edges_and_velocity_copies_first_step() {
+        let device = device();
+        let p = Tensor::<4>::from_data(
+            TensorData::new(
+                vec![0.0f32, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0],
+                [1, 2, 2, 2],
+            ),
+            &device,
+        );
+        let dt = Tensor::<1>::from_data(TensorData::new(vec![0.5f32], [1]), &device);
+        let v: Vec<f32> = velocities(p.clone(), dt.clone())
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(v, vec![2.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+        let mask =
+            Tensor::<2, Bool>::from_data(TensorData::new(vec![true, false], [1, 2]), &device);
+        let g = InteractionGraphConfig::new()
+            .init()
+            .forward(p.clone(), velocities(p, dt), mask);
+        assert_eq!(g.weights.abs().sum().into_scalar::<f32>(), 0.0);
+    }
+}

@@ -1,0 +1,49 @@
+//! Social Graph Mamba (SGM) as Burn modules.
+//!
+//! The model of *Social Graph Mamba* (Sec. III), one paper component per file:
+//!
+//! ```text
+//! positions [B,N,T,2] ─► graph (W, degree) ─► embed [p̄,v] → MLP → d_e → proj → d
+//!   ─► community enrichment (S, Z', H^comm) ─► node prioritization (order per step)
+//!   ─► social triplet (temporal / egocentric / goalcentric Cycle Mamba) ─► social gate
+//!   ─► global interaction scan (Mamba along agents, prioritized order, restored)
+//!   ─► multimodal decoder (K heads, cumsum anchoring, π conditioned on S)
+//! ```
+//!
+//! How ambiguous parts of the paper are read is fixed in the project's `DECISIONS` (mirrored
+//! in this crate's README); every module's doc cites the section and equation it implements.
+//!
+//! Dimension legend used throughout: B scenes, N agents (padded, with a mask), T = T_obs,
+//! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,
+//! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
+
+pub mod community;
+pub mod config;
+pub mod decoder;
+pub mod embed;
+pub mod gate;
+pub mod global_scan;
+pub mod graph;
+pub mod loss;
+pub mod mamba;
+pub mod mlp;
+pub mod model;
+pub mod prioritize;
+pub mod triplet;
+
+pub use community::{CommunityEncoder, CommunityEncoderConfig, CommunityOutput};
+pub use config::{EgoMode, SgmConfig};
+pub use decoder::{DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
+pub use embed::{Embedding, EmbeddingConfig};
+pub use gate::{SocialGate, SocialGateConfig};
+pub use global_scan::{GlobalInteractionScan, GlobalInteractionScanConfig};
+pub use graph::{InteractionGraph, InteractionGraphConfig};
+pub use loss::{LossConfig, LossTerms, best_of_k, total_loss};
+pub use mamba::{
+    CycleMamba, CycleMambaConfig, CycleMambaLayer, MambaBlock, MambaConfig, MambaLayer, MambaState,
+    ScanKind,
+};
+pub use mlp::{Mlp, MlpConfig};
+pub use model::{Sgm, SgmInput, SgmOutput};
+pub use prioritize::{NodePrioritizer, NodePrioritizerConfig, Ordering};
+pub use triplet::{SocialTriplet, SocialTripletConfig, TripletOutput};

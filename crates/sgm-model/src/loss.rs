@@ -1,0 +1,191 @@
+//! Training objective (paper Sec. III-H-2, Eqs. 21-24; DECISIONS 8), pure tensor functions.
+//!
+//! ```text
+//! ADE_k = mean_t |Ŷ_t^(k) − Y_t|,  FDE_k = |Ŷ_T'^(k) − Y_T'|      per agent
+//! k* = argmin_k λ_ADE·ADE_k + λ_FDE·FDE_k                        (no gradient through k*)
+//! L_reg = λ_ADE·ADE_k* + λ_FDE·FDE_k*,   L_prob = −log π_k*       means over real agents
+//! L = L_reg + λ_prob·L_prob + λ_comm·L_comm                      λ_prob 0.1, λ_comm 0.05
+//! ```
+//!
+//! Padded agents contribute nothing: every mean is over the mask.
+//!
+//! Dimension legend: B scenes, N agents, K modes, T' predicted steps.
+
+use burn::prelude::*;
+use burn::tensor::activation::log_softmax;
+
+/// Loss weights; defaults are the paper's.
+#[derive(Config, Debug)]
+pub struct LossConfig {
+    /// λ_ADE.
+    #[config(default = 1.0)]
+    pub lambda_ade: f64,
+    /// λ_FDE.
+    #[config(default = 1.0)]
+    pub lambda_fde: f64,
+    /// λ_prob.
+    #[config(default = 0.1)]
+    pub lambda_prob: f64,
+    /// λ_comm.
+    #[config(default = 0.05)]
+    pub lambda_comm: f64,
+}
+
+/// The loss and its terms, each `[1]`.
+#[derive(Debug, Clone)]
+pub struct LossTerms {
+    /// L, the total.
+    pub total: Tensor<1>,
+    /// L_reg.
+    pub regression: Tensor<1>,
+    /// L_prob.
+    pub probability: Tensor<1>,
+    /// L_comm.
+    pub community: Tensor<1>,
+    /// k* per agent `[B, N]`.
+    pub best_mode: Tensor<2, Int>,
+}
+
+/// Euclidean errors `[B, N, K, T']` of every mode and step.
+///
+/// # Shapes
+/// - `trajectories`: `[B, N, K, T', 2]`, `target`: `[B, N, T', 2]` → `[B, N, K, T']`
+pub fn displacement_errors(trajectories: Tensor<5>, target: Tensor<4>) -> Tensor<4> {
+    let [b, n, k, t, _] = trajectories.dims();
+    assert_shape!(target, [b, n, t, 2]);
+    // The tiny offset keeps sqrt's gradient finite at an exact hit.
+    ((trajectories - target.unsqueeze_dim::<5>(2))
+        .powi_scalar(2)
+        .sum_dim(4)
+        + 1e-12)
+        .sqrt()
+        .reshape([b, n, k, t])
+}
+
+fn masked_mean(values: Tensor<2>, mask: Tensor<2>) -> Tensor<1> {
+    (values * mask.clone()).sum() / mask.sum().clamp_min(1.0)
+}
+
+/// Best-of-K regression and probability losses.
+///
+/// # Shapes
+/// - `trajectories`: `[B, N, K, T', 2]`, `logits`: `[B, N, K]`, `target`: `[B, N, T', 2]`,
+///   `mask`: `[B, N]`
+/// - output: (L_reg `[1]`, L_prob `[1]`, k* `[B, N]`)
+pub fn best_of_k(
+    trajectories: Tensor<5>,
+    logits: Tensor<3>,
+    target: Tensor<4>,
+    mask: Tensor<2, Bool>,
+    config: &LossConfig,
+) -> (Tensor<1>, Tensor<1>, Tensor<2, Int>) {
+    let [b, n, k, t, _] = trajectories.dims();
+    let err = displacement_errors(trajectories, target);
+    let ade = err.clone().mean_dim(3).reshape([b, n, k]);
+    let fde = err.narrow(3, t - 1, 1).reshape([b, n, k]);
+    let score = ade * config.lambda_ade + fde * config.lambda_fde; // [b, n, k]
+    let best = score.clone().detach().argmin(2); // [b, n, 1]
+    let reg = score.gather(2, best.clone()).reshape([b, n]);
+    let nll = log_softmax(logits, 2)
+        .gather(2, best.clone())
+        .reshape([b, n])
+        .neg();
+    let mask = mask.float();
+    (
+        masked_mean(reg, mask.clone()),
+        masked_mean(nll, mask),
+        best.reshape([b, n]),
+    )
+}
+
+/// The total loss L of Eq. 24.
+///
+/// # Shapes
+/// As [`best_of_k`], plus `community_loss` `[1]`.
+pub fn total_loss(
+    trajectories: Tensor<5>,
+    logits: Tensor<3>,
+    community_loss: Tensor<1>,
+    target: Tensor<4>,
+    mask: Tensor<2, Bool>,
+    config: &LossConfig,
+) -> LossTerms {
+    let (regression, probability, best_mode) =
+        best_of_k(trajectories, logits, target, mask, config);
+    let total = regression.clone()
+        + probability.clone() * config.lambda_prob
+        + community_loss.clone() * config.lambda_comm;
+    LossTerms {
+        total,
+        regression,
+        probability,
+        community: community_loss,
+        best_mode,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+
+    #[test]
+    fn picks_the_best_mode_per_agent_and_ignores_padding() {
+        let device = device();
+        // Two agents (second padded), K = 2, T' = 2. Target: (1,0), (2,0).
+        // Mode 0 is off by 1 in y at both steps (ADE 1, FDE 1); mode 1 is exact.
+        let traj = Tensor::<5>::from_data(
+            TensorData::new(
+                vec![
+                    1.0f32, 1.0, 2.0, 1.0, 1.0, 0.0, 2.0, 0.0, // agent 0
+                    50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 50.0, // padded agent 1
+                ],
+                [1, 2, 2, 2, 2],
+            ),
+            &device,
+        );
+        let target = Tensor::<4>::from_data(
+            TensorData::new(
+                vec![1.0f32, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                [1, 2, 2, 2],
+            ),
+            &device,
+        );
+        let logits = Tensor::<3>::from_data(
+            TensorData::new(vec![0.0f32, 0.0, 9.0, 9.0], [1, 2, 2]),
+            &device,
+        );
+        let mask =
+            Tensor::<2, Bool>::from_data(TensorData::new(vec![true, false], [1, 2]), &device);
+        let cfg = LossConfig::new();
+        let (reg, prob, best) = best_of_k(traj, logits, target, mask, &cfg);
+        assert!(reg.into_scalar::<f32>().abs() < 1e-5);
+        assert!((prob.into_scalar::<f32>() - 2f32.ln()).abs() < 1e-5);
+        let best: Vec<i64> = best
+            .into_data()
+            .convert::<i64>()
+            .try_to_vec::<i64>()
+            .unwrap();
+        assert_eq!(best[0], 1);
+    }
+
+    #[test]
+    fn total_weights_the_terms() {
+        let device = device();
+        let traj = Tensor::<5>::zeros([1, 1, 1, 1, 2], &device);
+        let target =
+            Tensor::<4>::from_data(TensorData::new(vec![3.0f32, 4.0], [1, 1, 1, 2]), &device);
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true], [1, 1]), &device);
+        let comm = Tensor::<1>::from_data(TensorData::new(vec![-0.5f32], [1]), &device);
+        let terms = total_loss(
+            traj,
+            Tensor::zeros([1, 1, 1], &device),
+            comm,
+            target,
+            mask,
+            &LossConfig::new(),
+        );
+        // ADE = FDE = 5, L_prob = 0 (one mode), L_comm = −0.5: L = 10 − 0.025.
+        assert!((terms.total.into_scalar::<f32>() - 9.975).abs() < 1e-5);
+    }
+}

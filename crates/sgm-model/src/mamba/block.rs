@@ -1,0 +1,522 @@
+//! The Mamba-1 mixer (Gu & Dao 2023; paper Sec. II-C, Eqs. 1-2; DECISIONS 5) and its pre-norm
+//! residual layer.
+//!
+//! ```text
+//! x [b,l,d] ─ in_proj ─► (x_in, z) [b,l,i]×2
+//! x_in ─ conv1d (causal, depthwise, width k) ─ SiLU ─► u [b,l,i]
+//! u ─ x_proj ─► (dt [b,l,r], B [b,l,n], C [b,l,n]);  Δ = softplus(dt_proj(dt)) [b,l,i]
+//! y = selective_scan(u, Δ, A = −exp(a_log), B, C, d) ⊙ SiLU(z) ─ out_proj ─► [b,l,d]
+//! ```
+//!
+//! Parameter names follow `mamba_simple.py` so PyTorch weights map over one to one:
+//! `in_proj`, `conv1d`, `x_proj`, `dt_proj`, `a_log` (`A_log`), `d` (`D`), `out_proj`. Burn's
+//! `Linear.weight` is `[d_in, d_out]`, the transpose of PyTorch's; burn-store's
+//! `PyTorchToBurnAdapter` transposes on import. Initialisation follows `mamba_simple.py`:
+//! Kaiming-uniform linears, `dt_proj.weight ~ U(±dt_scale·r^-½)`, `dt_proj.bias` the inverse
+//! softplus of a log-uniform Δ in `[dt_min, dt_max]` (floored at `dt_init_floor`),
+//! `a_log[c, s] = ln(s + 1)`, `d = 1`. `a_log` and `d` take no weight decay (the trainer's job).
+//!
+//! Dimension legend: b batch, l length, d model, i inner (= expand·d), n state, r dt rank,
+//! k conv width.
+
+use burn::module::Param;
+use burn::nn::conv::{Conv1d, Conv1dConfig};
+use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig1d, RmsNorm, RmsNormConfig};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+use burn::tensor::activation::{silu, softplus};
+
+use super::scan::{ScanInput, selective_scan, selective_scan_naive};
+
+/// How the selective scan is evaluated (same result, different cost).
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum ScanKind {
+    /// Parallel prefix over time: ⌈log₂ l⌉ whole-tensor steps (default).
+    Prefix,
+    /// One step at a time: the reference recurrence.
+    Sequential,
+}
+
+/// Configuration of a [`MambaBlock`]; defaults are `mamba_simple.py`'s.
+#[derive(Config, Debug)]
+pub struct MambaConfig {
+    /// Model width d.
+    pub d_model: usize,
+    /// SSM state size n.
+    #[config(default = 16)]
+    pub d_state: usize,
+    /// Causal conv width k.
+    #[config(default = 4)]
+    pub d_conv: usize,
+    /// Inner width factor: i = expand·d.
+    #[config(default = 2)]
+    pub expand: usize,
+    /// Rank r of Δ's projection; `None` means ⌈d/16⌉.
+    #[config(default = "None")]
+    pub dt_rank: Option<usize>,
+    /// Smallest initial Δ.
+    #[config(default = 0.001)]
+    pub dt_min: f64,
+    /// Largest initial Δ.
+    #[config(default = 0.1)]
+    pub dt_max: f64,
+    /// Floor of the initial Δ.
+    #[config(default = 1e-4)]
+    pub dt_init_floor: f64,
+    /// Scale of `dt_proj.weight`'s uniform init.
+    #[config(default = 1.0)]
+    pub dt_scale: f64,
+    /// Bias on the conv (reference: true).
+    #[config(default = true)]
+    pub conv_bias: bool,
+    /// Bias on in_proj / out_proj (reference: false).
+    #[config(default = false)]
+    pub bias: bool,
+    /// Scan evaluation.
+    #[config(default = "ScanKind::Prefix")]
+    pub scan: ScanKind,
+}
+
+impl MambaConfig {
+    /// Inner width i = expand·d.
+    pub fn d_inner(&self) -> usize {
+        self.expand * self.d_model
+    }
+
+    /// Rank r of Δ's projection.
+    pub fn dt_rank(&self) -> usize {
+        self.dt_rank.unwrap_or(self.d_model.div_ceil(16)).max(1)
+    }
+
+    /// Builds the mixer with the reference initialisation.
+    pub fn init(&self, device: &Device) -> MambaBlock {
+        let (d, i, n, r, k) = (
+            self.d_model,
+            self.d_inner(),
+            self.d_state,
+            self.dt_rank(),
+            self.d_conv,
+        );
+        let in_proj = LinearConfig::new(d, 2 * i)
+            .with_bias(self.bias)
+            .init(device);
+        let conv1d = Conv1dConfig::new(i, i, k)
+            .with_groups(i)
+            .with_padding(PaddingConfig1d::Explicit(k - 1, 0))
+            .with_bias(self.conv_bias)
+            .init(device);
+        let x_proj = LinearConfig::new(i, r + 2 * n)
+            .with_bias(false)
+            .init(device);
+        let std = self.dt_scale / (r as f64).sqrt();
+        let mut dt_proj = LinearConfig::new(r, i)
+            .with_initializer(Initializer::Uniform {
+                min: -std,
+                max: std,
+            })
+            .init(device);
+        // Δ ~ log-uniform in [dt_min, dt_max]; bias = softplus⁻¹(Δ) = Δ + ln(1 − e^{−Δ}).
+        let (lo, hi) = (self.dt_min.ln(), self.dt_max.ln());
+        let dt = Tensor::<1>::random([i], Distribution::Uniform(lo, hi), device)
+            .exp()
+            .clamp_min(self.dt_init_floor);
+        let inv_softplus = dt.clone() + (-(dt.neg().exp()) + 1.0).log();
+        dt_proj.bias = Some(Param::from_tensor(inv_softplus));
+        let a = Tensor::<1, Int>::arange(1..n as i64 + 1, device)
+            .float()
+            .log()
+            .reshape([1, n])
+            .repeat_dim(0, i);
+        MambaBlock {
+            in_proj,
+            conv1d,
+            x_proj,
+            dt_proj,
+            a_log: Param::from_tensor(a),
+            d: Param::from_tensor(Tensor::ones([i], device)),
+            out_proj: LinearConfig::new(i, d).with_bias(self.bias).init(device),
+            d_state: n,
+            dt_rank: r,
+            scan: self.scan,
+        }
+    }
+}
+
+/// The Mamba-1 mixer.
+#[derive(Module, Debug)]
+pub struct MambaBlock {
+    /// d → 2i: the scanned branch `x_in` and the gate `z`.
+    pub in_proj: Linear,
+    /// Causal depthwise conv over time, weight `[i, 1, k]`.
+    pub conv1d: Conv1d,
+    /// i → r + 2n: Δ's low-rank input, B and C.
+    pub x_proj: Linear,
+    /// r → i, with the Δ bias.
+    pub dt_proj: Linear,
+    /// `A = −exp(a_log)`, `[i, n]`.
+    pub a_log: Param<Tensor<2>>,
+    /// Skip connection D, `[i]`.
+    pub d: Param<Tensor<1>>,
+    /// i → d.
+    pub out_proj: Linear,
+    /// State size n.
+    pub d_state: usize,
+    /// Δ rank r.
+    pub dt_rank: usize,
+    /// Scan evaluation (not a parameter: not saved in records).
+    #[module(skip)]
+    pub scan: ScanKind,
+}
+
+/// Recurrent state of a [`MambaBlock`] between calls: what `step` needs to continue a sequence.
+#[derive(Debug, Clone)]
+pub struct MambaState {
+    /// The last k − 1 conv inputs, oldest first, `[b, i, k − 1]`.
+    pub conv_bik: Tensor<3>,
+    /// SSM state `[b, i, n]`.
+    pub ssm_bin: Tensor<3>,
+}
+
+impl MambaBlock {
+    /// Inner width i.
+    pub fn d_inner(&self) -> usize {
+        self.d.dims()[0]
+    }
+
+    /// Conv width k.
+    pub fn d_conv(&self) -> usize {
+        self.conv1d.kernel_size
+    }
+
+    /// The state before any token: zeros.
+    pub fn zero_state(&self, batch: usize, device: &Device) -> MambaState {
+        let (i, k, n) = (self.d_inner(), self.d_conv(), self.d_state);
+        MambaState {
+            conv_bik: Tensor::zeros([batch, i, k - 1], device),
+            ssm_bin: Tensor::zeros([batch, i, n], device),
+        }
+    }
+
+    /// The mixer over a whole sequence from the zero state.
+    ///
+    /// # Shapes
+    /// - `x`: `[b, l, d]`
+    /// - output: `[b, l, d]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        self.forward_with_state(x, None).0
+    }
+
+    /// The mixer over a sequence that continues `state` (zeros when `None`), returning the
+    /// state after its last token so that [`step`](Self::step) can go on from there.
+    ///
+    /// # Shapes
+    /// - `x`: `[b, l, d]`
+    /// - output: `[b, l, d]` and the state (`[b, i, k−1]`, `[b, i, n]`)
+    pub fn forward_with_state(
+        &self,
+        x: Tensor<3>,
+        state: Option<MambaState>,
+    ) -> (Tensor<3>, MambaState) {
+        let [b, l, _] = x.dims();
+        let (i, k, n, r) = (self.d_inner(), self.d_conv(), self.d_state, self.dt_rank);
+        let xz_bl2i = self.in_proj.forward(x);
+        let x_bli = xz_bl2i.clone().narrow(2, 0, i);
+        let z_bli = xz_bl2i.narrow(2, i, i);
+
+        // Causal conv: the layer pads k − 1 zeros on the left; a carried state replaces them.
+        let x_bil = x_bli.swap_dims(1, 2);
+        let (conv_bil, conv_state) = match &state {
+            None => {
+                let history = Tensor::cat(
+                    vec![Tensor::zeros([b, i, k - 1], &x_bil.device()), x_bil.clone()],
+                    2,
+                );
+                (self.conv1d.forward(x_bil), history.narrow(2, l, k - 1))
+            }
+            Some(s) => {
+                let history = Tensor::cat(vec![s.conv_bik.clone(), x_bil], 2); // [b, i, k−1+l]
+                let full = self.conv1d.forward(history.clone()); // [b, i, k−1+l]
+                (full.narrow(2, k - 1, l), history.narrow(2, l, k - 1))
+            }
+        };
+        let u_bli = silu(conv_bil.swap_dims(1, 2));
+        assert_shape!(u_bli, [b, l, i]);
+
+        let dbc = self.x_proj.forward(u_bli.clone()); // [b, l, r + 2n]
+        let dt_blr = dbc.clone().narrow(2, 0, r);
+        let b_bln = dbc.clone().narrow(2, r, n);
+        let c_bln = dbc.narrow(2, r + n, n);
+        let delta_bli = softplus(self.dt_proj.forward(dt_blr), 1.0);
+
+        let input = ScanInput {
+            x_bli: u_bli,
+            delta_bli,
+            a_in: self.a_log.val().exp().neg(),
+            b_bln,
+            c_bln,
+            d_i: self.d.val(),
+            h0_bin: state.map(|s| s.ssm_bin),
+        };
+        let out = match self.scan {
+            ScanKind::Prefix => selective_scan(input),
+            ScanKind::Sequential => selective_scan_naive(input),
+        };
+        let y_bli = out.y_bli * silu(z_bli);
+        let state = MambaState {
+            conv_bik: conv_state,
+            ssm_bin: out.h_bin,
+        };
+        (self.out_proj.forward(y_bli), state)
+    }
+
+    /// One token: the recurrent form of [`forward`](Self::forward).
+    ///
+    /// # Shapes
+    /// - `x`: `[b, d]`
+    /// - output: `[b, d]` and the updated state
+    pub fn step(&self, x: Tensor<2>, state: MambaState) -> (Tensor<2>, MambaState) {
+        let [b, _] = x.dims();
+        let (i, k, n, r) = (self.d_inner(), self.d_conv(), self.d_state, self.dt_rank);
+        let xz_b2i = self.in_proj.forward(x);
+        let x_bi = xz_b2i.clone().narrow(1, 0, i);
+        let z_bi = xz_b2i.narrow(1, i, i);
+
+        let window_bik = Tensor::cat(vec![state.conv_bik, x_bi.unsqueeze_dim::<3>(2)], 2);
+        let weight_ik = self.conv1d.weight.val().reshape([1, i, k]);
+        let mut conv_bi = (window_bik.clone() * weight_ik).sum_dim(2).reshape([b, i]);
+        if let Some(bias) = &self.conv1d.bias {
+            conv_bi = conv_bi + bias.val().reshape([1, i]);
+        }
+        let u_bi = silu(conv_bi);
+
+        let dbc = self.x_proj.forward(u_bi.clone());
+        let dt_br = dbc.clone().narrow(1, 0, r);
+        let b_bn = dbc.clone().narrow(1, r, n);
+        let c_bn = dbc.narrow(1, r + n, n);
+        let delta_bi1 = softplus(self.dt_proj.forward(dt_br), 1.0).unsqueeze_dim::<3>(2);
+        let a_1in = self.a_log.val().exp().neg().unsqueeze_dim::<3>(0);
+        let decay = (delta_bi1.clone() * a_1in).exp();
+        let input = delta_bi1 * u_bi.clone().unsqueeze_dim::<3>(2) * b_bn.unsqueeze_dim::<3>(1);
+        let h_bin = decay * state.ssm_bin + input;
+        let y_bi = (h_bin.clone() * c_bn.unsqueeze_dim::<3>(1))
+            .sum_dim(2)
+            .reshape([b, i])
+            + u_bi * self.d.val().reshape([1, i]);
+        let y = self.out_proj.forward(y_bi * silu(z_bi));
+        let state = MambaState {
+            conv_bik: window_bik.narrow(2, 1, k - 1),
+            ssm_bin: h_bin,
+        };
+        (y, state)
+    }
+}
+
+/// Pre-norm residual Mamba layer: `x + Mixer(RMSNorm(x))` (DECISIONS 5).
+#[derive(Module, Debug)]
+pub struct MambaLayer {
+    /// RMSNorm before the mixer.
+    pub norm: RmsNorm,
+    /// The mixer.
+    pub mixer: MambaBlock,
+}
+
+impl MambaConfig {
+    /// Builds the residual layer around this mixer.
+    pub fn init_layer(&self, device: &Device) -> MambaLayer {
+        MambaLayer {
+            norm: RmsNormConfig::new(self.d_model)
+                .with_epsilon(1e-5)
+                .init(device),
+            mixer: self.init(device),
+        }
+    }
+}
+
+impl MambaLayer {
+    /// # Shapes
+    /// - `x`: `[b, l, d]`
+    /// - output: `[b, l, d]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        x.clone() + self.mixer.forward(self.norm.forward(x))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+    use burn::tensor::Tolerance;
+
+    fn small() -> MambaConfig {
+        MambaConfig::new(8).with_d_state(4).with_d_conv(3)
+    }
+
+    #[test]
+    fn reference_init() {
+        let device = device();
+        device.seed(1);
+        let block = MambaConfig::new(32).init(&device);
+        assert_eq!(block.dt_rank, 2);
+        assert_eq!(block.a_log.dims(), [64, 16]);
+        let a: Vec<f32> = block.a_log.val().into_data().try_to_vec::<f32>().unwrap();
+        assert!((a[15] - 16f32.ln()).abs() < 1e-6 && a[16].abs() < 1e-6);
+        // softplus(bias) lands in [dt_min, dt_max].
+        let dt: Vec<f32> = softplus(block.dt_proj.bias.as_ref().unwrap().val(), 1.0)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(
+            dt.iter().all(|&v| (0.00099..=0.1001).contains(&v)),
+            "{dt:?}"
+        );
+        assert_eq!(block.conv1d.weight.dims(), [64, 1, 4]);
+    }
+
+    #[test]
+    fn forward_equals_repeated_step() {
+        let device = device();
+        for (scan, l) in [
+            (ScanKind::Prefix, 7),
+            (ScanKind::Sequential, 5),
+            (ScanKind::Prefix, 1),
+        ] {
+            device.seed(3);
+            let block = small().with_scan(scan).init(&device);
+            let x = Tensor::<3>::random([2, l, 8], Distribution::Normal(0.0, 1.0), &device);
+            let (y, state) = block.forward_with_state(x.clone(), None);
+            let mut s = block.zero_state(2, &device);
+            let mut ys = Vec::new();
+            for t in 0..l {
+                let (y_t, next) = block.step(x.clone().narrow(1, t, 1).reshape([2, 8]), s);
+                ys.push(y_t);
+                s = next;
+            }
+            let tol = Tolerance::rel_abs(1e-4, 1e-5);
+            y.into_data()
+                .assert_approx_eq::<f32>(&Tensor::stack::<3>(ys, 1).into_data(), tol);
+            state
+                .ssm_bin
+                .into_data()
+                .assert_approx_eq::<f32>(&s.ssm_bin.into_data(), tol);
+            state
+                .conv_bik
+                .into_data()
+                .assert_approx_eq::<f32>(&s.conv_bik.into_data(), tol);
+        }
+    }
+
+    #[test]
+    fn forward_continues_from_a_state() {
+        // forward(x[..5]) then forward_with_state(x[5..]) = forward(x).
+        let device = device();
+        device.seed(4);
+        let block = small().init(&device);
+        let x = Tensor::<3>::random([1, 9, 8], Distribution::Normal(0.0, 1.0), &device);
+        let whole = block.forward(x.clone());
+        let (head, state) = block.forward_with_state(x.clone().narrow(1, 0, 5), None);
+        let (tail, _) = block.forward_with_state(x.narrow(1, 5, 4), Some(state));
+        Tensor::cat(vec![head, tail], 1)
+            .into_data()
+            .assert_approx_eq::<f32>(&whole.into_data(), Tolerance::rel_abs(1e-4, 1e-5));
+    }
+
+    #[test]
+    fn conv_and_block_are_causal() {
+        // Changing inputs after t leaves outputs up to t untouched.
+        let device = device();
+        device.seed(5);
+        let block = small().init(&device);
+        let x = Tensor::<3>::random([1, 6, 8], Distribution::Normal(0.0, 1.0), &device);
+        let noise = Tensor::<3>::random([1, 3, 8], Distribution::Normal(0.0, 5.0), &device);
+        let x2 = Tensor::cat(vec![x.clone().narrow(1, 0, 3), noise], 1);
+        let conv = |x: Tensor<3>| {
+            block
+                .conv1d
+                .forward(block.in_proj.forward(x).narrow(2, 0, 16).swap_dims(1, 2))
+        };
+        conv(x.clone())
+            .narrow(2, 0, 3)
+            .into_data()
+            .assert_eq(&conv(x2.clone()).narrow(2, 0, 3).into_data(), true);
+        let (y1, y2) = (block.forward(x), block.forward(x2));
+        y1.clone()
+            .narrow(1, 0, 3)
+            .into_data()
+            .assert_eq(&y2.clone().narrow(1, 0, 3).into_data(), true);
+        // ... and the later outputs do depend on the later inputs.
+        let diff = (y1.narrow(1, 3, 3) - y2.narrow(1, 3, 3))
+            .abs()
+            .max()
+            .into_scalar::<f32>();
+        assert!(diff > 1e-3);
+    }
+
+    #[test]
+    fn residual_layer_shapes_and_gradient() {
+        let device = device().autodiff();
+        device.seed(6);
+        let layer = small().init_layer(&device);
+        let x = Tensor::<3>::random([3, 4, 8], Distribution::Normal(0.0, 1.0), &device);
+        let y = layer.forward(x);
+        assert_eq!(y.dims(), [3, 4, 8]);
+        let grads = y.powi_scalar(2).sum().backward();
+        let g = layer
+            .mixer
+            .a_log
+            .grad(&grads)
+            .expect("a_log gets a gradient");
+        assert!(g.abs().sum().into_scalar::<f32>() > 0.0);
+    }
+
+    /// Golden values from an independent float64 numpy transcription of the Mamba-1 math,
+    /// on PyTorch-layout weights. Regenerate with `python3 scripts/mamba_reference.py`.
+    #[test]
+    fn matches_numpy_reference() {
+        #[derive(serde::Deserialize)]
+        struct Array {
+            shape: Vec<usize>,
+            data: Vec<f64>,
+        }
+        #[derive(serde::Deserialize)]
+        struct Golden {
+            weights: std::collections::BTreeMap<String, Array>,
+            x: Array,
+            y: Array,
+        }
+        let golden: Golden =
+            serde_json::from_str(include_str!("../../tests/fixtures/mamba_golden.json")).unwrap();
+        let device = device();
+        let tensor = |a: &Array| {
+            let data: Vec<f32> = a.data.iter().map(|&v| v as f32).collect();
+            TensorData::new(data, a.shape.clone())
+        };
+        let w = |name: &str| tensor(&golden.weights[name]);
+        let t1 = |name: &str| Param::from_tensor(Tensor::<1>::from_data(w(name), &device));
+        // PyTorch Linear weights are [out, in]; Burn's are [in, out].
+        let linear =
+            |name: &str| Param::from_tensor(Tensor::<2>::from_data(w(name), &device).transpose());
+        let mut block = MambaConfig::new(4)
+            .with_d_state(3)
+            .with_dt_rank(Some(2))
+            .init(&device);
+        block.in_proj.weight = linear("in_proj.weight");
+        block.conv1d.weight =
+            Param::from_tensor(Tensor::<3>::from_data(w("conv1d.weight"), &device));
+        block.conv1d.bias = Some(t1("conv1d.bias"));
+        block.x_proj.weight = linear("x_proj.weight");
+        block.dt_proj.weight = linear("dt_proj.weight");
+        block.dt_proj.bias = Some(t1("dt_proj.bias"));
+        block.a_log = Param::from_tensor(Tensor::<2>::from_data(w("A_log"), &device));
+        block.d = t1("D");
+        block.out_proj.weight = linear("out_proj.weight");
+        let x = Tensor::<3>::from_data(tensor(&golden.x), &device);
+        let expected = tensor(&golden.y);
+        for scan in [ScanKind::Prefix, ScanKind::Sequential] {
+            block.scan = scan;
+            block
+                .forward(x.clone())
+                .into_data()
+                .assert_approx_eq::<f32>(&expected, Tolerance::rel_abs(1e-4, 1e-5));
+        }
+    }
+}

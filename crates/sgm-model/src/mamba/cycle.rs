@@ -1,0 +1,171 @@
+//! Cycle Mamba (paper Sec. III-E, Eq. 10; DECISIONS 5).
+//!
+//! One unidirectional scan over `x_cycle = [flip(x), x]` (length 2L): the forward half starts
+//! from the state the backward half accumulated.
+//!
+//! ```text
+//! y_cycle = Mixer(RMSNorm([flip(x), x]))        [b, 2l, d]
+//! y_bwd = flip(y_cycle[0..l]),  y_fwd = y_cycle[l..2l]
+//! y = σ(θ)·y_fwd + (1 − σ(θ))·y_bwd             (Eq. 10, θ a learned scalar, init 0)
+//! out = x + y                                    (pre-norm residual layer)
+//! ```
+//!
+//! `CycleMamba^(2)` in Alg. 1 is two such layers, each with its own θ.
+//!
+//! Dimension legend: b batch, l length, d model.
+
+use burn::module::Param;
+use burn::nn::RmsNorm;
+use burn::prelude::*;
+use burn::tensor::activation::sigmoid;
+
+use super::block::{MambaBlock, MambaConfig};
+
+/// Configuration of a [`CycleMamba`] stack.
+#[derive(Config, Debug)]
+pub struct CycleMambaConfig {
+    /// The mixer of every layer.
+    pub mamba: MambaConfig,
+    /// Number of layers ("CycleMamba^(layers)").
+    #[config(default = 2)]
+    pub layers: usize,
+    /// Initial θ of every layer (σ(0) = 0.5: balanced).
+    #[config(default = 0.0)]
+    pub theta_init: f64,
+}
+
+/// One Cycle Mamba layer.
+#[derive(Module, Debug)]
+pub struct CycleMambaLayer {
+    /// RMSNorm before the mixer.
+    pub norm: RmsNorm,
+    /// The mixer, run once over the 2L cycle sequence.
+    pub mixer: MambaBlock,
+    /// Directional balance θ `[1]`: weight σ(θ) on the forward half.
+    pub theta: Param<Tensor<1>>,
+}
+
+/// A stack of Cycle Mamba layers.
+#[derive(Module, Debug)]
+pub struct CycleMamba {
+    /// The layers, first to last.
+    pub layers: Vec<CycleMambaLayer>,
+}
+
+impl CycleMambaConfig {
+    /// Builds the stack.
+    pub fn init(&self, device: &Device) -> CycleMamba {
+        let layers = (0..self.layers)
+            .map(|_| {
+                let layer = self.mamba.init_layer(device);
+                CycleMambaLayer {
+                    norm: layer.norm,
+                    mixer: layer.mixer,
+                    theta: Param::from_tensor(Tensor::full([1], self.theta_init, device)),
+                }
+            })
+            .collect();
+        CycleMamba { layers }
+    }
+}
+
+impl CycleMambaLayer {
+    /// Eq. 10's combination of the two halves of a cycle output.
+    ///
+    /// # Shapes
+    /// - `y_cycle`: `[b, 2l, d]`
+    /// - output: `[b, l, d]`
+    pub fn combine(&self, y_cycle: Tensor<3>) -> Tensor<3> {
+        let [b, l2, d] = y_cycle.dims();
+        let l = l2 / 2;
+        let y_bwd = y_cycle.clone().narrow(1, 0, l).flip([1]);
+        let y_fwd = y_cycle.narrow(1, l, l);
+        let g = sigmoid(self.theta.val()).reshape([1, 1, 1]);
+        let y = y_fwd * g.clone() + y_bwd * (g.neg() + 1.0);
+        assert_shape!(y, [b, l, d]);
+        y
+    }
+
+    /// # Shapes
+    /// - `x`: `[b, l, d]`
+    /// - output: `[b, l, d]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let x_norm = self.norm.forward(x.clone());
+        let cycle = Tensor::cat(vec![x_norm.clone().flip([1]), x_norm], 1); // [b, 2l, d]
+        x + self.combine(self.mixer.forward(cycle))
+    }
+}
+
+impl CycleMamba {
+    /// # Shapes
+    /// - `x`: `[b, l, d]`
+    /// - output: `[b, l, d]`
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        self.layers.iter().fold(x, |x, layer| layer.forward(x))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+    use burn::tensor::{Distribution, Tolerance};
+
+    fn config() -> CycleMambaConfig {
+        CycleMambaConfig::new(MambaConfig::new(8).with_d_state(4))
+    }
+
+    #[test]
+    fn initial_theta_is_an_even_mix() {
+        let device = device();
+        device.seed(11);
+        let stack = config().with_layers(1).init(&device);
+        let layer = &stack.layers[0];
+        assert_eq!(layer.theta.val().into_scalar::<f32>(), 0.0);
+        let x = Tensor::<3>::random([2, 5, 8], Distribution::Normal(0.0, 1.0), &device);
+        // By hand: the mixer on [flip(x̂), x̂], halves averaged, plus the residual.
+        let xn = layer.norm.forward(x.clone());
+        let yc = layer
+            .mixer
+            .forward(Tensor::cat(vec![xn.clone().flip([1]), xn], 1));
+        let by_hand = x.clone() + (yc.clone().narrow(1, 5, 5) + yc.narrow(1, 0, 5).flip([1])) * 0.5;
+        stack
+            .forward(x)
+            .into_data()
+            .assert_approx_eq::<f32>(&by_hand.into_data(), Tolerance::rel_abs(1e-5, 1e-6));
+    }
+
+    #[test]
+    fn combine_follows_eq_10() {
+        let device = device();
+        let mut layer = config().with_layers(1).init(&device).layers.remove(0);
+        layer.theta = Param::from_tensor(Tensor::full([1], 2.0, &device));
+        // y_cycle = [a0, a1, b0, b1] (one feature): y_t = σ(2)·b_t + (1−σ(2))·a_{1−t}.
+        let yc = Tensor::<3>::from_data(
+            TensorData::new(vec![1.0f32, 2.0, 10.0, 20.0], [1, 4, 1]),
+            &device,
+        );
+        let s = 1.0 / (1.0 + (-2.0f32).exp());
+        let want = [s * 10.0 + (1.0 - s) * 2.0, s * 20.0 + (1.0 - s) * 1.0];
+        let got: Vec<f32> = layer.combine(yc).into_data().try_to_vec::<f32>().unwrap();
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() < 1e-5, "{g} vs {w}");
+        }
+    }
+
+    #[test]
+    fn every_output_sees_the_whole_sequence() {
+        // Unlike a causal Mamba, the first output depends on the last input.
+        let device = device();
+        device.seed(12);
+        let stack = config().init(&device);
+        let x = Tensor::<3>::random([1, 4, 8], Distribution::Normal(0.0, 1.0), &device);
+        let mut x2 = x.clone();
+        x2 = x2.slice_assign([0..1, 3..4, 0..8], Tensor::ones([1, 1, 8], &device) * 3.0);
+        let d = (stack.forward(x).narrow(1, 0, 1) - stack.forward(x2).narrow(1, 0, 1))
+            .abs()
+            .max()
+            .into_scalar::<f32>();
+        assert!(d > 1e-4, "first output ignored the last input ({d})");
+    }
+}

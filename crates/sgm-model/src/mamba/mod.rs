@@ -1,0 +1,14 @@
+//! Mamba-1 (Gu & Dao 2023) and the paper's Cycle Mamba (Sec. III-E, Eq. 10).
+//!
+//! - [`scan`]: the selective scan `h_t = exp(Δ_t A) h_{t-1} + Δ_t B_t x_t`, `y_t = C_t h_t + D x_t`
+//!   (paper Eqs. 1-2), as a parallel prefix scan and as the naive per-step reference.
+//! - [`block`]: the Mamba mixer with the reference parameter names, `forward` over a sequence and
+//!   `step` for one token with a [`MambaState`]; and the pre-norm residual [`MambaLayer`].
+//! - [`cycle`]: one scan over `[flip(x), x]` mixed by a learned `σ(θ)` per layer.
+
+pub mod block;
+pub mod cycle;
+pub mod scan;
+
+pub use block::{MambaBlock, MambaConfig, MambaLayer, MambaState, ScanKind};
+pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};

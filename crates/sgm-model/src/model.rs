@@ -1,0 +1,543 @@
+//! [`Sgm`]: the whole Social Graph Mamba model (paper Sec. III, Fig. 2; DECISIONS 1 and 3).
+//!
+//! ```text
+//! positions [B,N,T,2] (world × coord_scale), mask [B,N], ego? [B], dt? [B]
+//!  → velocities (finite differences / dt) → graph W [B,T,N,N], degree H [B,T,N]
+//!  → ego (given robot, else most central) → re-centre on the ego's last position
+//!  → embed [p̄, v] → Z [B,N,T,d] → community (Z', S, H^comm, L_comm)
+//!  → scores H + H^comm → order per step (noise in training; chunked by community)
+//!  → triplet (T, E, G) → gate → global scan along agents (order restored)
+//!  → decoder on the last step → K trajectories (+ ego origin) and mode logits
+//! ```
+//!
+//! The model owns its frame: outputs are in the caller's frame, so it is translation invariant
+//! by construction. Padded agents get no edges, sort after every real agent in the global
+//! scan, and are zeroed in the outputs; a scene's outputs do not depend on what it is batched
+//! with.
+//!
+//! Dimension legend: B scenes, N agents, T observed steps, T' predicted steps, d model,
+//! K modes, C communities.
+
+use burn::prelude::*;
+use burn::tensor::activation::softmax;
+
+use crate::community::{CommunityEncoder, CommunityOutput};
+use crate::config::EgoMode;
+use crate::decoder::MultimodalDecoder;
+use crate::embed::Embedding;
+use crate::gate::SocialGate;
+use crate::global_scan::GlobalInteractionScan;
+use crate::graph::{InteractionGraph, velocities};
+use crate::prioritize::NodePrioritizer;
+use crate::triplet::SocialTriplet;
+
+/// Social Graph Mamba; build it with [`SgmConfig::init`](crate::SgmConfig::init).
+#[derive(Module, Debug)]
+pub struct Sgm {
+    /// Dynamic interaction graph (no parameters).
+    pub graph: InteractionGraph,
+    /// `[p̄, v]` embedding and input projection.
+    pub embed: Embedding,
+    /// Community-aware encoding (switch `community`).
+    pub community: Option<CommunityEncoder>,
+    /// Node prioritization.
+    pub prioritizer: NodePrioritizer,
+    /// Social triplet (switch `triplet`).
+    pub triplet: Option<SocialTriplet>,
+    /// Social gate (with the triplet).
+    pub gate: Option<SocialGate>,
+    /// Global interaction scan (switch `global_scan`).
+    pub global_scan: Option<GlobalInteractionScan>,
+    /// Multimodal decoder.
+    pub decoder: MultimodalDecoder,
+    /// Default seconds per step.
+    pub dt: f64,
+    /// Ego choice.
+    #[module(skip)]
+    pub ego_mode: EgoMode,
+    /// Noisy orderings averaged at evaluation.
+    pub eval_orderings: usize,
+}
+
+/// What the model reads.
+#[derive(Debug, Clone)]
+pub struct SgmInput {
+    /// Observed positions `[B, N, T_obs, 2]`, world × coord_scale (≈ meters).
+    pub positions: Tensor<4>,
+    /// Real agents `[B, N]`; padded agents must come after the real ones.
+    pub mask: Tensor<2, Bool>,
+    /// Ego (robot) index per scene `[B]`, −1 for none; `None` for no robot anywhere.
+    pub ego: Option<Tensor<1, Int>>,
+    /// Seconds per step per scene `[B]`; `None` uses the config's `dt`.
+    pub dt: Option<Tensor<1>>,
+}
+
+impl SgmInput {
+    /// Input with positions and mask only (no robot, the config's time step).
+    pub fn new(positions: Tensor<4>, mask: Tensor<2, Bool>) -> Self {
+        Self {
+            positions,
+            mask,
+            ego: None,
+            dt: None,
+        }
+    }
+}
+
+/// What the model predicts, in the caller's frame.
+#[derive(Debug, Clone)]
+pub struct SgmOutput {
+    /// K future trajectories `[B, N, K, T', 2]` (zeros for padded agents).
+    pub trajectories: Tensor<5>,
+    /// Mode logits `[B, N, K]` (zeros for padded agents); see [`probabilities`](Self::probabilities).
+    pub logits: Tensor<3>,
+    /// Soft community assignments S `[B, N, C]` when the community module is on.
+    pub assignments: Option<Tensor<3>>,
+    /// L_comm `[1]` (zero when the community module is off).
+    pub community_loss: Tensor<1>,
+    /// The ego index each scene was centred on `[B]`.
+    pub ego: Tensor<1, Int>,
+    /// Social gate weights (T, E, G) `[B, N, 3]` when the triplet is on.
+    pub gate_weights: Option<Tensor<3>>,
+}
+
+impl SgmOutput {
+    /// Mode probabilities π `[B, N, K]`.
+    pub fn probabilities(&self) -> Tensor<3> {
+        softmax(self.logits.clone(), 2)
+    }
+}
+
+impl Sgm {
+    /// Predicts every agent's K futures.
+    ///
+    /// # Shapes
+    /// - `input.positions`: `[B, N, T_obs, 2]`, `input.mask`: `[B, N]`
+    /// - output: see [`SgmOutput`]
+    pub fn forward(&self, input: SgmInput) -> SgmOutput {
+        let SgmInput {
+            positions,
+            mask,
+            ego,
+            dt,
+        } = input;
+        let [b, n, t, _] = positions.dims();
+        assert_shape!(mask, [b, n]);
+        let device = positions.device();
+        let mask_f = mask.clone().float();
+        let mask4 = mask_f.clone().reshape([b, n, 1, 1]);
+
+        let dt = dt.unwrap_or_else(|| Tensor::full([b], self.dt, &device));
+        let vel = velocities(positions.clone(), dt) * mask4.clone();
+        let graph = self
+            .graph
+            .forward(positions.clone(), vel.clone(), mask.clone());
+        let ego = self.resolve_ego(ego, graph.last_degree(), mask.clone());
+
+        // DECISIONS 1: the model's frame is centred on the ego's last observed position.
+        let origin = positions
+            .clone()
+            .narrow(2, t - 1, 1)
+            .gather(1, ego.clone().reshape([b, 1, 1, 1]).expand([b, 1, 1, 2])); // [b,1,1,2]
+        let rel = (positions - origin.clone()) * mask4;
+
+        let mut z = self.embed.forward(rel.clone(), vel); // [b, n, t, d]
+        let [_, _, _, d] = z.dims();
+        let community: Option<CommunityOutput> = self
+            .community
+            .as_ref()
+            .map(|c| c.forward(z.clone(), graph.last_adjacency(), mask.clone()));
+        let mut scores = graph.degree.clone(); // [b, t, n]
+        if let Some(c) = &community {
+            z = c.features.clone();
+            scores = scores + c.centrality.clone().reshape([b, 1, n]);
+        }
+
+        let (fused, gate_weights) = match (&self.triplet, &self.gate) {
+            (Some(triplet), Some(gate)) => {
+                let w_e = ego_weights(graph.last_weights(), ego.clone(), mask.clone());
+                let (fused, w) = gate.forward(triplet.forward(z, ego.clone(), w_e));
+                (fused, Some(w))
+            }
+            _ => (z, None),
+        };
+
+        let z_global = match &self.global_scan {
+            None => fused,
+            Some(scan) => {
+                let assignments = community.as_ref().map(|c| c.assignments.clone());
+                let averaged = !self.prioritizer.is_training(&device) && self.eval_orderings > 1;
+                let runs = if averaged { self.eval_orderings } else { 1 };
+                let mut total: Option<Tensor<4>> = None;
+                for _ in 0..runs {
+                    let s = self
+                        .prioritizer
+                        .perturb(scores.clone(), mask.clone(), averaged);
+                    let ordering = self.prioritizer.order(s, mask.clone(), assignments.clone());
+                    let y = scan.forward(fused.clone(), &ordering);
+                    total = Some(match total {
+                        None => y,
+                        Some(acc) => acc + y,
+                    });
+                }
+                total.expect("at least one ordering") / runs as f64
+            }
+        };
+
+        let z_last = z_global.narrow(2, t - 1, 1).reshape([b, n, d]);
+        let last_position = rel.narrow(2, t - 1, 1).reshape([b, n, 2]);
+        let conditioning = community
+            .as_ref()
+            .map(|c| (c.assignments.clone(), c.prototype_context.clone()));
+        let decoded = self.decoder.forward(z_last, last_position, conditioning);
+        let mask5 = mask_f.clone().reshape([b, n, 1, 1, 1]);
+        let trajectories = (decoded.trajectories + origin.reshape([b, 1, 1, 1, 2])) * mask5;
+        let logits = decoded.logits * mask_f.reshape([b, n, 1]);
+        SgmOutput {
+            trajectories,
+            logits,
+            community_loss: community
+                .as_ref()
+                .map(|c| c.loss())
+                .unwrap_or_else(|| Tensor::zeros([1], &device)),
+            assignments: community.map(|c| c.assignments),
+            ego,
+            gate_weights,
+        }
+    }
+
+    /// The given robot index where the mode allows it, else the most central real agent.
+    fn resolve_ego(
+        &self,
+        given: Option<Tensor<1, Int>>,
+        degree: Tensor<2>,
+        mask: Tensor<2, Bool>,
+    ) -> Tensor<1, Int> {
+        let [b, _] = degree.dims();
+        let most_central = degree
+            .mask_fill(mask.bool_not(), -1e9)
+            .argmax(1)
+            .reshape([b]);
+        match (self.ego_mode, given) {
+            (EgoMode::Robot, Some(given)) => {
+                most_central.mask_where(given.clone().greater_equal_elem(0), given)
+            }
+            _ => most_central,
+        }
+    }
+}
+
+/// w_ej at the last step for every j, with w_ee := 1 and 0 for padded agents (DECISIONS 2).
+///
+/// # Shapes
+/// - `weights`: `[B, N, N]`, `ego`: `[B]`, `mask`: `[B, N]` → `[B, N]`
+pub fn ego_weights(weights: Tensor<3>, ego: Tensor<1, Int>, mask: Tensor<2, Bool>) -> Tensor<2> {
+    let [b, n, _] = weights.dims();
+    let row = weights
+        .gather(1, ego.clone().reshape([b, 1, 1]).expand([b, 1, n]))
+        .reshape([b, n]);
+    let is_ego = ego.one_hot::<2>(n).equal_elem(1);
+    row.mask_fill(is_ego, 1.0) * mask.float()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::SgmConfig;
+    use crate::loss::{LossConfig, total_loss};
+    use crate::mamba::scan::tests::device;
+    use burn::module::{ModuleVisitor, Param};
+    use burn::tensor::{Distribution, Tolerance};
+
+    pub(crate) fn tiny() -> SgmConfig {
+        SgmConfig::cpu()
+            .with_d_model(16)
+            .with_d_embed(8)
+            .with_d_state(4)
+            .with_modes(3)
+            .with_decoder_hidden(8)
+            .with_t_obs(4)
+            .with_t_pred(3)
+            .with_max_communities(3)
+    }
+
+    /// Walkers with random starts and velocities: positions `[b, n, t, 2]`.
+    fn walkers(b: usize, n: usize, t: usize, seed: u64, device: &Device) -> Tensor<4> {
+        device.seed(seed);
+        let start = Tensor::<4>::random([b, n, 1, 2], Distribution::Uniform(-4.0, 4.0), device);
+        let vel = Tensor::<4>::random([b, n, 1, 2], Distribution::Uniform(-0.6, 0.6), device);
+        let steps = Tensor::<1, Int>::arange(0..t as i64, device)
+            .float()
+            .reshape([1, 1, t, 1]);
+        let jitter = Tensor::<4>::random([b, n, t, 2], Distribution::Normal(0.0, 0.02), device);
+        start + vel * steps + jitter
+    }
+
+    fn all_real(b: usize, n: usize, device: &Device) -> Tensor<2, Bool> {
+        Tensor::<2>::ones([b, n], device).equal_elem(1.0)
+    }
+
+    fn assert_close<const D: usize>(a: Tensor<D>, b: Tensor<D>, tol: f32) {
+        a.into_data()
+            .assert_approx_eq::<f32>(&b.into_data(), Tolerance::rel_abs(tol, tol));
+    }
+
+    #[test]
+    fn output_shapes_and_probabilities() {
+        let device = device();
+        device.seed(70);
+        let model = tiny().init(&device);
+        let out = model.forward(SgmInput::new(
+            walkers(2, 5, 4, 1, &device),
+            all_real(2, 5, &device),
+        ));
+        assert_eq!(out.trajectories.dims(), [2, 5, 3, 3, 2]);
+        assert_eq!(out.logits.dims(), [2, 5, 3]);
+        assert_eq!(out.assignments.as_ref().unwrap().dims(), [2, 5, 3]);
+        assert_eq!(out.gate_weights.as_ref().unwrap().dims(), [2, 5, 3]);
+        let sums: Vec<f32> = out
+            .probabilities()
+            .sum_dim(2)
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
+        assert!(out.community_loss.into_scalar::<f32>().is_finite());
+    }
+
+    #[test]
+    fn translation_invariant() {
+        let device = device();
+        device.seed(71);
+        let model = tiny().init(&device);
+        let x = walkers(2, 4, 4, 2, &device);
+        let shift =
+            Tensor::<4>::from_data(TensorData::new(vec![7.5f32, -3.25], [1, 1, 1, 2]), &device);
+        let a = model.forward(SgmInput::new(x.clone(), all_real(2, 4, &device)));
+        let b = model.forward(SgmInput::new(x + shift.clone(), all_real(2, 4, &device)));
+        assert_close(
+            a.trajectories + shift.reshape([1, 1, 1, 1, 2]),
+            b.trajectories,
+            1e-4,
+        );
+        assert_close(a.logits, b.logits, 1e-4);
+    }
+
+    #[test]
+    fn padding_invariant() {
+        // Scene A (3 agents) alone, then batched after scene B (5 agents): A is padded to 5.
+        let device = device();
+        device.seed(72);
+        let model = tiny().init(&device);
+        let a = walkers(1, 3, 4, 3, &device);
+        let bscene = walkers(1, 5, 4, 4, &device);
+        let alone = model.forward(SgmInput::new(a.clone(), all_real(1, 3, &device)));
+        let padded_a = Tensor::cat(vec![a, Tensor::<4>::full([1, 2, 4, 2], 123.0, &device)], 1);
+        let positions = Tensor::cat(vec![bscene, padded_a], 0);
+        let mask = Tensor::<2, Bool>::from_data(
+            TensorData::new(
+                vec![true, true, true, true, true, true, true, true, false, false],
+                [2, 5],
+            ),
+            &device,
+        );
+        let batched = model.forward(SgmInput::new(positions, mask));
+        let slice_t = batched.trajectories.narrow(0, 1, 1).narrow(1, 0, 3);
+        assert_close(alone.trajectories, slice_t, 1e-5);
+        assert_close(
+            alone.logits,
+            batched.logits.clone().narrow(0, 1, 1).narrow(1, 0, 3),
+            1e-5,
+        );
+        // Padded agents' outputs are zeros.
+        let pad = batched
+            .logits
+            .narrow(0, 1, 1)
+            .narrow(1, 3, 2)
+            .abs()
+            .sum()
+            .into_scalar::<f32>();
+        assert_eq!(pad, 0.0);
+        let s_alone = alone.assignments.unwrap();
+        let s_batched = batched.assignments.unwrap().narrow(0, 1, 1).narrow(1, 0, 3);
+        assert_close(s_alone, s_batched, 1e-5);
+    }
+
+    #[test]
+    fn permutation_equivariant_at_eval() {
+        let device = device();
+        device.seed(73);
+        let model = tiny().init(&device);
+        let x = walkers(1, 5, 4, 5, &device);
+        let perm = [3i64, 0, 4, 1, 2];
+        let index = Tensor::<1, Int>::from_data(TensorData::new(perm.to_vec(), [5]), &device);
+        let a = model.forward(SgmInput::new(x.clone(), all_real(1, 5, &device)));
+        let b = model.forward(SgmInput::new(
+            x.select(1, index.clone()),
+            all_real(1, 5, &device),
+        ));
+        assert_close(
+            a.trajectories.select(1, index.clone()),
+            b.trajectories,
+            1e-4,
+        );
+        assert_close(a.logits.select(1, index), b.logits, 1e-4);
+    }
+
+    #[test]
+    fn robot_ego_is_used_and_most_central_otherwise() {
+        let device = device();
+        device.seed(74);
+        let model = tiny().init(&device);
+        let x = walkers(2, 4, 4, 6, &device);
+        let ego = Tensor::<1, Int>::from_data(TensorData::new(vec![2i64, -1], [2]), &device);
+        let out = model.forward(SgmInput {
+            positions: x.clone(),
+            mask: all_real(2, 4, &device),
+            ego: Some(ego),
+            dt: None,
+        });
+        let used: Vec<i64> = out
+            .ego
+            .into_data()
+            .convert::<i64>()
+            .try_to_vec::<i64>()
+            .unwrap();
+        assert_eq!(used[0], 2);
+        let vel = velocities(x.clone(), Tensor::full([2], 0.4, &device));
+        let degree = model
+            .graph
+            .forward(x, vel, all_real(2, 4, &device))
+            .last_degree();
+        let central: Vec<i64> = degree
+            .argmax(1)
+            .into_data()
+            .convert::<i64>()
+            .try_to_vec::<i64>()
+            .unwrap();
+        assert_eq!(used[1], central[1]);
+    }
+
+    #[test]
+    fn ablation_switches_and_ordering_average_run() {
+        let device = device();
+        let x = walkers(1, 4, 4, 7, &device);
+        for cfg in [
+            tiny().minimal(),
+            tiny().with_global_scan(false),
+            tiny().with_community(false),
+            tiny().with_triplet(false),
+            tiny().with_eval_orderings(3),
+        ] {
+            device.seed(75);
+            let model = cfg.init(&device);
+            let out = model.forward(SgmInput::new(x.clone(), all_real(1, 4, &device)));
+            assert_eq!(out.trajectories.dims(), [1, 4, 3, 3, 2]);
+            assert_eq!(out.assignments.is_some(), cfg.community);
+            let v = out.trajectories.abs().sum().into_scalar::<f32>();
+            assert!(v.is_finite() && v > 0.0);
+        }
+        // Minimal: graph + embedding + decoder only.
+        let m = tiny().minimal().init(&device);
+        assert!(m.community.is_none() && m.triplet.is_none() && m.global_scan.is_none());
+    }
+
+    struct GradCheck<'a> {
+        grads: &'a burn::tensor::Gradients,
+        path: Vec<String>,
+        missing: Vec<String>,
+        checked: usize,
+    }
+
+    impl ModuleVisitor for GradCheck<'_> {
+        fn enter_module(&mut self, name: &str, _: &str) {
+            self.path.push(name.to_string());
+        }
+        fn exit_module(&mut self, _: &str, _: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.checked += 1;
+            let ok = param
+                .grad(self.grads)
+                .map(|g| {
+                    let g = g.into_data().try_to_vec::<f32>().unwrap();
+                    g.iter().all(|v| v.is_finite()) && g.iter().any(|v| *v != 0.0)
+                })
+                .unwrap_or(false);
+            if !ok {
+                self.missing.push(self.path.join("."));
+            }
+        }
+    }
+
+    fn batch(device: &Device) -> (SgmInput, Tensor<4>, Tensor<2, Bool>) {
+        let full = walkers(2, 4, 7, 8, device);
+        let mask = Tensor::<2, Bool>::from_data(
+            TensorData::new(
+                vec![true, true, true, true, true, true, true, false],
+                [2, 4],
+            ),
+            device,
+        );
+        let input = SgmInput::new(full.clone().narrow(2, 0, 4), mask.clone());
+        (input, full.narrow(2, 4, 3), mask)
+    }
+
+    #[test]
+    fn every_parameter_gets_a_finite_gradient() {
+        let device = device().autodiff();
+        device.seed(76);
+        let model = tiny().init(&device);
+        let (input, target, mask) = batch(&device);
+        let out = model.forward(input);
+        let loss = total_loss(
+            out.trajectories,
+            out.logits,
+            out.community_loss,
+            target,
+            mask,
+            &LossConfig::new(),
+        );
+        let grads = loss.total.backward();
+        let mut check = GradCheck {
+            grads: &grads,
+            path: Vec::new(),
+            missing: Vec::new(),
+            checked: 0,
+        };
+        model.visit(&mut check);
+        assert!(check.checked > 50, "visited {} parameters", check.checked);
+        assert!(
+            check.missing.is_empty(),
+            "no finite non-zero gradient: {:?}",
+            check.missing
+        );
+    }
+
+    #[test]
+    fn a_few_adamw_steps_reduce_the_loss() {
+        use burn::optim::{AdamWConfig, GradientsParams};
+        let device = device().autodiff();
+        device.seed(77);
+        let mut model = tiny().init(&device);
+        let mut optim = AdamWConfig::new().init();
+        let (input, target, mask) = batch(&device);
+        let mut losses = Vec::new();
+        for _ in 0..8 {
+            let out = model.forward(input.clone());
+            let loss = total_loss(
+                out.trajectories,
+                out.logits,
+                out.community_loss,
+                target.clone(),
+                mask.clone(),
+                &LossConfig::new(),
+            );
+            losses.push(loss.total.clone().into_scalar::<f32>());
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = optim.step(3e-3, model, grads);
+        }
+        assert!(losses[7] < 0.8 * losses[0], "{losses:?}");
+    }
+}

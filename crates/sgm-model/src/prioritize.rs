@@ -1,0 +1,240 @@
+//! Topology-guided node prioritization (paper Sec. III-D; DECISIONS 4) and community
+//! information chunking (Sec. III-F-3).
+//!
+//! ```text
+//! score_i(t) = H_i(t) (+ H_i^comm)                       [B, T, N]
+//! training:  score += N(0, 1) · perm_noise · std(scene's real scores)   (permutation training)
+//! order(t)   = argsort ascending (most central last), padded agents after every real one
+//! chunked:   key = rank of argmax community (by mean member score, ascending)
+//!                  + member score normalised to [0, ½)    → communities contiguous
+//! inverse    = argsort(order): gathers the scan's outputs back to input order
+//! ```
+//!
+//! The order matters only where a scan runs along agents (the global interaction scan).
+//!
+//! Dimension legend: B scenes, T observed steps, N agents, C communities, d model.
+
+use burn::module::{Flag, Param};
+use burn::prelude::*;
+use burn::tensor::Distribution;
+
+/// Configuration of the [`NodePrioritizer`].
+#[derive(Config, Debug)]
+pub struct NodePrioritizerConfig {
+    /// Std of the training noise on scores, as a fraction of the scene's score std.
+    #[config(default = 0.1)]
+    pub perm_noise: f64,
+}
+
+/// Sorts agents by centrality per step.
+#[derive(Module, Debug)]
+pub struct NodePrioritizer {
+    /// Noise fraction.
+    pub perm_noise: f64,
+    /// Training behaviour (noise) on; cleared by `valid()`/`freeze()`.
+    pub training: Param<Flag>,
+}
+
+impl NodePrioritizerConfig {
+    /// Builds the prioritizer.
+    pub fn init(&self) -> NodePrioritizer {
+        NodePrioritizer {
+            perm_noise: self.perm_noise,
+            training: Param::from_bool(true),
+        }
+    }
+}
+
+/// An agent order per step and its inverse.
+#[derive(Debug, Clone)]
+pub struct Ordering {
+    /// `order[b, t, k]` = the agent at sequence position k, `[B, T, N]`.
+    pub order: Tensor<3, Int>,
+    /// `inverse[b, t, i]` = the position of agent i, `[B, T, N]`.
+    pub inverse: Tensor<3, Int>,
+}
+
+impl Ordering {
+    /// Reorders features into sequence order.
+    ///
+    /// # Shapes
+    /// - `x`: `[B, T, N, d]` → `[B, T, N, d]`
+    pub fn apply(&self, x: Tensor<4>) -> Tensor<4> {
+        gather_agents(x, self.order.clone())
+    }
+
+    /// Restores the input order.
+    ///
+    /// # Shapes
+    /// - `x`: `[B, T, N, d]` → `[B, T, N, d]`
+    pub fn restore(&self, x: Tensor<4>) -> Tensor<4> {
+        gather_agents(x, self.inverse.clone())
+    }
+}
+
+fn gather_agents(x: Tensor<4>, index: Tensor<3, Int>) -> Tensor<4> {
+    let [b, t, n, d] = x.dims();
+    x.gather(2, index.unsqueeze_dim::<4>(3).expand([b, t, n, d]))
+}
+
+/// A key larger than any real one, so padded agents sort last.
+const PADDED_KEY: f64 = 1e9;
+
+impl NodePrioritizer {
+    /// Whether scores get permutation noise: the training flag on an autodiff device.
+    pub fn is_training(&self, device: &Device) -> bool {
+        self.training.is_enabled() && device.is_autodiff() && self.perm_noise > 0.0
+    }
+
+    /// Adds the training noise (no-op in eval). Std is per scene over real agents and steps.
+    ///
+    /// # Shapes
+    /// - `scores`: `[B, T, N]`, `mask`: `[B, N]` → `[B, T, N]`
+    pub fn perturb(&self, scores: Tensor<3>, mask: Tensor<2, Bool>, force: bool) -> Tensor<3> {
+        if !force && !self.is_training(&scores.device()) {
+            return scores;
+        }
+        let [b, t, n] = scores.dims();
+        let m = mask.float().reshape([b, 1, n]).expand([b, t, n]);
+        let count = m.clone().sum_dims(&[1, 2]).clamp_min(1.0); // [b,1,1]
+        let mean = (scores.clone() * m.clone()).sum_dims(&[1, 2]) / count.clone();
+        let var = ((scores.clone() - mean).powi_scalar(2) * m).sum_dims(&[1, 2]) / count;
+        let std = var.sqrt().clamp_min(1e-6);
+        let noise = Tensor::random([b, t, n], Distribution::Normal(0.0, 1.0), &scores.device());
+        scores + noise * std * self.perm_noise
+    }
+
+    /// Ascending order of `scores` (most central last), padded agents last; with assignments,
+    /// the community-chunked order.
+    ///
+    /// # Shapes
+    /// - `scores`: `[B, T, N]` (already perturbed if wanted), `mask`: `[B, N]`,
+    ///   `assignments`: `[B, N, C]`
+    /// - output: order and inverse `[B, T, N]`
+    pub fn order(
+        &self,
+        scores: Tensor<3>,
+        mask: Tensor<2, Bool>,
+        assignments: Option<Tensor<3>>,
+    ) -> Ordering {
+        let [b, t, n] = scores.dims();
+        let scores = scores.detach();
+        let padded = mask.clone().bool_not().reshape([b, 1, n]).expand([b, t, n]);
+        let key = match assignments {
+            None => scores.mask_fill(padded, PADDED_KEY),
+            Some(s) => chunk_keys(scores, mask, s.detach()).mask_fill(padded, PADDED_KEY),
+        };
+        let order = key.argsort(2);
+        let inverse = order.clone().argsort(2);
+        Ordering { order, inverse }
+    }
+}
+
+/// Sort keys that put each argmax community in one contiguous block (blocks ascending by the
+/// mean score of their members, members ascending by score).
+fn chunk_keys(scores: Tensor<3>, mask: Tensor<2, Bool>, s: Tensor<3>) -> Tensor<3> {
+    let [b, t, n] = scores.dims();
+    let c = s.dims()[2];
+    let community = s.argmax(2).reshape([b, n]); // [b, n]
+    let real = mask.float().reshape([b, n, 1]);
+    let member = community.clone().one_hot::<3>(c).float() * real.clone(); // [b, n, c]
+    let counts = member.clone().sum_dim(1); // [b, 1, c]
+    let mean = scores.clone().matmul(member) / counts.clone().clamp_min(1.0); // [b, t, c]
+    let mean = mean.mask_fill(counts.equal_elem(0.0).expand([b, t, c]), PADDED_KEY);
+    let rank = mean.argsort(2).argsort(2).float(); // [b, t, c]
+    let agent_rank = rank.gather(2, community.reshape([b, 1, n]).expand([b, t, n]));
+    // Scores squeezed into [0, 1/2) per (scene, step) over real agents.
+    let real_t = real.reshape([b, 1, n]).expand([b, t, n]).equal_elem(1.0);
+    let lo = scores
+        .clone()
+        .mask_fill(real_t.clone().bool_not(), PADDED_KEY)
+        .min_dim(2);
+    let hi = scores
+        .clone()
+        .mask_fill(real_t.bool_not(), -PADDED_KEY)
+        .max_dim(2);
+    let within = (scores - lo.clone()) / (hi - lo).clamp_min(1e-9) * 0.499;
+    agent_rank + within
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+
+    fn ints(t: Tensor<3, Int>) -> Vec<i64> {
+        t.into_data().convert::<i64>().try_to_vec::<i64>().unwrap()
+    }
+
+    #[test]
+    fn ascending_with_padding_last_and_inverse_restores() {
+        let device = device();
+        let scores = Tensor::<3>::from_data(
+            TensorData::new(vec![3.0f32, 0.5, 9.0, 1.0], [1, 1, 4]),
+            &device,
+        );
+        let mask = Tensor::<2, Bool>::from_data(
+            TensorData::new(vec![true, true, false, true], [1, 4]),
+            &device,
+        );
+        let p = NodePrioritizerConfig::new().init();
+        let o = p.order(scores, mask, None);
+        assert_eq!(ints(o.order.clone()), vec![1, 3, 0, 2]);
+        let x = Tensor::<4>::from_data(
+            TensorData::new(vec![10.0f32, 11.0, 12.0, 13.0], [1, 1, 4, 1]),
+            &device,
+        );
+        let seq: Vec<f32> = o.apply(x.clone()).into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(seq, vec![11.0, 13.0, 10.0, 12.0]);
+        o.restore(o.apply(x.clone()))
+            .into_data()
+            .assert_eq(&x.into_data(), true);
+    }
+
+    #[test]
+    fn chunking_keeps_communities_contiguous() {
+        let device = device();
+        // Agents 0,2 in community 1 (scores 5, 6), agents 1,3 in community 0 (scores 1, 9):
+        // community means 5.5 vs 5 → community 0 first: [1, 3] then [0, 2].
+        let scores = Tensor::<3>::from_data(
+            TensorData::new(vec![5.0f32, 1.0, 6.0, 9.0], [1, 1, 4]),
+            &device,
+        );
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 4], [1, 4]), &device);
+        let s = Tensor::<3>::from_data(
+            TensorData::new(vec![0.1f32, 0.9, 0.8, 0.2, 0.3, 0.7, 0.6, 0.4], [1, 4, 2]),
+            &device,
+        );
+        let o = NodePrioritizerConfig::new()
+            .init()
+            .order(scores.clone(), mask.clone(), Some(s));
+        assert_eq!(ints(o.order), vec![1, 3, 0, 2]);
+        // Without chunking it is plain ascending.
+        let o = NodePrioritizerConfig::new()
+            .init()
+            .order(scores, mask, None);
+        assert_eq!(ints(o.order), vec![1, 0, 2, 3]);
+    }
+
+    #[test]
+    fn noise_only_in_training() {
+        let device = device();
+        let p = NodePrioritizerConfig::new().init();
+        let scores =
+            Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 1, 3]), &device);
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &device);
+        // A plain (non-autodiff) device is evaluation: scores untouched.
+        p.perturb(scores.clone(), mask.clone(), false)
+            .into_data()
+            .assert_eq(&scores.clone().into_data(), true);
+        let ad = device.autodiff();
+        ad.seed(3);
+        let s_ad = Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 1, 3]), &ad);
+        let m_ad = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &ad);
+        let noisy = p.perturb(s_ad.clone(), m_ad, false);
+        let diff = (noisy - s_ad).abs().max().into_scalar::<f32>();
+        // std of scores is 0.816, noise std 0.08: non-zero but small.
+        assert!(diff > 0.0 && diff < 0.5, "{diff}");
+        assert!(!p.valid().is_training(&ad));
+    }
+}

@@ -1,0 +1,171 @@
+//! Graph-aware social triplet factorization (paper Sec. III-E, Alg. 1; DECISIONS 6).
+//!
+//! ```text
+//! temporal:    Z^T = CycleMamba^(L)(Z⁽¹⁾ as [B·N, T, d])
+//! egocentric:  z_ego  = MLP(Z_e[last])                        [B, d]
+//!              Z^E_j  = CycleMamba^(L)([w_ej·z_ego ; Z_j])[1..]   length T + 1 → T
+//! goalcentric: z_goal = f_goal(flatten(Z_e[last g steps]))    [B, d]  (g = 3)
+//!              Z^G_j  = CycleMamba^(L)([w_ej·z_goal ; Z_j])[1..]
+//! ```
+//!
+//! e is the ego agent, w_ej its last-step edge weight to j with w_ee := 1 (DECISIONS 2). With
+//! fewer than g observed steps the ego's first step is repeated in front. Each branch runs per
+//! agent, so the agent order does not matter here.
+//!
+//! Dimension legend: B scenes, N agents, T observed steps, d model, g goal steps.
+
+use burn::prelude::*;
+
+use crate::mamba::{CycleMamba, CycleMambaConfig, MambaConfig};
+use crate::mlp::{Mlp, MlpConfig};
+
+/// Configuration of the [`SocialTriplet`].
+#[derive(Config, Debug)]
+pub struct SocialTripletConfig {
+    /// Mixer of every Cycle Mamba layer (its `d_model` is the model width d).
+    pub mamba: MambaConfig,
+    /// Cycle Mamba layers per branch (paper: 2).
+    #[config(default = 2)]
+    pub layers: usize,
+    /// Ego steps the goal token reads (paper: k = 3).
+    #[config(default = 3)]
+    pub goal_steps: usize,
+}
+
+/// The three branches.
+#[derive(Module, Debug)]
+pub struct SocialTriplet {
+    /// Temporal branch.
+    pub temporal: CycleMamba,
+    /// Egocentric branch.
+    pub egocentric: CycleMamba,
+    /// Goalcentric branch.
+    pub goalcentric: CycleMamba,
+    /// Ego token MLP d → d.
+    pub ego_token: Mlp,
+    /// Goal token f_goal: g·d → d.
+    pub goal_token: Mlp,
+    /// g.
+    pub goal_steps: usize,
+}
+
+/// The three branch outputs, each `[B, N, T, d]`.
+#[derive(Debug, Clone)]
+pub struct TripletOutput {
+    /// Z^T.
+    pub temporal: Tensor<4>,
+    /// Z^E.
+    pub egocentric: Tensor<4>,
+    /// Z^G.
+    pub goalcentric: Tensor<4>,
+}
+
+impl SocialTripletConfig {
+    /// Builds the triplet.
+    pub fn init(&self, device: &Device) -> SocialTriplet {
+        let d = self.mamba.d_model;
+        let branch = || {
+            CycleMambaConfig::new(self.mamba.clone())
+                .with_layers(self.layers)
+                .init(device)
+        };
+        SocialTriplet {
+            temporal: branch(),
+            egocentric: branch(),
+            goalcentric: branch(),
+            ego_token: MlpConfig::new(d, d, d).init(device),
+            goal_token: MlpConfig::new(self.goal_steps * d, d, d).init(device),
+            goal_steps: self.goal_steps,
+        }
+    }
+}
+
+impl SocialTriplet {
+    /// # Shapes
+    /// - `z`: `[B, N, T, d]`
+    /// - `ego`: `[B]` ego index per scene
+    /// - `ego_weights`: `[B, N]` w_ej (1 at the ego, 0 for padded agents)
+    /// - output: three `[B, N, T, d]`
+    pub fn forward(
+        &self,
+        z: Tensor<4>,
+        ego: Tensor<1, Int>,
+        ego_weights: Tensor<2>,
+    ) -> TripletOutput {
+        let [b, n, t, d] = z.dims();
+        assert_shape!(ego_weights, [b, n]);
+        let flat = |x: Tensor<4>| {
+            let l = x.dims()[2];
+            x.reshape([b * n, l, d])
+        };
+        let temporal = self.temporal.forward(flat(z.clone())).reshape([b, n, t, d]);
+
+        // The ego's sequence [B, T, d].
+        let index = ego.reshape([b, 1, 1, 1]).expand([b, 1, t, d]);
+        let z_e = z.clone().gather(1, index).reshape([b, t, d]);
+        let z_ego = self
+            .ego_token
+            .forward(z_e.clone().narrow(1, t - 1, 1).reshape([b, d]));
+        let g = self.goal_steps;
+        let recent = if t >= g {
+            z_e.narrow(1, t - g, g)
+        } else {
+            let first = z_e.clone().narrow(1, 0, 1).repeat_dim(1, g - t);
+            Tensor::cat(vec![first, z_e], 1)
+        };
+        let z_goal = self.goal_token.forward(recent.reshape([b, g * d]));
+
+        let w = ego_weights.reshape([b, n, 1, 1]);
+        let with_token = |token: Tensor<2>, branch: &CycleMamba| {
+            let token = token.reshape([b, 1, 1, d]) * w.clone(); // [b, n, 1, d]
+            let seq = Tensor::cat(vec![token, z.clone()], 2); // [b, n, t+1, d]
+            branch
+                .forward(flat(seq))
+                .narrow(1, 1, t)
+                .reshape([b, n, t, d])
+        };
+        TripletOutput {
+            egocentric: with_token(z_ego, &self.egocentric),
+            goalcentric: with_token(z_goal, &self.goalcentric),
+            temporal,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mamba::scan::tests::device;
+    use burn::tensor::Distribution;
+
+    #[test]
+    fn shapes_and_ego_token_reaches_every_agent() {
+        let device = device();
+        device.seed(31);
+        let cfg = SocialTripletConfig::new(MambaConfig::new(8).with_d_state(4)).with_layers(1);
+        let triplet = cfg.init(&device);
+        let z = Tensor::<4>::random([1, 3, 2, 8], Distribution::Normal(0.0, 1.0), &device);
+        let ego = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64], [1]), &device);
+        let w = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 0.5, 0.0], [1, 3]), &device);
+        let out = triplet.forward(z.clone(), ego.clone(), w);
+        assert_eq!(out.temporal.dims(), [1, 3, 2, 8]);
+        assert_eq!(out.goalcentric.dims(), [1, 3, 2, 8]); // T = 2 < g = 3 pads
+        // Perturb the ego's features: agent 1 (w = 0.5) changes in the ego branch, agent 2
+        // (w = 0) does not, and the temporal branch of agent 1 does not either.
+        let z2 = z.clone().slice_assign(
+            [0..1, 0..1, 0..2, 0..8],
+            Tensor::ones([1, 1, 2, 8], &device),
+        );
+        let w = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 0.5, 0.0], [1, 3]), &device);
+        let out2 = triplet.forward(z2, ego, w);
+        let delta = |a: &Tensor<4>, b: &Tensor<4>, j: usize| {
+            (a.clone().narrow(1, j, 1) - b.clone().narrow(1, j, 1))
+                .abs()
+                .max()
+                .into_scalar::<f32>()
+        };
+        assert!(delta(&out.egocentric, &out2.egocentric, 1) > 1e-5);
+        assert_eq!(delta(&out.egocentric, &out2.egocentric, 2), 0.0);
+        assert_eq!(delta(&out.temporal, &out2.temporal, 1), 0.0);
+    }
+}
