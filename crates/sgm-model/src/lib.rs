@@ -17,6 +17,7 @@
 //! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,
 //! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
 
+pub mod checkpoint;
 pub mod community;
 pub mod config;
 pub mod decoder;
@@ -31,6 +32,7 @@ pub mod model;
 pub mod prioritize;
 pub mod triplet;
 
+pub use checkpoint::{CheckpointError, load_model, save_model};
 pub use community::{CommunityEncoder, CommunityEncoderConfig, CommunityOutput};
 pub use config::{EgoMode, SgmConfig};
 pub use decoder::{DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};

@@ -1,0 +1,72 @@
+//! A saved model directory reloads, in a fresh model, to the same predictions; bad directories
+//! are errors that name the file.
+
+use burn::prelude::*;
+use burn::tensor::{Distribution, Tolerance};
+use sgm_model::{SgmConfig, SgmInput, load_model, save_model};
+
+fn device() -> Device {
+    #[allow(deprecated)]
+    let device = Device::ndarray();
+    device
+}
+
+fn config() -> SgmConfig {
+    SgmConfig::cpu()
+        .with_d_model(16)
+        .with_d_embed(8)
+        .with_d_state(4)
+        .with_modes(4)
+        .with_decoder_hidden(8)
+}
+
+#[test]
+fn save_then_load_reproduces_predictions() {
+    let device = device();
+    device.seed(90);
+    let cfg = config();
+    let model = cfg.init(&device);
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &model).unwrap();
+    assert!(dir.path().join("model_config.json").exists());
+    assert!(dir.path().join("model.bpk").exists());
+
+    device.seed(91); // a different init, overwritten by the record
+    let (back_cfg, back) = load_model(dir.path(), &device).unwrap();
+    assert_eq!(back_cfg.modes, 4);
+    let x = Tensor::<4>::random([1, 3, 8, 2], Distribution::Uniform(-3.0, 3.0), &device);
+    let mask = Tensor::<2>::ones([1, 3], &device).equal_elem(1.0);
+    let a = model.forward(SgmInput::new(x.clone(), mask.clone()));
+    let b = back.forward(SgmInput::new(x, mask));
+    a.trajectories
+        .into_data()
+        .assert_approx_eq::<f32>(&b.trajectories.into_data(), Tolerance::absolute(0.0));
+}
+
+#[test]
+fn errors_name_the_file() {
+    let device = device();
+    let dir = tempfile::tempdir().unwrap();
+    let e = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(e.contains("model_config.json"), "{e}");
+
+    let zero = serde_json::to_string(&config().with_d_model(0)).unwrap();
+    std::fs::write(dir.path().join("model_config.json"), zero).unwrap();
+    let e = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(
+        e.contains("model_config.json") && e.contains("d_model"),
+        "{e}"
+    );
+
+    // Weights of another architecture do not load silently.
+    let small = config();
+    save_model(dir.path(), &small, &small.init(&device)).unwrap();
+    let other = config().with_d_model(24);
+    std::fs::write(
+        dir.path().join("model_config.json"),
+        serde_json::to_string(&other).unwrap(),
+    )
+    .unwrap();
+    let e = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(e.contains("model.bpk"), "{e}");
+}
