@@ -1,0 +1,21 @@
+//! # sgm-eval
+//!
+//! Benchmark tables for Social Graph Mamba, scored the way published tables are (DECISIONS 10):
+//! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
+//! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
+//! every prediction ([`export`]), and run-directory loading ([`run`]).
+
+pub mod baselines;
+pub mod device;
+pub mod export;
+pub mod forecast;
+pub mod metrics;
+pub mod report;
+pub mod run;
+
+pub use baselines::ConstantVelocity;
+pub use device::{DEVICE_NAMES, device};
+pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
+pub use metrics::{AgentErrors, MetricSums, Metrics};
+pub use report::{Report, SceneResult};
+pub use run::{RunDir, TopK};

@@ -1,0 +1,214 @@
+//! `sgm-eval`: score a trained run, or a baseline, on the test split and print the table.
+//!
+//! ```text
+//! sgm-eval --scene hotel                      # runs/hotel on eth_ucy hotel/test
+//! sgm-eval --scene all --markdown             # the five scenes and the Average
+//! sgm-eval --dataset sdd                      # runs/sdd
+//! sgm-eval --scene all --baseline cvm-s       # no checkpoint
+//! sgm-eval --checkpoint runs/x --json r.json --export-predictions p.csv
+//! ```
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::{Parser, ValueEnum};
+use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, Split, Window, data_dir};
+use sgm_eval::{
+    ConstantVelocity, Forecaster, ModelForecaster, Report, RunDir, SceneResult, TopK, device,
+    evaluate,
+};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum Baseline {
+    /// Constant velocity: the last displacement repeated (one mode).
+    Cvm,
+    /// Constant velocity with headings rotated by N(0, 25°), K samples.
+    CvmS,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum DatasetName {
+    EthUcy,
+    Sdd,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+enum SplitName {
+    Val,
+    Test,
+}
+
+/// Score a Social Graph Mamba run, or a baseline, the way published tables are.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// ETH/UCY scene (eth, hotel, univ, zara1, zara2) or `all`.
+    #[arg(long, default_value = "all")]
+    scene: String,
+    /// Dataset.
+    #[arg(long, value_enum, default_value = "eth-ucy")]
+    dataset: DatasetName,
+    /// Data directory (default: $SGM_DATA_DIR, else datasets/).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Where runs live: the model of scene S is <runs>/S.
+    #[arg(long, default_value = "runs")]
+    runs: PathBuf,
+    /// A run or model directory to evaluate instead of <runs>/<scene>.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Score a baseline instead of a model.
+    #[arg(long, value_enum)]
+    baseline: Option<Baseline>,
+    /// Modes K (the model's most probable K; CVM-S draws K).
+    #[arg(long, default_value_t = 20)]
+    k: usize,
+    /// Split to score (val only for diagnostics: published numbers are on test).
+    #[arg(long, value_enum, default_value = "test")]
+    split: SplitName,
+    /// Backend.
+    #[arg(long, default_value = "ndarray")]
+    device: String,
+    /// Windows per forward pass.
+    #[arg(long, default_value_t = 64)]
+    batch_size: usize,
+    /// Seed of CVM-S.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Write the JSON report here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Print a markdown table instead of the plain one.
+    #[arg(long)]
+    markdown: bool,
+    /// Write every prediction with its ground truth to this CSV.
+    #[arg(long)]
+    export_predictions: Option<PathBuf>,
+}
+
+fn scenes(args: &Args) -> Result<Vec<String>> {
+    Ok(match args.dataset {
+        DatasetName::Sdd => vec!["sdd".into()],
+        DatasetName::EthUcy if args.scene == "all" => EthUcyScene::ALL
+            .iter()
+            .map(|s| s.name().to_string())
+            .collect(),
+        DatasetName::EthUcy => {
+            args.scene.parse::<EthUcyScene>()?;
+            vec![args.scene.clone()]
+        }
+    })
+}
+
+fn default_dataset(args: &Args, scene: &str) -> Result<DatasetConfig> {
+    Ok(match args.dataset {
+        DatasetName::Sdd => DatasetConfig::Sdd(SddConfig::default()),
+        DatasetName::EthUcy => {
+            DatasetConfig::EthUcy(EthUcyConfig::new(scene.parse::<EthUcyScene>()?))
+        }
+    })
+}
+
+fn forecaster(args: &Args, scene: &str) -> Result<(Box<dyn Forecaster>, DatasetConfig)> {
+    if let Some(b) = args.baseline {
+        let f: Box<dyn Forecaster> = match b {
+            Baseline::Cvm => Box::new(ConstantVelocity::new()),
+            Baseline::CvmS => Box::new(ConstantVelocity::sampled(args.k, 25.0, args.seed)),
+        };
+        return Ok((f, default_dataset(args, scene)?));
+    }
+    let dir = match &args.checkpoint {
+        Some(c) => c.clone(),
+        None => args.runs.join(scene),
+    };
+    let run = RunDir::open(&dir)?;
+    let dataset = match run.dataset()? {
+        Some(d) => d,
+        None => default_dataset(args, scene)?,
+    };
+    let device = device(&args.device)?;
+    let (cfg, model) = run.load(&device)?;
+    let label = format!("SGM ({})", dir.display());
+    let inner = ModelForecaster {
+        model,
+        device,
+        label,
+    };
+    if args.k > cfg.modes {
+        eprintln!(
+            "note: the model predicts K = {} modes; scoring all of them (asked for {})",
+            cfg.modes, args.k
+        );
+    }
+    Ok((Box::new(TopK { inner, k: args.k }), dataset))
+}
+
+fn load_windows(dataset: &DatasetConfig, dir: &Path, split: Split) -> Result<Vec<Window>> {
+    Ok(dataset
+        .load(dir, split)
+        .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?
+        .windows)
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    if args.checkpoint.is_some() && args.scene == "all" && args.dataset == DatasetName::EthUcy {
+        bail!("--checkpoint evaluates one run: give --scene too");
+    }
+    let data = data_dir(args.data_dir.as_deref());
+    let split = match args.split {
+        SplitName::Val => Split::Val,
+        SplitName::Test => Split::Test,
+    };
+    let mut export = match &args.export_predictions {
+        Some(p) => {
+            let mut w =
+                csv::Writer::from_path(p).with_context(|| format!("creating {}", p.display()))?;
+            w.write_record(sgm_eval::export::HEADER)?;
+            Some(w)
+        }
+        None => None,
+    };
+    let mut results = Vec::new();
+    let mut method = String::new();
+    let mut unit = "m".to_string();
+    let mut k_used = args.k;
+    for scene in scenes(&args)? {
+        let (mut f, dataset) = forecaster(&args, &scene)?;
+        method = f.name();
+        unit = dataset.unit().suffix().to_string();
+        let windows = load_windows(&dataset, &data, split)?;
+        let eval = evaluate(f.as_mut(), &windows, args.batch_size, |i, w, fc, _| {
+            if let Some(out) = export.as_mut() {
+                sgm_eval::export::write_window(out, i, w, fc)?;
+            }
+            k_used = fc.probs.first().map_or(k_used, Vec::len);
+            Ok(())
+        })?;
+        results.push(SceneResult {
+            scene: scene.clone(),
+            metrics: eval.metrics,
+            ms_per_window: eval.ms_per_window,
+        });
+    }
+    if let Some(mut out) = export {
+        out.flush()?;
+    }
+    let report = Report {
+        method,
+        unit,
+        k: k_used,
+        scenes: results,
+    };
+    if args.markdown {
+        print!("{}", report.markdown());
+    } else {
+        print!("{}", report.text());
+    }
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&report.json())?;
+        sgm_model::checkpoint::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
+}

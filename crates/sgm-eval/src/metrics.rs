@@ -1,0 +1,262 @@
+//! Trajectory metrics as pure functions on plain arrays (DECISIONS 10).
+//!
+//! Per agent, with K predicted trajectories of T' points and the ground truth:
+//!
+//! ```text
+//! ADE_k = (1/T') Σ_t |ŷ_t^k − y_t|,   FDE_k = |ŷ_T'^k − y_T'|
+//! minADE_K = min_k ADE_k,  minFDE_K = min_k FDE_k   (minimised independently)
+//! ADE / FDE = ADE_k̂ / FDE_k̂ with k̂ the most probable mode
+//! joint: one k per window, k_J = argmin_k mean_i ADE_{i,k} (FDE likewise), scored per agent
+//! ```
+//!
+//! Split means are over agent-windows; the ETH/UCY "Average" is the unweighted mean of the five
+//! scenes. Everything here is in the dataset's native unit (meters or pixels).
+
+use serde::{Deserialize, Serialize};
+
+/// ADE and FDE of one predicted trajectory against the ground truth.
+///
+/// Both slices have T' points; an empty prediction is a programming error.
+pub fn ade_fde(pred: &[[f32; 2]], truth: &[[f32; 2]]) -> (f32, f32) {
+    assert_eq!(
+        pred.len(),
+        truth.len(),
+        "prediction and ground truth lengths differ"
+    );
+    assert!(!pred.is_empty(), "empty trajectory");
+    let dist = |a: [f32; 2], b: [f32; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let sum: f32 = pred.iter().zip(truth).map(|(&a, &b)| dist(a, b)).sum();
+    let last = pred.len() - 1;
+    (sum / pred.len() as f32, dist(pred[last], truth[last]))
+}
+
+/// Index of the largest value (first on ties).
+pub fn argmax(values: &[f32]) -> usize {
+    let mut best = 0;
+    for (k, &v) in values.iter().enumerate() {
+        if v > values[best] {
+            best = k;
+        }
+    }
+    best
+}
+
+/// Index of the smallest value (first on ties).
+pub fn argmin(values: &[f32]) -> usize {
+    let mut best = 0;
+    for (k, &v) in values.iter().enumerate() {
+        if v < values[best] {
+            best = k;
+        }
+    }
+    best
+}
+
+/// The K modes' errors of one agent.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentErrors {
+    /// ADE of each mode.
+    pub ade: Vec<f32>,
+    /// FDE of each mode.
+    pub fde: Vec<f32>,
+    /// Probability of each mode.
+    pub prob: Vec<f32>,
+}
+
+impl AgentErrors {
+    /// Errors of every mode: `modes[k]` is mode k's T' points.
+    pub fn new(modes: &[Vec<[f32; 2]>], prob: &[f32], truth: &[[f32; 2]]) -> Self {
+        let (ade, fde) = modes.iter().map(|m| ade_fde(m, truth)).unzip();
+        Self {
+            ade,
+            fde,
+            prob: prob.to_vec(),
+        }
+    }
+
+    /// minADE_K.
+    pub fn min_ade(&self) -> f32 {
+        self.ade.iter().copied().fold(f32::INFINITY, f32::min)
+    }
+
+    /// minFDE_K.
+    pub fn min_fde(&self) -> f32 {
+        self.fde.iter().copied().fold(f32::INFINITY, f32::min)
+    }
+
+    /// The most probable mode.
+    pub fn top_mode(&self) -> usize {
+        argmax(&self.prob)
+    }
+}
+
+/// The joint (scene-level) variant for one window: the mode minimising the agents' mean ADE,
+/// and the one minimising their mean FDE; returns the per-agent errors under those modes,
+/// summed over agents: `(Σ_i ADE_{i,k_ADE}, Σ_i FDE_{i,k_FDE})`.
+pub fn joint_sums(agents: &[AgentErrors]) -> (f32, f32) {
+    let Some(first) = agents.first() else {
+        return (0.0, 0.0);
+    };
+    let k = first.ade.len();
+    let total = |f: &dyn Fn(&AgentErrors) -> &Vec<f32>| -> Vec<f32> {
+        (0..k)
+            .map(|m| agents.iter().map(|a| f(a)[m]).sum())
+            .collect()
+    };
+    let ade = total(&|a| &a.ade);
+    let fde = total(&|a| &a.fde);
+    (ade[argmin(&ade)], fde[argmin(&fde)])
+}
+
+/// Running sums over a split.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct MetricSums {
+    min_ade: f64,
+    min_fde: f64,
+    ade: f64,
+    fde: f64,
+    joint_ade: f64,
+    joint_fde: f64,
+    agents: usize,
+    windows: usize,
+}
+
+impl MetricSums {
+    /// Adds one window's agents.
+    pub fn add_window(&mut self, agents: &[AgentErrors]) {
+        for a in agents {
+            let top = a.top_mode();
+            self.min_ade += a.min_ade() as f64;
+            self.min_fde += a.min_fde() as f64;
+            self.ade += a.ade[top] as f64;
+            self.fde += a.fde[top] as f64;
+        }
+        let (ja, jf) = joint_sums(agents);
+        self.joint_ade += ja as f64;
+        self.joint_fde += jf as f64;
+        self.agents += agents.len();
+        self.windows += 1;
+    }
+
+    /// The means.
+    pub fn finish(&self) -> Metrics {
+        let n = self.agents.max(1) as f64;
+        Metrics {
+            min_ade: self.min_ade / n,
+            min_fde: self.min_fde / n,
+            ade: self.ade / n,
+            fde: self.fde / n,
+            joint_min_ade: self.joint_ade / n,
+            joint_min_fde: self.joint_fde / n,
+            windows: self.windows,
+            agents: self.agents,
+        }
+    }
+}
+
+/// Split-level metrics, in the dataset's unit.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// minADE_K.
+    pub min_ade: f64,
+    /// minFDE_K.
+    pub min_fde: f64,
+    /// ADE of the most probable mode.
+    pub ade: f64,
+    /// FDE of the most probable mode.
+    pub fde: f64,
+    /// Joint minADE_K (one mode per window).
+    pub joint_min_ade: f64,
+    /// Joint minFDE_K.
+    pub joint_min_fde: f64,
+    /// Windows scored.
+    pub windows: usize,
+    /// Agent-windows scored.
+    pub agents: usize,
+}
+
+impl Metrics {
+    /// The unweighted mean of several splits (the ETH/UCY "Average"); counts are summed.
+    pub fn average(all: &[Metrics]) -> Metrics {
+        let n = all.len().max(1) as f64;
+        let mean = |f: fn(&Metrics) -> f64| all.iter().map(f).sum::<f64>() / n;
+        Metrics {
+            min_ade: mean(|m| m.min_ade),
+            min_fde: mean(|m| m.min_fde),
+            ade: mean(|m| m.ade),
+            fde: mean(|m| m.fde),
+            joint_min_ade: mean(|m| m.joint_min_ade),
+            joint_min_fde: mean(|m| m.joint_min_fde),
+            windows: all.iter().map(|m| m.windows).sum(),
+            agents: all.iter().map(|m| m.agents).sum(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn line(dy: f32) -> Vec<[f32; 2]> {
+        vec![[1.0, dy], [2.0, dy], [3.0, dy]]
+    }
+
+    #[test]
+    fn ade_and_fde_by_hand() {
+        let truth = line(0.0);
+        let pred = vec![[1.0, 0.0], [2.0, 3.0], [7.0, 3.0]];
+        // errors 0, 3, 5 → ADE 8/3, FDE 5
+        let (ade, fde) = ade_fde(&pred, &truth);
+        assert!((ade - 8.0 / 3.0).abs() < 1e-6);
+        assert!((fde - 5.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn best_of_k_minimises_ade_and_fde_independently() {
+        let truth = line(0.0);
+        // Mode 0: off by 1 everywhere (ADE 1, FDE 1). Mode 1: exact but the last point off by 2
+        // (ADE 2/3, FDE 2). minADE picks mode 1, minFDE picks mode 0.
+        let modes = vec![line(1.0), vec![[1.0, 0.0], [2.0, 0.0], [3.0, 2.0]]];
+        let a = AgentErrors::new(&modes, &[0.9, 0.1], &truth);
+        assert!((a.min_ade() - 2.0 / 3.0).abs() < 1e-6);
+        assert!((a.min_fde() - 1.0).abs() < 1e-6);
+        assert_eq!(a.top_mode(), 0);
+        let mut sums = MetricSums::default();
+        sums.add_window(&[a]);
+        let m = sums.finish();
+        assert!((m.ade - 1.0).abs() < 1e-6 && (m.fde - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn joint_variant_uses_one_mode_per_window() {
+        let truth = line(0.0);
+        // Agent A is perfect in mode 0 (error 0) and off by 4 in mode 1; agent B is off by 1
+        // in mode 0 and perfect in mode 1. Independent: 0 + 0. Joint: mode 0 (sum 1) → mean 0.5.
+        let a = AgentErrors::new(&[line(0.0), line(4.0)], &[0.5, 0.5], &truth);
+        let b = AgentErrors::new(&[line(1.0), line(0.0)], &[0.5, 0.5], &truth);
+        let mut sums = MetricSums::default();
+        sums.add_window(&[a, b]);
+        let m = sums.finish();
+        assert!(m.min_ade.abs() < 1e-6);
+        assert!((m.joint_min_ade - 0.5).abs() < 1e-6);
+        assert!((m.joint_min_fde - 0.5).abs() < 1e-6);
+        assert_eq!((m.windows, m.agents), (1, 2));
+    }
+
+    #[test]
+    fn average_is_unweighted() {
+        let m = |v: f64, agents: usize| Metrics {
+            min_ade: v,
+            min_fde: v,
+            ade: v,
+            fde: v,
+            joint_min_ade: v,
+            joint_min_fde: v,
+            windows: 1,
+            agents,
+        };
+        let avg = Metrics::average(&[m(1.0, 10), m(3.0, 1000)]);
+        assert_eq!(avg.min_ade, 2.0);
+        assert_eq!(avg.agents, 1010);
+    }
+}

@@ -1,0 +1,274 @@
+//! Tables: plain text for a terminal, markdown for a README, JSON for tools; with the paper's
+//! published SGM and MART rows beside ours.
+
+use serde_json::{Map, Value, json};
+
+use crate::metrics::Metrics;
+
+/// Published minADE_20 / minFDE_20 (paper Tables I and II).
+pub struct Published {
+    /// Row label.
+    pub method: &'static str,
+    /// (scene, minADE, minFDE); "average" for the ETH/UCY mean, "sdd" for SDD (pixels).
+    pub scores: &'static [(&'static str, f64, f64)],
+}
+
+/// The paper's SGM row ("Ours").
+pub const PAPER_SGM: Published = Published {
+    method: "SGM (paper)",
+    scores: &[
+        ("eth", 0.37, 0.52),
+        ("hotel", 0.13, 0.21),
+        ("univ", 0.25, 0.47),
+        ("zara1", 0.22, 0.35),
+        ("zara2", 0.20, 0.32),
+        ("average", 0.23, 0.37),
+        ("sdd", 5.98, 10.05),
+    ],
+};
+
+/// MART, the strongest peer in the paper's tables.
+pub const PAPER_MART: Published = Published {
+    method: "MART (paper)",
+    scores: &[
+        ("eth", 0.35, 0.47),
+        ("hotel", 0.14, 0.22),
+        ("univ", 0.25, 0.45),
+        ("zara1", 0.17, 0.29),
+        ("zara2", 0.13, 0.22),
+        ("average", 0.21, 0.33),
+        ("sdd", 7.43, 11.82),
+    ],
+};
+
+impl Published {
+    /// The published (minADE, minFDE) of a scene, if the paper has one.
+    pub fn get(&self, scene: &str) -> Option<(f64, f64)> {
+        self.scores
+            .iter()
+            .find(|(s, _, _)| *s == scene)
+            .map(|&(_, a, f)| (a, f))
+    }
+}
+
+/// One evaluated scene.
+#[derive(Debug, Clone)]
+pub struct SceneResult {
+    /// Scene name (`hotel`, `sdd`, ...).
+    pub scene: String,
+    /// Its metrics.
+    pub metrics: Metrics,
+    /// Forecast time per window (ms).
+    pub ms_per_window: f64,
+}
+
+/// A full report: what was evaluated, on which scenes.
+#[derive(Debug, Clone)]
+pub struct Report {
+    /// Forecaster label.
+    pub method: String,
+    /// Unit suffix (`m` or `px`).
+    pub unit: String,
+    /// K.
+    pub k: usize,
+    /// Scenes in order.
+    pub scenes: Vec<SceneResult>,
+}
+
+impl Report {
+    /// The unweighted mean over scenes, when there are several.
+    pub fn average(&self) -> Option<(Metrics, f64)> {
+        (self.scenes.len() > 1).then(|| {
+            let m: Vec<Metrics> = self.scenes.iter().map(|s| s.metrics).collect();
+            let ms =
+                self.scenes.iter().map(|s| s.ms_per_window).sum::<f64>() / self.scenes.len() as f64;
+            (Metrics::average(&m), ms)
+        })
+    }
+
+    fn rows(&self) -> Vec<(String, Metrics, f64)> {
+        let mut rows: Vec<_> = self
+            .scenes
+            .iter()
+            .map(|s| (s.scene.clone(), s.metrics, s.ms_per_window))
+            .collect();
+        if let Some((m, ms)) = self.average() {
+            rows.push(("average".into(), m, ms));
+        }
+        rows
+    }
+
+    fn header(&self) -> Vec<String> {
+        let k = self.k;
+        let u = &self.unit;
+        vec![
+            "scene".into(),
+            format!("minADE_{k} ({u})"),
+            format!("minFDE_{k} ({u})"),
+            format!("ADE ({u})"),
+            format!("FDE ({u})"),
+            format!("joint minADE_{k}"),
+            format!("joint minFDE_{k}"),
+            "windows".into(),
+            "agents".into(),
+            "ms/window".into(),
+            "SGM paper".into(),
+            "MART paper".into(),
+        ]
+    }
+
+    fn cells(&self) -> Vec<Vec<String>> {
+        let published = |p: &Published, scene: &str| {
+            p.get(scene)
+                .map(|(a, f)| format!("{a:.2}/{f:.2}"))
+                .unwrap_or_else(|| "-".into())
+        };
+        self.rows()
+            .into_iter()
+            .map(|(scene, m, ms)| {
+                vec![
+                    scene.clone(),
+                    format!("{:.3}", m.min_ade),
+                    format!("{:.3}", m.min_fde),
+                    format!("{:.3}", m.ade),
+                    format!("{:.3}", m.fde),
+                    format!("{:.3}", m.joint_min_ade),
+                    format!("{:.3}", m.joint_min_fde),
+                    m.windows.to_string(),
+                    m.agents.to_string(),
+                    format!("{ms:.2}"),
+                    published(&PAPER_SGM, &scene),
+                    published(&PAPER_MART, &scene),
+                ]
+            })
+            .collect()
+    }
+
+    /// An aligned plain-text table.
+    pub fn text(&self) -> String {
+        let header = self.header();
+        let cells = self.cells();
+        let widths: Vec<usize> = (0..header.len())
+            .map(|c| {
+                cells
+                    .iter()
+                    .map(|r| r[c].len())
+                    .chain([header[c].len()])
+                    .max()
+                    .unwrap_or(0)
+            })
+            .collect();
+        let line = |row: &[String]| {
+            row.iter()
+                .zip(&widths)
+                .enumerate()
+                .map(|(c, (v, w))| {
+                    if c == 0 {
+                        format!("{v:<w$}")
+                    } else {
+                        format!("{v:>w$}")
+                    }
+                })
+                .collect::<Vec<_>>()
+                .join("  ")
+        };
+        let mut out = format!("{} (K = {}, {})\n", self.method, self.k, self.unit);
+        out += &line(&header);
+        out.push('\n');
+        for row in &cells {
+            out += &line(row);
+            out.push('\n');
+        }
+        out
+    }
+
+    /// A markdown table.
+    pub fn markdown(&self) -> String {
+        let header = self.header();
+        let mut out = format!(
+            "| {} |\n|{}|\n",
+            header.join(" | "),
+            vec!["---"; header.len()].join("|")
+        );
+        for row in self.cells() {
+            out += &format!("| {} |\n", row.join(" | "));
+        }
+        out
+    }
+
+    /// `{"method":..,"unit":..,"k":..,"scenes":{"hotel":{..}},"average":{..}}`.
+    pub fn json(&self) -> Value {
+        let entry = |m: &Metrics, ms: f64| {
+            json!({
+                "min_ade": m.min_ade, "min_fde": m.min_fde, "ade": m.ade, "fde": m.fde,
+                "joint_min_ade": m.joint_min_ade, "joint_min_fde": m.joint_min_fde,
+                "windows": m.windows, "agents": m.agents, "ms_per_window": ms,
+            })
+        };
+        let mut scenes = Map::new();
+        for s in &self.scenes {
+            scenes.insert(s.scene.clone(), entry(&s.metrics, s.ms_per_window));
+        }
+        let average = match self.average() {
+            Some((m, ms)) => entry(&m, ms),
+            None => self
+                .scenes
+                .first()
+                .map(|s| entry(&s.metrics, s.ms_per_window))
+                .unwrap_or(Value::Null),
+        };
+        json!({"method": self.method, "unit": self.unit, "k": self.k, "scenes": scenes, "average": average})
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report() -> Report {
+        let m = |v: f64| Metrics {
+            min_ade: v,
+            min_fde: 2.0 * v,
+            ade: v,
+            fde: v,
+            joint_min_ade: v,
+            joint_min_fde: v,
+            windows: 3,
+            agents: 7,
+        };
+        Report {
+            method: "CVM".into(),
+            unit: "m".into(),
+            k: 20,
+            scenes: vec![
+                SceneResult {
+                    scene: "eth".into(),
+                    metrics: m(1.0),
+                    ms_per_window: 1.0,
+                },
+                SceneResult {
+                    scene: "hotel".into(),
+                    metrics: m(3.0),
+                    ms_per_window: 3.0,
+                },
+            ],
+        }
+    }
+
+    #[test]
+    fn json_has_the_documented_shape() {
+        let v = report().json();
+        assert_eq!(v["scenes"]["hotel"]["min_ade"], 3.0);
+        assert_eq!(v["scenes"]["eth"]["agents"], 7);
+        assert_eq!(v["average"]["min_fde"], 4.0);
+        assert_eq!(v["average"]["windows"], 6);
+    }
+
+    #[test]
+    fn tables_carry_published_rows() {
+        let md = report().markdown();
+        assert!(md.contains("| eth | 1.000 | 2.000 |"), "{md}");
+        assert!(md.contains("0.37/0.52") && md.contains("0.35/0.47"), "{md}");
+        assert!(report().text().contains("average"));
+    }
+}

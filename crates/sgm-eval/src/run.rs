@@ -1,0 +1,120 @@
+//! A run directory as `sgm-train` writes it, read back for evaluation.
+//!
+//! ```text
+//! runs/<scene>/config.toml        the resolved training config ([data], [model], [train])
+//!              best/               model_config.json, model.bpk, model.safetensors
+//!              last/               the same, plus optim.bpk and state.json (for --resume)
+//!              metrics.csv
+//! ```
+//!
+//! `--checkpoint` may also point straight at a model directory (`best/`, `last/`, or any
+//! directory with `model_config.json` and `model.bpk`).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::prelude::*;
+use serde::Deserialize;
+use sgm_data::{DatasetConfig, Window};
+use sgm_model::{Sgm, SgmConfig, load_model};
+
+use crate::forecast::{Forecaster, WindowForecast};
+
+/// The `[data]` section of a run's `config.toml` (other sections are the trainer's).
+#[derive(Debug, Deserialize)]
+struct RunConfig {
+    data: DatasetConfig,
+}
+
+/// A run (or model) directory.
+#[derive(Debug, Clone)]
+pub struct RunDir {
+    /// The directory given.
+    pub root: PathBuf,
+    /// Where `model_config.json` and `model.bpk` are.
+    pub model_dir: PathBuf,
+}
+
+impl RunDir {
+    /// Resolves `dir`: a run directory (uses `best/`) or a model directory.
+    pub fn open(dir: &Path) -> Result<Self> {
+        if !dir.is_dir() {
+            bail!(
+                "{}: no such run directory (train one with sgm-train, or pass --checkpoint)",
+                dir.display()
+            );
+        }
+        let best = dir.join("best");
+        let model_dir = if best.join(sgm_model::checkpoint::CONFIG_FILE).exists() {
+            best
+        } else if dir.join(sgm_model::checkpoint::CONFIG_FILE).exists() {
+            dir.to_path_buf()
+        } else {
+            bail!(
+                "{}: not a run directory: missing best/{} (is the run finished, or did it stop before its first epoch?)",
+                dir.display(),
+                sgm_model::checkpoint::CONFIG_FILE
+            );
+        };
+        Ok(Self {
+            root: dir.to_path_buf(),
+            model_dir,
+        })
+    }
+
+    /// The dataset the run trained on, from `config.toml` next to the model (or one level up).
+    pub fn dataset(&self) -> Result<Option<DatasetConfig>> {
+        for dir in [self.root.as_path(), self.model_dir.as_path()] {
+            let path = dir.join("config.toml");
+            if path.exists() {
+                let text = std::fs::read_to_string(&path)
+                    .with_context(|| format!("reading {}", path.display()))?;
+                let cfg: RunConfig =
+                    toml::from_str(&text).with_context(|| format!("{}: [data]", path.display()))?;
+                return Ok(Some(cfg.data));
+            }
+        }
+        Ok(None)
+    }
+
+    /// Loads the model on `device`, in evaluation mode.
+    pub fn load(&self, device: &Device) -> Result<(SgmConfig, Sgm)> {
+        let (cfg, model) = load_model(&self.model_dir, device)?;
+        Ok((cfg, model.valid()))
+    }
+}
+
+/// Keeps the `k` most probable modes of another forecaster (renormalised).
+pub struct TopK<F> {
+    /// The wrapped forecaster.
+    pub inner: F,
+    /// Modes kept.
+    pub k: usize,
+}
+
+impl<F: Forecaster> Forecaster for TopK<F> {
+    fn name(&self) -> String {
+        self.inner.name()
+    }
+
+    fn forecast(&mut self, windows: &[Window]) -> Result<Vec<WindowForecast>> {
+        let mut out = self.inner.forecast(windows)?;
+        for f in &mut out {
+            for (modes, probs) in f.modes.iter_mut().zip(&mut f.probs) {
+                if probs.len() <= self.k {
+                    continue;
+                }
+                let mut order: Vec<usize> = (0..probs.len()).collect();
+                order.sort_by(|&a, &b| probs[b].total_cmp(&probs[a]));
+                order.truncate(self.k);
+                let total: f32 = order.iter().map(|&m| probs[m]).sum();
+                *modes = order.iter().map(|&m| modes[m].clone()).collect();
+                *probs = order
+                    .iter()
+                    .map(|&m| probs[m] / total.max(f32::MIN_POSITIVE))
+                    .collect();
+            }
+        }
+        Ok(out)
+    }
+}
