@@ -1,1 +1,18 @@
-//! tmp
+//! # sgm-train
+//!
+//! The trainer behind `sgm-train --config configs/eth.toml` (paper Sec. III-H-3, DECISIONS 8-9):
+//! a TOML config ([`config`]), AdamW with per-step linear warmup then cosine to a floor
+//! ([`schedule`]), gradient clipping by the global norm ([`clip`]), the best-of-K loss, seeded
+//! rotation augmentation, per-epoch validation, and a self-describing, resumable run directory
+//! ([`checkpoint`]). The loop itself is [`train_loop`].
+
+pub mod checkpoint;
+pub mod clip;
+pub mod config;
+pub mod progress;
+pub mod schedule;
+pub mod train_loop;
+
+pub use config::{ModelSection, Preset, TrainConfig, TrainFile};
+pub use schedule::WarmupCosine;
+pub use train_loop::{TrainOptions, TrainSummary, train};

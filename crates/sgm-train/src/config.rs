@@ -1,0 +1,325 @@
+//! The training config file: `[data]` (sgm-data's [`DatasetConfig`]), `[model]` (a preset plus
+//! overrides of any [`SgmConfig`] size or switch) and `[train]` (optimisation). Unknown keys and
+//! bad values are errors that name the key (`configs/README.md` lists every key).
+//!
+//! ```toml
+//! [data]
+//! dataset = "eth_ucy"
+//! scene = "hotel"
+//!
+//! [model]
+//! preset = "paper"        # or "cpu"
+//! # d_model = 128 ...     any override
+//!
+//! [train]
+//! epochs = 100
+//! ```
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use sgm_data::DatasetConfig;
+use sgm_model::{EgoMode, LossConfig, ScanKind, SgmConfig};
+
+/// A whole config file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainFile {
+    /// Data source.
+    pub data: DatasetConfig,
+    /// Model preset and overrides.
+    #[serde(default)]
+    pub model: ModelSection,
+    /// Optimisation.
+    #[serde(default)]
+    pub train: TrainConfig,
+}
+
+/// Named model presets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// `SgmConfig::paper()`: d 256, 2 Cycle Mamba layers per branch, K 20.
+    #[default]
+    Paper,
+    /// `SgmConfig::cpu()`: d 64, 1 layer per branch.
+    Cpu,
+}
+
+/// `[model]`: a preset and optional overrides (each an [`SgmConfig`] field).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)]
+pub struct ModelSection {
+    #[serde(default)]
+    pub preset: Preset,
+    pub d_model: Option<usize>,
+    pub d_embed: Option<usize>,
+    pub d_state: Option<usize>,
+    pub d_conv: Option<usize>,
+    pub expand: Option<usize>,
+    pub triplet_layers: Option<usize>,
+    pub goal_steps: Option<usize>,
+    pub modes: Option<usize>,
+    pub decoder_hidden: Option<usize>,
+    pub max_communities: Option<usize>,
+    /// `robot` or `most_central`.
+    pub ego: Option<String>,
+    pub perm_noise: Option<f64>,
+    pub eval_orderings: Option<usize>,
+    pub global_scan: Option<bool>,
+    pub community: Option<bool>,
+    pub triplet: Option<bool>,
+    /// `prefix` or `sequential`.
+    pub scan: Option<String>,
+    /// Ablation "minimal": graph + embedding + decoder only.
+    pub minimal: Option<bool>,
+}
+
+impl ModelSection {
+    /// The model config for windows of `t_obs` + `t_pred` steps of `dt` seconds.
+    pub fn resolve(&self, t_obs: usize, t_pred: usize, dt: f64) -> Result<SgmConfig> {
+        let mut c = match self.preset {
+            Preset::Paper => SgmConfig::paper(),
+            Preset::Cpu => SgmConfig::cpu(),
+        };
+        c.t_obs = t_obs;
+        c.t_pred = t_pred;
+        c.dt = dt;
+        macro_rules! set {
+            ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
+        }
+        set!(
+            d_model,
+            d_embed,
+            d_state,
+            d_conv,
+            expand,
+            triplet_layers,
+            goal_steps,
+            modes
+        );
+        set!(
+            decoder_hidden,
+            max_communities,
+            perm_noise,
+            eval_orderings,
+            global_scan,
+            community,
+            triplet
+        );
+        if let Some(e) = &self.ego {
+            c.ego = match e.as_str() {
+                "robot" => EgoMode::Robot,
+                "most_central" => EgoMode::MostCentral,
+                other => {
+                    bail!("model.ego: expected \"robot\" or \"most_central\", found {other:?}")
+                }
+            };
+        }
+        if let Some(s) = &self.scan {
+            c.scan = match s.as_str() {
+                "prefix" => ScanKind::Prefix,
+                "sequential" => ScanKind::Sequential,
+                other => {
+                    bail!("model.scan: expected \"prefix\" or \"sequential\", found {other:?}")
+                }
+            };
+        }
+        if self.minimal == Some(true) {
+            c = c.minimal();
+        }
+        c.validate().map_err(anyhow::Error::msg)?;
+        Ok(c)
+    }
+}
+
+/// `[train]`; defaults are the paper's (Sec. III-H-3, IV-B).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Epochs (paper: 100).
+    pub epochs: usize,
+    /// Scenes per batch (paper: 64).
+    pub batch_size: usize,
+    /// Peak learning rate (paper: 1e-4).
+    pub lr: f64,
+    /// Floor of the cosine (paper: 1e-6).
+    pub min_lr: f64,
+    /// Linear warmup, in epochs (paper: 5).
+    pub warmup_epochs: f64,
+    /// AdamW weight decay, none on `a_log` and `d` (paper: 1e-4).
+    pub weight_decay: f64,
+    /// AdamW β₁, β₂.
+    pub betas: [f64; 2],
+    /// Global gradient-norm clip (paper: 0.75).
+    pub clip_norm: f64,
+    /// Random rotation of training scenes about the origin.
+    pub rotate: bool,
+    /// Largest rotation, degrees each side (180: any orientation).
+    pub max_angle_deg: f64,
+    /// Seed of initialisation, shuffling, augmentation and permutation noise.
+    pub seed: u64,
+    /// Loss weights λ_ADE, λ_FDE, λ_prob, λ_comm.
+    pub lambda_ade: f64,
+    #[allow(missing_docs)]
+    pub lambda_fde: f64,
+    #[allow(missing_docs)]
+    pub lambda_prob: f64,
+    #[allow(missing_docs)]
+    pub lambda_comm: f64,
+    /// Batch scenes of similar agent counts (less padding, several times faster on CPU); off:
+    /// uniformly random batches. Not in the paper, which does not say how it batches.
+    pub bucket_by_agents: bool,
+    /// Use at most this many training windows (a quick config's budget); `0`: all.
+    pub max_train_windows: usize,
+    /// Validate on at most this many val windows; `0`: all.
+    pub max_val_windows: usize,
+    /// Backend, unless `--device` says otherwise.
+    pub device: String,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 100,
+            batch_size: 64,
+            lr: 1e-4,
+            min_lr: 1e-6,
+            warmup_epochs: 5.0,
+            weight_decay: 1e-4,
+            betas: [0.9, 0.999],
+            clip_norm: 0.75,
+            rotate: true,
+            max_angle_deg: 180.0,
+            seed: 42,
+            lambda_ade: 1.0,
+            lambda_fde: 1.0,
+            lambda_prob: 0.1,
+            lambda_comm: 0.05,
+            bucket_by_agents: true,
+            max_train_windows: 0,
+            max_val_windows: 0,
+            device: "ndarray".into(),
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks values; the message names the key.
+    pub fn validate(&self) -> Result<()> {
+        if self.epochs == 0 {
+            bail!("train.epochs must be at least 1");
+        }
+        if self.batch_size == 0 {
+            bail!("train.batch_size must be at least 1");
+        }
+        for (name, v) in [("lr", self.lr), ("clip_norm", self.clip_norm)] {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("train.{name} must be a positive number, found {v}");
+            }
+        }
+        for (name, v) in [
+            ("min_lr", self.min_lr),
+            ("warmup_epochs", self.warmup_epochs),
+            ("weight_decay", self.weight_decay),
+            ("max_angle_deg", self.max_angle_deg),
+            ("lambda_ade", self.lambda_ade),
+            ("lambda_fde", self.lambda_fde),
+            ("lambda_prob", self.lambda_prob),
+            ("lambda_comm", self.lambda_comm),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("train.{name} must be ≥ 0, found {v}");
+            }
+        }
+        if self.min_lr > self.lr {
+            bail!(
+                "train.min_lr ({}) is above train.lr ({})",
+                self.min_lr,
+                self.lr
+            );
+        }
+        if self.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
+            bail!("train.betas must be in [0, 1), found {:?}", self.betas);
+        }
+        Ok(())
+    }
+
+    /// The loss weights.
+    pub fn loss(&self) -> LossConfig {
+        LossConfig::new()
+            .with_lambda_ade(self.lambda_ade)
+            .with_lambda_fde(self.lambda_fde)
+            .with_lambda_prob(self.lambda_prob)
+            .with_lambda_comm(self.lambda_comm)
+    }
+}
+
+impl TrainFile {
+    /// Parses TOML; `origin` names the file in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        let file: TrainFile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        file.train.validate().with_context(|| origin.to_string())?;
+        Ok(file)
+    }
+
+    /// Reads and parses a config file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// The resolved config as TOML (what a run directory keeps).
+    pub fn to_toml(&self) -> Result<String> {
+        Ok(toml::to_string(self)?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: &str = "[data]\ndataset = \"eth_ucy\"\nscene = \"hotel\"\n";
+
+    #[test]
+    fn defaults_are_the_papers() {
+        let f = TrainFile::parse(BASE, "x.toml").unwrap();
+        assert_eq!(f.train.batch_size, 64);
+        assert_eq!(f.train.clip_norm, 0.75);
+        let m = f.model.resolve(8, 12, 0.4).unwrap();
+        assert_eq!((m.d_model, m.modes, m.triplet_layers), (256, 20, 2));
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_key() {
+        let e = TrainFile::parse(&format!("{BASE}[train]\nepochz = 3\n"), "x.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("epochz"), "{e:#}");
+        let e = TrainFile::parse(&format!("{BASE}[model]\nd_modle = 3\n"), "x.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("d_modle"), "{e:#}");
+        let e = TrainFile::parse(&format!("{BASE}[train]\nlr = -1.0\n"), "x.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("train.lr"), "{e:#}");
+        let e = TrainFile::parse(&format!("{BASE}[train]\nbatch_size = \"big\"\n"), "x.toml")
+            .unwrap_err();
+        assert!(format!("{e:#}").contains("batch_size"), "{e:#}");
+        let f = TrainFile::parse(&format!("{BASE}[model]\nmodes = 0\n"), "x.toml").unwrap();
+        let e = f.model.resolve(8, 12, 0.4).unwrap_err();
+        assert!(e.to_string().contains("model.modes"), "{e}");
+    }
+
+    #[test]
+    fn overrides_and_round_trip() {
+        let f = TrainFile::parse(
+            &format!("{BASE}[model]\npreset = \"cpu\"\nmodes = 5\nminimal = true\nego = \"most_central\"\n"),
+            "x.toml",
+        )
+        .unwrap();
+        let m = f.model.resolve(8, 12, 0.4).unwrap();
+        assert_eq!((m.d_model, m.modes), (64, 5));
+        assert!(!m.community && !m.triplet && !m.global_scan);
+        let back = TrainFile::parse(&f.to_toml().unwrap(), "resolved").unwrap();
+        assert_eq!(back, f);
+    }
+}

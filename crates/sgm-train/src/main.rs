@@ -1,0 +1,79 @@
+//! `sgm-train --config configs/eth.toml [--data-dir DIR] [--device ndarray|flex|wgpu] [--out DIR]
+//! [--epochs N] [--seed S] [--resume]`
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Parser;
+use sgm_train::train_loop::default_run_dir;
+use sgm_train::{TrainFile, TrainOptions, train};
+
+/// Train Social Graph Mamba from a TOML config.
+#[derive(Debug, Parser)]
+#[command(version, about)]
+struct Args {
+    /// The config file ([data], [model], [train]).
+    #[arg(long)]
+    config: PathBuf,
+    /// Data directory (default: $SGM_DATA_DIR, else datasets/).
+    #[arg(long)]
+    data_dir: Option<PathBuf>,
+    /// Backend: ndarray, flex or wgpu (overrides train.device).
+    #[arg(long)]
+    device: Option<String>,
+    /// Run directory (default: runs/<scene>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Override train.epochs.
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Override train.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Continue the run in the run directory from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let mut config = TrainFile::load(&args.config)?;
+    if let Some(e) = args.epochs {
+        config.train.epochs = e;
+    }
+    if let Some(s) = args.seed {
+        config.train.seed = s;
+    }
+    if let Some(d) = args.device {
+        config.train.device = d;
+    }
+    let out = args.out.unwrap_or_else(|| default_run_dir(&config));
+    let summary = train(TrainOptions {
+        config,
+        data_dir: sgm_data::data_dir(args.data_dir.as_deref()),
+        out,
+        resume: args.resume,
+        quiet: args.quiet,
+        stop_after_steps: None,
+    })?;
+    match summary.best {
+        Some((ade, epoch)) => println!(
+            "done: {} epochs in {:.1}s; best val minADE {:.3} at epoch {} (last: minADE {:.3}, minFDE {:.3}); run in {}",
+            summary.epochs_done,
+            summary.seconds,
+            ade,
+            epoch,
+            summary.last_val.min_ade,
+            summary.last_val.min_fde,
+            summary.run_dir.display()
+        ),
+        None => println!(
+            "done: nothing to train; run in {}",
+            summary.run_dir.display()
+        ),
+    }
+    Ok(())
+}

@@ -1,0 +1,421 @@
+//! The training loop (paper Sec. III-H-3; DECISIONS 8-9).
+//!
+//! ```text
+//! for epoch: shuffle (seed, epoch) → batches of `batch_size` scenes → rotate (seed, epoch, i)
+//!   → forward (permutation noise seeded by (seed, step)) → L = L_reg + 0.1 L_prob + 0.05 L_comm
+//!   → finite? → backward → global-norm clip 0.75 → AdamW step at lr(step)
+//! then validate (minADE/minFDE, K modes) → metrics.csv → last/ (+ best/ when val improves)
+//! ```
+//!
+//! Every random choice is a pure function of the seed and the epoch or step, and `last/` holds
+//! the model, the AdamW moments and the step count, so a run resumed from `last/` retraces the
+//! uninterrupted run exactly. The test split is never loaded here.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use burn::module::ParamGroup;
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use sgm_data::{RandomRotation, SceneBatch, Split, Window};
+use sgm_eval::{Metrics, ModelForecaster, evaluate};
+use sgm_model::checkpoint::write_atomic;
+use sgm_model::{SgmInput, load_model, total_loss};
+
+use crate::checkpoint::{RunPaths, TrainState, load_optim, load_state, save_best, save_last};
+use crate::clip::clip_global_norm;
+use crate::config::TrainFile;
+use crate::progress::Progress;
+use crate::schedule::WarmupCosine;
+
+/// What to train, where.
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    /// The parsed config.
+    pub config: TrainFile,
+    /// Data directory.
+    pub data_dir: PathBuf,
+    /// Run directory.
+    pub out: PathBuf,
+    /// Continue the run in `out` from its `last/` checkpoint.
+    pub resume: bool,
+    /// No progress output.
+    pub quiet: bool,
+    /// Stop (as if killed) after this many optimiser steps in total: for tests of `resume`.
+    pub stop_after_steps: Option<usize>,
+}
+
+/// How a run ended.
+#[derive(Debug, Clone)]
+pub struct TrainSummary {
+    /// Epochs finished.
+    pub epochs_done: usize,
+    /// Best val minADE and its epoch (1-based).
+    pub best: Option<(f64, usize)>,
+    /// Val metrics of the last epoch.
+    pub last_val: Metrics,
+    /// The run directory.
+    pub run_dir: PathBuf,
+    /// Wall time of this invocation.
+    pub seconds: f64,
+}
+
+/// `runs/<scene>` for a config.
+pub fn default_run_dir(config: &TrainFile) -> PathBuf {
+    PathBuf::from("runs").join(config.data.scene_label())
+}
+
+const METRICS_HEADER: &str = "epoch,loss,reg,prob,comm,val_min_ade,val_min_fde,val_ade,val_fde,lr,grad_norm,grad_norm_max,clipped_steps,seconds";
+
+fn shuffled(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut rng =
+        StdRng::seed_from_u64(seed ^ (epoch as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, rng.random_range(0..=i));
+    }
+    order
+}
+
+fn step_seed(seed: u64, step: usize) -> u64 {
+    seed.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ (step as u64 + 1).wrapping_mul(0x94D0_49BB_1331_11EB)
+}
+
+/// The batches of one epoch: the shuffled order cut into batches, or, with `bucket`, pools of
+/// 16 batches sorted by agent count before cutting (so a batch pads to similar N), the batches
+/// then shuffled again. Both are pure functions of (seed, epoch).
+fn epoch_batches(
+    windows: &[Window],
+    batch: usize,
+    bucket: bool,
+    seed: u64,
+    epoch: usize,
+) -> Vec<Vec<usize>> {
+    let order = shuffled(windows.len(), seed, epoch);
+    if !bucket {
+        return order.chunks(batch).map(<[usize]>::to_vec).collect();
+    }
+    let mut batches: Vec<Vec<usize>> = Vec::new();
+    for pool in order.chunks(batch * 16) {
+        let mut pool = pool.to_vec();
+        pool.sort_by_key(|&i| windows[i].num_agents());
+        batches.extend(pool.chunks(batch).map(<[usize]>::to_vec));
+    }
+    let perm = shuffled(batches.len(), seed ^ 0x5EED, epoch);
+    perm.into_iter()
+        .map(|i| std::mem::take(&mut batches[i]))
+        .collect()
+}
+
+/// Evenly spaced subset of at most `max` windows (all when `max` is 0).
+fn subsample(windows: Vec<Window>, max: usize) -> Vec<Window> {
+    if max == 0 || windows.len() <= max {
+        return windows;
+    }
+    let n = windows.len();
+    (0..max).map(|i| windows[i * n / max].clone()).collect()
+}
+
+fn optimizer(cfg: &crate::config::TrainConfig) -> Result<ModuleOptimizer> {
+    let adamw = |wd: f64| {
+        AdamWConfig::new()
+            .with_beta_1(cfg.betas[0] as f32)
+            .with_beta_2(cfg.betas[1] as f32)
+            .with_epsilon(1e-8)
+            .with_weight_decay(wd as f32)
+    };
+    // mamba_simple.py's `_no_weight_decay` on A_log and D.
+    let no_decay =
+        ParamGroup::from_regex(r"(^|\.)(a_log|d)$").map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok(adamw(cfg.weight_decay)
+        .init()
+        .with_group(no_decay, adamw(0.0).build(), None))
+}
+
+fn check_resumable(saved: &TrainFile, now: &TrainFile) -> Result<()> {
+    if saved.data != now.data {
+        bail!("--resume: [data] differs from the run's config.toml");
+    }
+    if saved.model != now.model {
+        bail!("--resume: [model] differs from the run's config.toml");
+    }
+    let mut a = saved.train.clone();
+    let mut b = now.train.clone();
+    a.device.clear();
+    b.device.clear();
+    if a != b {
+        bail!(
+            "--resume: [train] differs from the run's config.toml (epochs, seed and the schedule must stay the same; only the device may change)"
+        );
+    }
+    Ok(())
+}
+
+/// Trains (or resumes) a run; returns when it is done or fails.
+pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
+    let started = Instant::now();
+    let file = &opts.config;
+    let tc = &file.train;
+    tc.validate()?;
+    let paths = RunPaths::new(&opts.out);
+    if opts.resume {
+        let saved = TrainFile::load(&paths.config())?;
+        check_resumable(&saved, file)?;
+    } else if paths.state().exists() || paths.metrics().exists() {
+        bail!(
+            "{}: already holds a run; pass --resume to continue it, or --out for a new one",
+            paths.root.display()
+        );
+    }
+
+    let train_data = file.data.load(&opts.data_dir, Split::Train)?;
+    let val_data = file.data.load(&opts.data_dir, Split::Val)?;
+    let train_windows = subsample(train_data.windows, tc.max_train_windows);
+    let val_windows = subsample(val_data.windows, tc.max_val_windows);
+    let first = train_windows
+        .first()
+        .context("the training split has no window")?;
+    anyhow::ensure!(
+        !val_windows.is_empty(),
+        "the val split has no window: checkpoints are chosen on val"
+    );
+    let model_cfg = file
+        .model
+        .resolve(first.t_obs, first.t_pred, first.dt as f64)?;
+
+    let device = sgm_eval::device(&tc.device)?;
+    let ad = device.clone().autodiff();
+    let steps_per_epoch = train_windows.len().div_ceil(tc.batch_size);
+    let schedule = WarmupCosine {
+        lr: tc.lr,
+        min_lr: tc.min_lr,
+        warmup: (tc.warmup_epochs * steps_per_epoch as f64).round() as usize,
+        total: tc.epochs * steps_per_epoch,
+    };
+
+    std::fs::create_dir_all(&paths.root)
+        .with_context(|| format!("creating {}", paths.root.display()))?;
+    let (mut model, mut optim, mut state, mut rows) = if opts.resume {
+        let state = load_state(&paths)?;
+        let (saved_cfg, model) = load_model(paths.last(), &ad)?;
+        anyhow::ensure!(
+            serde_json::to_string(&saved_cfg)? == serde_json::to_string(&model_cfg)?,
+            "--resume: {} describes another model than the config",
+            paths.last().join("model_config.json").display()
+        );
+        let optim = load_optim(&paths, optimizer(tc)?)?;
+        let text = std::fs::read_to_string(paths.metrics()).unwrap_or_default();
+        let rows: Vec<String> = text
+            .lines()
+            .skip(1)
+            .take(state.epochs_done)
+            .map(String::from)
+            .collect();
+        (model, optim, state, rows)
+    } else {
+        write_atomic(&paths.config(), file.to_toml()?.as_bytes())?;
+        ad.seed(tc.seed);
+        let model = model_cfg.init(&ad);
+        let state = TrainState {
+            epochs_done: 0,
+            step: 0,
+            best: None,
+        };
+        (model, optimizer(tc)?, state, Vec::new())
+    };
+
+    let progress = Progress::new(tc.epochs, state.epochs_done, opts.quiet);
+    progress.note(&format!(
+        "{}: {} train / {} val windows, {} parameters, {} steps per epoch, device {}",
+        paths.root.display(),
+        train_windows.len(),
+        val_windows.len(),
+        model.num_params(),
+        steps_per_epoch,
+        tc.device
+    ));
+    let rotation = RandomRotation {
+        seed: tc.seed,
+        max_angle: (tc.max_angle_deg as f32).to_radians(),
+    };
+    let loss_cfg = tc.loss();
+    let mut last_val = None;
+
+    for epoch in state.epochs_done..tc.epochs {
+        let epoch_start = Instant::now();
+        progress.start_epoch(steps_per_epoch);
+        let batches_of_epoch = epoch_batches(
+            &train_windows,
+            tc.batch_size,
+            tc.bucket_by_agents,
+            tc.seed,
+            epoch,
+        );
+        let mut sums = [0.0f64; 4];
+        let (mut norm_sum, mut norm_max, mut clipped) = (0.0f64, 0.0f64, 0usize);
+        let mut batches = 0usize;
+        let mut lr = schedule.at(state.step);
+        for chunk in &batches_of_epoch {
+            let windows: Vec<Window> = chunk
+                .iter()
+                .map(|&i| {
+                    if tc.rotate {
+                        rotation.apply(&train_windows[i], epoch as u64, i as u64)
+                    } else {
+                        train_windows[i].clone()
+                    }
+                })
+                .collect();
+            let batch = SceneBatch::from_windows(&windows, &ad)?;
+            ad.seed(step_seed(tc.seed, state.step));
+            let out = model.forward(SgmInput {
+                positions: batch.observed(),
+                mask: batch.mask.clone(),
+                ego: Some(batch.ego.clone()),
+                dt: Some(batch.dt.clone()),
+            });
+            let terms = total_loss(
+                out.trajectories,
+                out.logits,
+                out.community_loss,
+                batch.future(),
+                batch.mask.clone(),
+                &loss_cfg,
+            );
+            let values: Vec<f32> = Tensor::cat(
+                vec![
+                    terms.total.clone().detach(),
+                    terms.regression.clone().detach(),
+                    terms.probability.clone().detach(),
+                    terms.community.clone().detach(),
+                ],
+                0,
+            )
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .map_err(|e| anyhow::anyhow!("reading the loss: {e:?}"))?;
+            if values.iter().any(|v| !v.is_finite()) {
+                bail!(
+                    "epoch {} step {}: non-finite loss (total {}, reg {}, prob {}, comm {}); stopped. The last good checkpoint is {}",
+                    epoch + 1,
+                    state.step,
+                    values[0],
+                    values[1],
+                    values[2],
+                    values[3],
+                    paths.last().display()
+                );
+            }
+            let mut grads = GradientsParams::from_grads(terms.total.backward(), &model);
+            let norm = clip_global_norm(&model, &mut grads, tc.clip_norm);
+            if !norm.is_finite() {
+                bail!(
+                    "epoch {} step {}: non-finite gradient norm; stopped. The last good checkpoint is {}",
+                    epoch + 1,
+                    state.step,
+                    paths.last().display()
+                );
+            }
+            lr = schedule.at(state.step);
+            model = optim.step(lr, model, grads);
+            state.step += 1;
+            for (s, v) in sums.iter_mut().zip(&values) {
+                *s += *v as f64;
+            }
+            norm_sum += norm;
+            norm_max = norm_max.max(norm);
+            clipped += usize::from(norm > tc.clip_norm);
+            batches += 1;
+            progress.batch(values[0], lr);
+            if opts.stop_after_steps == Some(state.step) {
+                bail!("stopped after {} steps (stop_after_steps)", state.step);
+            }
+        }
+
+        let eval_model = model.valid();
+        let mut forecaster = ModelForecaster {
+            model: eval_model,
+            device: device.clone(),
+            label: "val".into(),
+        };
+        let val = evaluate(
+            &mut forecaster,
+            &val_windows,
+            tc.batch_size,
+            |_, _, _, _| Ok(()),
+        )?
+        .metrics;
+        let n = batches.max(1) as f64;
+        let seconds = epoch_start.elapsed().as_secs_f64();
+        rows.push(format!(
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{:.6},{:.6},{},{:.2}",
+            epoch + 1,
+            sums[0] / n,
+            sums[1] / n,
+            sums[2] / n,
+            sums[3] / n,
+            val.min_ade,
+            val.min_fde,
+            val.ade,
+            val.fde,
+            lr,
+            norm_sum / n,
+            norm_max,
+            clipped,
+            seconds
+        ));
+        state.epochs_done = epoch + 1;
+        let improved = state.best.is_none_or(|(b, _)| val.min_ade < b);
+        if improved {
+            state.best = Some((val.min_ade, epoch + 1));
+            save_best(&paths, &model_cfg, &forecaster.model)?;
+        }
+        save_last(&paths, &model_cfg, &model.valid(), &optim, &state)?;
+        let mut csv = String::from(METRICS_HEADER);
+        for r in &rows {
+            csv.push('\n');
+            csv.push_str(r);
+        }
+        csv.push('\n');
+        write_atomic(&paths.metrics(), csv.as_bytes())?;
+        progress.end_epoch(&format!(
+            "epoch {}/{}: loss {:.4} (reg {:.4}) | val minADE {:.3} minFDE {:.3} | lr {:.2e} | |g| {:.2} | {:.1}s{}",
+            epoch + 1,
+            tc.epochs,
+            sums[0] / n,
+            sums[1] / n,
+            val.min_ade,
+            val.min_fde,
+            lr,
+            norm_sum / n,
+            seconds,
+            if improved { " *best" } else { "" }
+        ));
+        last_val = Some(val);
+    }
+    progress.finish();
+    let last_val = match last_val {
+        Some(v) => v,
+        None => {
+            // Resumed a finished run: report the stored best.
+            let (_, model) = load_model(paths.last(), &device)?;
+            let mut f = ModelForecaster {
+                model,
+                device: device.clone(),
+                label: "val".into(),
+            };
+            evaluate(&mut f, &val_windows, tc.batch_size, |_, _, _, _| Ok(()))?.metrics
+        }
+    };
+    Ok(TrainSummary {
+        epochs_done: state.epochs_done,
+        best: state.best,
+        last_val,
+        run_dir: paths.root.clone(),
+        seconds: started.elapsed().as_secs_f64(),
+    })
+}
