@@ -10,7 +10,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
 use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, Split, Window, data_dir};
 use sgm_eval::{
@@ -87,6 +87,10 @@ struct Args {
 }
 
 fn scenes(args: &Args) -> Result<Vec<String>> {
+    if args.checkpoint.is_some() {
+        // One run: its own config says which data it belongs to.
+        return Ok(vec![args.scene.clone()]);
+    }
     Ok(match args.dataset {
         DatasetName::Sdd => vec!["sdd".into()],
         DatasetName::EthUcy if args.scene == "all" => EthUcyScene::ALL
@@ -152,9 +156,6 @@ fn load_windows(dataset: &DatasetConfig, dir: &Path, split: Split) -> Result<Vec
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    if args.checkpoint.is_some() && args.scene == "all" && args.dataset == DatasetName::EthUcy {
-        bail!("--checkpoint evaluates one run: give --scene too");
-    }
     let data = data_dir(args.data_dir.as_deref());
     let split = match args.split {
         SplitName::Val => Split::Val,
@@ -178,6 +179,11 @@ fn main() -> Result<()> {
         method = f.name();
         unit = dataset.unit().suffix().to_string();
         let windows = load_windows(&dataset, &data, split)?;
+        let scene = if args.checkpoint.is_some() {
+            dataset.scene_label()
+        } else {
+            scene
+        };
         let eval = evaluate(f.as_mut(), &windows, args.batch_size, |i, w, fc, _| {
             if let Some(out) = export.as_mut() {
                 sgm_eval::export::write_window(out, i, w, fc)?;

@@ -89,7 +89,7 @@ pub struct SgmConfig {
     #[config(default = true)]
     pub triplet: bool,
     /// Scan evaluation inside every Mamba block.
-    #[config(default = "ScanKind::Prefix")]
+    #[config(default = "ScanKind::Sequential")]
     pub scan: ScanKind,
     /// Edge-weight constants.
     #[config(default = "InteractionGraphConfig::new()")]

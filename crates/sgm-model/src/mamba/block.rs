@@ -31,9 +31,9 @@ use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 /// How the selective scan is evaluated (same result, different cost).
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum ScanKind {
-    /// Parallel prefix over time: ⌈log₂ l⌉ whole-tensor steps (default).
+    /// Parallel prefix over time: ⌈log₂ l⌉ whole-tensor steps (fewer launches; for GPUs).
     Prefix,
-    /// One step at a time: the reference recurrence.
+    /// One step at a time, the reference recurrence (default: fastest on CPU backends).
     Sequential,
 }
 
@@ -73,7 +73,7 @@ pub struct MambaConfig {
     #[config(default = false)]
     pub bias: bool,
     /// Scan evaluation.
-    #[config(default = "ScanKind::Prefix")]
+    #[config(default = "ScanKind::Sequential")]
     pub scan: ScanKind,
 }
 

@@ -1,0 +1,119 @@
+//! The `sgm-eval` binary on a saved model: table, JSON, prediction export, and clear errors for
+//! missing or mismatched run directories.
+
+use std::path::Path;
+use std::process::Command;
+
+use burn::prelude::*;
+use sgm_model::{SgmConfig, save_model};
+
+fn write_tracks(path: &Path, frames: usize) {
+    let mut s = String::from("frame,agent,x,y\n");
+    for f in 0..frames {
+        for a in 0..3 {
+            s += &format!(
+                "{f},{a},{:.3},{:.3}\n",
+                a as f32 + f as f32 * 0.5,
+                a as f32 * 2.0 + f as f32 * 0.1
+            );
+        }
+    }
+    std::fs::write(path, s).unwrap();
+}
+
+/// A run directory with an untrained tiny model on a toy tracks dataset.
+fn toy_run(dir: &Path) -> SgmConfig {
+    write_tracks(&dir.join("test.csv"), 12);
+    write_tracks(&dir.join("train.csv"), 12);
+    std::fs::write(
+        dir.join("config.toml"),
+        "[data]\ndataset = \"tracks\"\nname = \"toy\"\ntrain = [\"train.csv\"]\ntest = [\"test.csv\"]\nframe_step = 1\ndt = 0.4\nt_obs = 4\nt_pred = 3\n",
+    )
+    .unwrap();
+    #[allow(deprecated)]
+    let device = Device::ndarray();
+    let cfg = SgmConfig::cpu()
+        .with_d_model(16)
+        .with_d_embed(8)
+        .with_d_state(4)
+        .with_modes(4)
+        .with_t_obs(4)
+        .with_t_pred(3);
+    save_model(dir.join("best"), &cfg, &cfg.init(&device)).unwrap();
+    cfg
+}
+
+fn sgm_eval(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_sgm-eval"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn evaluates_a_run_and_exports_every_prediction() {
+    let dir = tempfile::tempdir().unwrap();
+    toy_run(dir.path());
+    let d = dir.path().to_str().unwrap();
+    let json = dir.path().join("r.json");
+    let csv = dir.path().join("p.csv");
+    let out = sgm_eval(&[
+        "--checkpoint",
+        d,
+        "--data-dir",
+        d,
+        "--k",
+        "4",
+        "--json",
+        json.to_str().unwrap(),
+        "--export-predictions",
+        csv.to_str().unwrap(),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("minADE_4") && stdout.contains("toy"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    // 12 frames, 4 + 3 per window: 6 windows of 3 agents.
+    assert_eq!(report["scenes"]["toy"]["windows"], 6);
+    assert_eq!(report["scenes"]["toy"]["agents"], 18);
+    let rows = std::fs::read_to_string(&csv).unwrap();
+    let mut lines = rows.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "scene,window,agent,mode,prob,t,x,y,gt_x,gt_y"
+    );
+    assert_eq!(lines.count(), 18 * 4 * 3);
+    // --k 2 keeps the two most probable modes.
+    let out = sgm_eval(&["--checkpoint", d, "--data-dir", d, "--k", "2", "--markdown"]);
+    assert!(String::from_utf8_lossy(&out.stdout).contains("minADE_2"));
+}
+
+#[test]
+fn missing_and_mismatched_runs_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().to_str().unwrap();
+    let out = sgm_eval(&["--checkpoint", d, "--data-dir", d]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("not a run directory"), "{err}");
+
+    let cfg = toy_run(dir.path());
+    let other = cfg.with_d_model(24);
+    std::fs::write(
+        dir.path().join("best/model_config.json"),
+        serde_json::to_string(&other).unwrap(),
+    )
+    .unwrap();
+    let out = sgm_eval(&["--checkpoint", d, "--data-dir", d]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("model.bpk"), "{err}");
+}
