@@ -3,13 +3,14 @@
 //! Benchmark tables for Social Graph Mamba, scored the way published tables are (DECISIONS 10):
 //! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
 //! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
-//! every prediction ([`export`]), and run-directory loading ([`run`]).
+//! every prediction ([`export`]), PNG figures ([`plot`]), and run-directory loading ([`run`]).
 
 pub mod baselines;
 pub mod device;
 pub mod export;
 pub mod forecast;
 pub mod metrics;
+pub mod plot;
 pub mod report;
 pub mod run;
 

@@ -84,6 +84,12 @@ struct Args {
     /// Write every prediction with its ground truth to this CSV.
     #[arg(long)]
     export_predictions: Option<PathBuf>,
+    /// Draw PNG figures (observed, ground truth, K modes) into this directory.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// Windows per kind to draw with --plot: this many best, worst and random ones.
+    #[arg(long, default_value_t = 3)]
+    plot_count: usize,
 }
 
 fn scenes(args: &Args) -> Result<Vec<String>> {
@@ -184,13 +190,22 @@ fn main() -> Result<()> {
         } else {
             scene
         };
+        let mut kept = std::collections::BTreeMap::new();
         let eval = evaluate(f.as_mut(), &windows, args.batch_size, |i, w, fc, _| {
             if let Some(out) = export.as_mut() {
                 sgm_eval::export::write_window(out, i, w, fc)?;
             }
+            if args.plot.is_some() {
+                kept.insert(i, fc.clone());
+            }
             k_used = fc.probs.first().map_or(k_used, Vec::len);
             Ok(())
         })?;
+        if let Some(dir) = &args.plot {
+            let chosen = sgm_eval::plot::choose(&eval.windows, args.plot_count, args.seed);
+            let files = sgm_eval::plot::draw_chosen(dir, &scene, &chosen, &windows, &kept)?;
+            eprintln!("{scene}: {} figures in {}", files.len(), dir.display());
+        }
         results.push(SceneResult {
             scene: scene.clone(),
             metrics: eval.metrics,

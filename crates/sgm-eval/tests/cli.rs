@@ -91,6 +91,32 @@ fn evaluates_a_run_and_exports_every_prediction() {
         "scene,window,agent,mode,prob,t,x,y,gt_x,gt_y"
     );
     assert_eq!(lines.count(), 18 * 4 * 3);
+    // --plot draws the best, worst and a random window as PNG.
+    let plots = dir.path().join("plots");
+    let out = sgm_eval(&[
+        "--checkpoint",
+        d,
+        "--data-dir",
+        d,
+        "--plot",
+        plots.to_str().unwrap(),
+        "--plot-count",
+        "1",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pngs: Vec<_> = std::fs::read_dir(&plots)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(pngs.len(), 3, "{pngs:?}");
+    assert!(
+        pngs.iter()
+            .all(|p| std::fs::read(p).unwrap().starts_with(b"\x89PNG"))
+    );
     // --k 2 keeps the two most probable modes.
     let out = sgm_eval(&["--checkpoint", d, "--data-dir", d, "--k", "2", "--markdown"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("minADE_2"));

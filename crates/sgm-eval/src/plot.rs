@@ -1,0 +1,152 @@
+//! `--plot DIR`: the paper's qualitative figure for any run or baseline. For each chosen window,
+//! one PNG: observed tracks (blue, dots at each step), ground truth (green), and the K modes (red,
+//! opacity by probability), on equal axes in the dataset's unit. Windows are chosen by their mean
+//! minADE: the best, the worst, and a seeded random sample.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Result, anyhow};
+use plotters::prelude::*;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use sgm_data::Window;
+
+use crate::forecast::{WindowForecast, WindowScore};
+
+/// Which windows to draw: `count` best, `count` worst and `count` random ones (distinct).
+pub fn choose(scores: &[WindowScore], count: usize, seed: u64) -> Vec<(&'static str, usize)> {
+    let mut by_error: Vec<&WindowScore> = scores.iter().collect();
+    by_error.sort_by(|a, b| a.min_ade.total_cmp(&b.min_ade));
+    let mut chosen: Vec<(&'static str, usize)> = Vec::new();
+    let mut taken = std::collections::BTreeSet::new();
+    for s in by_error.iter().take(count) {
+        if taken.insert(s.index) {
+            chosen.push(("best", s.index));
+        }
+    }
+    for s in by_error.iter().rev().take(count) {
+        if taken.insert(s.index) {
+            chosen.push(("worst", s.index));
+        }
+    }
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut tries = 0;
+    let mut random = 0;
+    while random < count && tries < 100 * count.max(1) && !scores.is_empty() {
+        tries += 1;
+        let i = scores[rng.random_range(0..scores.len())].index;
+        if taken.insert(i) {
+            chosen.push(("random", i));
+            random += 1;
+        }
+    }
+    chosen
+}
+
+/// Draws one window to `path` (PNG).
+pub fn draw_window(path: &Path, window: &Window, forecast: &WindowForecast) -> Result<()> {
+    let mut all: Vec<[f32; 2]> = window.positions.clone();
+    for agent in &forecast.modes {
+        for mode in agent {
+            all.extend(mode.iter().copied());
+        }
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+    for p in &all {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    // Equal axes, 8 % margin.
+    let half = ((x1 - x0).max(y1 - y0) * 0.54).max(0.5) as f64;
+    let (cx, cy) = (((x0 + x1) / 2.0) as f64, ((y0 + y1) / 2.0) as f64);
+    let err = |e: &dyn std::fmt::Debug| anyhow!("{}: {e:?}", path.display());
+
+    let root = BitMapBackend::new(path, (720, 720)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let mut chart = ChartBuilder::on(&root)
+        .margin(12)
+        .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
+        .map_err(|e| err(&e))?;
+    let xy = |p: &[f32; 2]| (p[0] as f64, p[1] as f64);
+    for (i, agent) in forecast.modes.iter().enumerate() {
+        let max_p = forecast.probs[i]
+            .iter()
+            .copied()
+            .fold(f32::MIN_POSITIVE, f32::max);
+        let last = window.pos(i, window.t_obs - 1);
+        for (k, mode) in agent.iter().enumerate() {
+            let alpha = (0.15 + 0.85 * forecast.probs[i][k] / max_p) as f64;
+            let line = std::iter::once(xy(&last)).chain(mode.iter().map(xy));
+            chart
+                .draw_series(LineSeries::new(line, RED.mix(alpha).stroke_width(2)))
+                .map_err(|e| err(&e))?;
+        }
+        let track = window.track(i);
+        let observed = &track[..window.t_obs];
+        let truth = &track[window.t_obs - 1..];
+        chart
+            .draw_series(LineSeries::new(truth.iter().map(xy), GREEN.stroke_width(3)))
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(LineSeries::new(
+                observed.iter().map(xy),
+                BLUE.stroke_width(3),
+            ))
+            .map_err(|e| err(&e))?;
+        chart
+            .draw_series(
+                observed
+                    .iter()
+                    .map(|p| Circle::new(xy(p), 3, BLUE.filled())),
+            )
+            .map_err(|e| err(&e))?;
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
+/// Draws the chosen windows of one scene into `dir`; returns the files written.
+pub fn draw_chosen(
+    dir: &Path,
+    scene: &str,
+    chosen: &[(&str, usize)],
+    windows: &[Window],
+    forecasts: &std::collections::BTreeMap<usize, WindowForecast>,
+) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    let mut written = Vec::new();
+    for (n, (kind, index)) in chosen.iter().enumerate() {
+        let Some(forecast) = forecasts.get(index) else {
+            continue;
+        };
+        let path = dir.join(format!("{scene}_{kind}_{n:02}_window{index}.png"));
+        draw_window(&path, &windows[*index], forecast)?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chooses_best_worst_and_random_without_repeats() {
+        let scores: Vec<WindowScore> = (0..10)
+            .map(|i| WindowScore {
+                index: i,
+                min_ade: (i as f32 - 4.5).abs(),
+            })
+            .collect();
+        let c = choose(&scores, 2, 1);
+        assert_eq!(&c[..2], &[("best", 4), ("best", 5)]);
+        assert_eq!(&c[2..4], &[("worst", 9), ("worst", 0)]);
+        assert_eq!(c.len(), 6);
+        let mut idx: Vec<usize> = c.iter().map(|x| x.1).collect();
+        idx.sort();
+        idx.dedup();
+        assert_eq!(idx.len(), 6);
+    }
+}
