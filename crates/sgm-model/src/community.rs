@@ -128,6 +128,24 @@ pub fn mincut_loss(s: Tensor<3>, adjacency: Tensor<3>, eps: f64) -> Tensor<1> {
     cut.neg() / (volume + eps)
 }
 
+/// Entropy H(s_i) of each agent's assignment row (0 for padded agents, whose rows are zero).
+///
+/// # Shapes
+/// - `s`: `[B, N, C]` → `[B, N]`
+pub fn assignment_entropy(s: Tensor<3>) -> Tensor<2> {
+    let [b, n, _] = s.dims();
+    (s.clone() * s.clamp_min(1e-12).log())
+        .sum_dim(2)
+        .reshape([b, n])
+        .neg()
+}
+
+/// Eq. 13 from per-agent entropies `[B, N]` and real counts `[B, 1]`: their mean per scene.
+fn mean_entropy(entropy: Tensor<2>, n_real: Tensor<2>) -> Tensor<1> {
+    let [b, _] = entropy.dims();
+    (entropy.sum_dim(1) / n_real).reshape([b])
+}
+
 /// Assignment confidence loss of Eq. 13 per scene (mean entropy over real agents).
 ///
 /// # Shapes
@@ -135,12 +153,8 @@ pub fn mincut_loss(s: Tensor<3>, adjacency: Tensor<3>, eps: f64) -> Tensor<1> {
 /// - output: `[B]`
 pub fn confidence_loss(s: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<1> {
     let [b, _, _] = s.dims();
-    let n_real = mask.float().sum_dim(1).reshape([b]).clamp_min(1.0);
-    let entropy = (s.clone() * s.clamp_min(1e-12).log())
-        .sum_dims(&[1, 2])
-        .reshape([b])
-        .neg();
-    entropy / n_real
+    let n_real = mask.float().sum_dim(1).reshape([b, 1]).clamp_min(1.0);
+    mean_entropy(assignment_entropy(s), n_real)
 }
 
 impl CommunityEncoder {
@@ -190,17 +204,15 @@ impl CommunityEncoder {
             .reshape([b, 1])
             .clamp_min(1.0); // [b, 1]
         let size_term = (s.clone() * sizes).sum_dim(2).reshape([b, n]) / n_real.clone();
-        let entropy = (s.clone() * s.clone().clamp_min(1e-12).log())
-            .sum_dim(2)
-            .reshape([b, n])
-            .neg();
-        let slots = n_real.clamp_max(c as f64).clamp_min(2.0).log();
-        let centrality = (size_term + entropy / slots * 0.5) * mask_f.clone().reshape([b, n]);
+        let entropy = assignment_entropy(s.clone()); // [b, n], computed once for Eqs. 11 and 13
+        let slots = n_real.clone().clamp_max(c as f64).clamp_min(2.0).log();
+        let centrality =
+            (size_term + entropy.clone() / slots * 0.5) * mask_f.clone().reshape([b, n]);
 
         CommunityOutput {
             features,
             cut_loss: mincut_loss(s.clone(), adjacency, self.eps),
-            confidence_loss: confidence_loss(s.clone(), mask),
+            confidence_loss: mean_entropy(entropy, n_real),
             assignments: s,
             prototype_context: c_proto * mask_f,
             centrality,

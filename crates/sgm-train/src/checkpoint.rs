@@ -70,6 +70,13 @@ impl RunPaths {
     }
 }
 
+/// `.<name>.<tag>` beside `dir`: where a checkpoint swap stages and parks directories.
+fn sibling(dir: &Path, tag: &str) -> PathBuf {
+    let parent = dir.parent().unwrap_or(Path::new("."));
+    let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("model");
+    parent.join(format!(".{name}.{tag}"))
+}
+
 /// Writes a model directory (config, burnpack, safetensors) at `dir` via a staging directory.
 fn write_model_dir(
     dir: &Path,
@@ -77,10 +84,8 @@ fn write_model_dir(
     model: &Sgm,
     extra: impl FnOnce(&Path) -> Result<()>,
 ) -> Result<()> {
-    let parent = dir.parent().unwrap_or(Path::new("."));
-    let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("model");
-    let staging = parent.join(format!(".{name}.staging"));
-    let old = parent.join(format!(".{name}.old"));
+    let staging = sibling(dir, "staging");
+    let old = sibling(dir, "old");
     let _ = std::fs::remove_dir_all(&staging);
     save_model(&staging, config, model)?;
     let st = staging.join("model.safetensors");
@@ -102,9 +107,7 @@ fn write_model_dir(
 
 /// If a crash happened between the two renames of a checkpoint swap, restores the directory.
 pub fn recover(dir: &Path) {
-    let parent = dir.parent().unwrap_or(Path::new("."));
-    let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("model");
-    let old = parent.join(format!(".{name}.old"));
+    let old = sibling(dir, "old");
     if !dir.exists() && old.exists() {
         let _ = std::fs::rename(&old, dir);
     }

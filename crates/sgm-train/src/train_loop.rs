@@ -374,7 +374,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             state.best = Some((val.min_ade, epoch + 1));
             save_best(&paths, &model_cfg, &forecaster.model)?;
         }
-        save_last(&paths, &model_cfg, &model.valid(), &optim, &state)?;
+        save_last(&paths, &model_cfg, &forecaster.model, &optim, &state)?;
         let mut csv = String::from(METRICS_HEADER);
         for r in &rows {
             csv.push('\n');

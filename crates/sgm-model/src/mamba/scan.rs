@@ -12,7 +12,8 @@
 //! of l small ones, stable because it only multiplies decays in (0, 1]; it suits devices where
 //! launches cost more than memory. [`selective_scan_naive`] is the literal per-step loop: the
 //! reference the tests compare against, and the faster one on CPU backends (measured with
-//! `examples/block_time.rs`: 303 ms vs 1252 ms for b 352, l 16, d 64 on ndarray).
+//! `cargo run --release -p sgm-model --example block_time -- 352 16 64`: 129 ms vs 1,400 ms on
+//! ndarray).
 //!
 //! Dimension legend: b batch, l length, i channels (d_inner), n state size.
 
