@@ -12,34 +12,43 @@ pub const DEVICE_NAMES: [&str; 3] = ["ndarray", "flex", "wgpu"];
 /// The device called `name`, or an error saying which feature builds it.
 pub fn device(name: &str) -> Result<Device> {
     match name {
-        "ndarray" => {
-            #[cfg(feature = "ndarray")]
-            {
-                #[allow(deprecated)]
-                return Ok(Device::ndarray());
-            }
-            #[cfg(not(feature = "ndarray"))]
-            bail!("--device ndarray: this binary was built without the `ndarray` feature")
-        }
-        "flex" => {
-            #[cfg(feature = "flex")]
-            {
-                return Ok(Device::flex());
-            }
-            #[cfg(not(feature = "flex"))]
-            bail!("--device flex: rebuild with `--features flex`")
-        }
-        "wgpu" => {
-            #[cfg(feature = "wgpu")]
-            {
-                return Ok(Device::wgpu(DeviceKind::DefaultDevice));
-            }
-            #[cfg(not(feature = "wgpu"))]
-            bail!("--device wgpu: rebuild with `--features wgpu`")
-        }
+        "ndarray" => ndarray(),
+        "flex" => flex(),
+        "wgpu" => wgpu(),
         other => bail!(
             "--device {other}: expected one of {}",
             DEVICE_NAMES.join(", ")
         ),
     }
+}
+
+#[cfg(feature = "ndarray")]
+fn ndarray() -> Result<Device> {
+    #[allow(deprecated)]
+    Ok(Device::ndarray())
+}
+
+#[cfg(not(feature = "ndarray"))]
+fn ndarray() -> Result<Device> {
+    bail!("--device ndarray: this binary was built without the `ndarray` feature")
+}
+
+#[cfg(feature = "flex")]
+fn flex() -> Result<Device> {
+    Ok(Device::flex())
+}
+
+#[cfg(not(feature = "flex"))]
+fn flex() -> Result<Device> {
+    bail!("--device flex: rebuild with `--features flex`")
+}
+
+#[cfg(feature = "wgpu")]
+fn wgpu() -> Result<Device> {
+    Ok(Device::wgpu(DeviceKind::DefaultDevice))
+}
+
+#[cfg(not(feature = "wgpu"))]
+fn wgpu() -> Result<Device> {
+    bail!("--device wgpu: rebuild with `--features wgpu`")
 }

@@ -29,6 +29,7 @@ pub mod loss;
 pub mod mamba;
 pub mod mlp;
 pub mod model;
+pub mod precision;
 pub mod prioritize;
 pub mod triplet;
 

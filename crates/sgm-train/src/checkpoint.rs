@@ -37,6 +37,9 @@ pub struct TrainState {
     pub step: usize,
     /// Best val minADE so far (dataset unit) and its epoch (1-based).
     pub best: Option<(f64, usize)>,
+    /// Mixed precision's dynamic loss scale (unused in f32; absent in older runs).
+    #[serde(default)]
+    pub loss_scale: crate::step::LossScale,
 }
 
 impl RunPaths {

@@ -45,6 +45,19 @@ pub fn global_norm<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
         .map_or(0.0, |t| (t.into_scalar::<f32>() as f64).sqrt())
 }
 
+/// Multiplies every gradient of `module` by `factor` (mixed precision's unscaling).
+pub fn scale_grads<M: Module>(
+    module: &M,
+    mut grads: GradientsParams,
+    factor: f64,
+) -> GradientsParams {
+    module.visit(&mut Scale {
+        grads: &mut grads,
+        factor,
+    });
+    grads
+}
+
 /// Clips in place to `max_norm`; returns the norm before clipping.
 pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
     let norm = global_norm(module, grads);

@@ -178,6 +178,9 @@ pub struct TrainConfig {
     pub max_val_windows: usize,
     /// Backend, unless `--device` says otherwise.
     pub device: String,
+    /// `f32` (default) or `mixed_f16` (f16 forward/backward with f32 master weights and
+    /// dynamic loss scaling; needs a backend with f16 arithmetic, e.g. wgpu on a GPU).
+    pub precision: crate::step::Precision,
 }
 
 impl Default for TrainConfig {
@@ -202,6 +205,7 @@ impl Default for TrainConfig {
             max_train_windows: 0,
             max_val_windows: 0,
             device: "ndarray".into(),
+            precision: crate::step::Precision::F32,
         }
     }
 }
@@ -304,6 +308,15 @@ mod tests {
         let e = TrainFile::parse(&format!("{BASE}[train]\nbatch_size = \"big\"\n"), "x.toml")
             .unwrap_err();
         assert!(format!("{e:#}").contains("batch_size"), "{e:#}");
+        let e = TrainFile::parse(&format!("{BASE}[train]\nprecision = \"f8\"\n"), "x.toml")
+            .unwrap_err();
+        assert!(format!("{e:#}").contains("precision"), "{e:#}");
+        let f = TrainFile::parse(
+            &format!("{BASE}[train]\nprecision = \"mixed_f16\"\n"),
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(f.train.precision, crate::step::Precision::MixedF16);
         let f = TrainFile::parse(&format!("{BASE}[model]\nmodes = 0\n"), "x.toml").unwrap();
         let e = f.model.resolve(8, 12, 0.4).unwrap_err();
         assert!(e.to_string().contains("model.modes"), "{e}");

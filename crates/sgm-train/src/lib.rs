@@ -4,15 +4,18 @@
 //! a TOML config ([`config`]), AdamW with per-step linear warmup then cosine to a floor
 //! ([`schedule`]), gradient clipping by the global norm ([`clip`]), the best-of-K loss, seeded
 //! rotation augmentation, per-epoch validation, and a self-describing, resumable run directory
-//! ([`checkpoint`]). The loop itself is [`train_loop`].
+//! ([`checkpoint`]). One step, in f32 or mixed f16 precision, is [`step`]; the loop itself is
+//! [`train_loop`].
 
 pub mod checkpoint;
 pub mod clip;
 pub mod config;
 pub mod progress;
 pub mod schedule;
+pub mod step;
 pub mod train_loop;
 
 pub use config::{ModelSection, Preset, TrainConfig, TrainFile};
 pub use schedule::WarmupCosine;
+pub use step::{LossScale, Precision, StepConfig, StepStats, train_step};
 pub use train_loop::{TrainOptions, TrainSummary, train};

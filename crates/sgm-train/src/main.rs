@@ -1,5 +1,5 @@
 //! `sgm-train --config configs/eth.toml [--data-dir DIR] [--device ndarray|flex|wgpu] [--out DIR]
-//! [--epochs N] [--seed S] [--resume]`
+//! [--precision f32|mixed_f16] [--epochs N] [--seed S] [--resume]`
 
 use std::path::PathBuf;
 
@@ -21,6 +21,9 @@ struct Args {
     /// Backend: ndarray, flex or wgpu (overrides train.device).
     #[arg(long)]
     device: Option<String>,
+    /// Arithmetic: f32 or mixed_f16 (overrides train.precision; mixed_f16 needs wgpu/f16).
+    #[arg(long, value_parser = parse_precision)]
+    precision: Option<sgm_train::Precision>,
     /// Run directory (default: runs/<scene>).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -38,6 +41,14 @@ struct Args {
     quiet: bool,
 }
 
+fn parse_precision(s: &str) -> Result<sgm_train::Precision, String> {
+    match s {
+        "f32" => Ok(sgm_train::Precision::F32),
+        "mixed_f16" => Ok(sgm_train::Precision::MixedF16),
+        other => Err(format!("expected f32 or mixed_f16, found {other:?}")),
+    }
+}
+
 fn main() -> Result<()> {
     let args = Args::parse();
     let mut config = TrainFile::load(&args.config)?;
@@ -49,6 +60,9 @@ fn main() -> Result<()> {
     }
     if let Some(d) = args.device {
         config.train.device = d;
+    }
+    if let Some(p) = args.precision {
+        config.train.precision = p;
     }
     let out = args.out.unwrap_or_else(|| default_run_dir(&config));
     let summary = train(TrainOptions {

@@ -14,22 +14,22 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result, anyhow, bail};
 use burn::module::ParamGroup;
-use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use sgm_data::{RandomRotation, SceneBatch, Split, Window};
 use sgm_eval::{Metrics, ModelForecaster, evaluate};
 use sgm_model::checkpoint::write_atomic;
-use sgm_model::{SgmInput, load_model, total_loss};
+use sgm_model::load_model;
 
 use crate::checkpoint::{RunPaths, TrainState, load_optim, load_state, save_best, save_last};
-use crate::clip::clip_global_norm;
 use crate::config::TrainFile;
 use crate::progress::Progress;
 use crate::schedule::WarmupCosine;
+use crate::step::{LossScale, StepConfig, train_step};
 
 /// What to train, where.
 #[derive(Debug, Clone)]
@@ -68,7 +68,7 @@ pub fn default_run_dir(config: &TrainFile) -> PathBuf {
     PathBuf::from("runs").join(config.data.scene_label())
 }
 
-const METRICS_HEADER: &str = "epoch,loss,reg,prob,comm,val_min_ade,val_min_fde,val_ade,val_fde,lr,grad_norm,grad_norm_max,clipped_steps,seconds";
+const METRICS_HEADER: &str = "epoch,loss,reg,prob,comm,val_min_ade,val_min_fde,val_ade,val_fde,lr,grad_norm,grad_norm_max,clipped_steps,skipped_steps,seconds";
 
 fn shuffled(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     let mut rng =
@@ -119,7 +119,8 @@ fn subsample(windows: Vec<Window>, max: usize) -> Vec<Window> {
     (0..max).map(|i| windows[i * n / max].clone()).collect()
 }
 
-fn optimizer(cfg: &crate::config::TrainConfig) -> Result<ModuleOptimizer> {
+/// AdamW as the paper trains it: no weight decay on `a_log` and `d`, ε 1e-8.
+pub fn optimizer(cfg: &crate::config::TrainConfig) -> Result<ModuleOptimizer> {
     let adamw = |wd: f64| {
         AdamWConfig::new()
             .with_beta_1(cfg.betas[0] as f32)
@@ -146,9 +147,11 @@ fn check_resumable(saved: &TrainFile, now: &TrainFile) -> Result<()> {
     let mut b = now.train.clone();
     a.device.clear();
     b.device.clear();
+    a.precision = Default::default();
+    b.precision = Default::default();
     if a != b {
         bail!(
-            "--resume: [train] differs from the run's config.toml (epochs, seed and the schedule must stay the same; only the device may change)"
+            "--resume: [train] differs from the run's config.toml (epochs, seed and the schedule must stay the same; only the device and the precision may change)"
         );
     }
     Ok(())
@@ -160,6 +163,8 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     let file = &opts.config;
     let tc = &file.train;
     tc.validate()?;
+    let device = sgm_eval::device(&tc.device)?;
+    tc.precision.check(&device, &tc.device)?;
     let paths = RunPaths::new(&opts.out);
     if opts.resume {
         let saved = TrainFile::load(&paths.config())?;
@@ -186,7 +191,6 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         .model
         .resolve(first.t_obs, first.t_pred, first.dt as f64)?;
 
-    let device = sgm_eval::device(&tc.device)?;
     let ad = device.clone().autodiff();
     let steps_per_epoch = train_windows.len().div_ceil(tc.batch_size);
     let schedule = WarmupCosine {
@@ -223,6 +227,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             epochs_done: 0,
             step: 0,
             best: None,
+            loss_scale: LossScale::default(),
         };
         (model, optimizer(tc)?, state, Vec::new())
     };
@@ -255,7 +260,8 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             epoch,
         );
         let mut sums = [0.0f64; 4];
-        let (mut norm_sum, mut norm_max, mut clipped) = (0.0f64, 0.0f64, 0usize);
+        let (mut norm_sum, mut norm_max, mut clipped, mut skipped) =
+            (0.0f64, 0.0f64, 0usize, 0usize);
         let mut batches = 0usize;
         let mut lr = schedule.at(state.step);
         for chunk in &batches_of_epoch {
@@ -271,64 +277,38 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
                 .collect();
             let batch = SceneBatch::from_windows(&windows, &ad)?;
             ad.seed(step_seed(tc.seed, state.step));
-            let out = model.forward(SgmInput {
-                positions: batch.observed(),
-                mask: batch.mask.clone(),
-                ego: Some(batch.ego.clone()),
-                dt: Some(batch.dt.clone()),
-            });
-            let terms = total_loss(
-                out.trajectories,
-                out.logits,
-                out.community_loss,
-                batch.future(),
-                batch.mask.clone(),
-                &loss_cfg,
-            );
-            let values: Vec<f32> = Tensor::cat(
-                vec![
-                    terms.total.clone().detach(),
-                    terms.regression.clone().detach(),
-                    terms.probability.clone().detach(),
-                    terms.community.clone().detach(),
-                ],
-                0,
-            )
-            .into_data()
-            .convert::<f32>()
-            .try_to_vec::<f32>()
-            .map_err(|e| anyhow::anyhow!("reading the loss: {e:?}"))?;
-            if values.iter().any(|v| !v.is_finite()) {
-                bail!(
-                    "epoch {} step {}: non-finite loss (total {}, reg {}, prob {}, comm {}); stopped. The last good checkpoint is {}",
-                    epoch + 1,
-                    state.step,
-                    values[0],
-                    values[1],
-                    values[2],
-                    values[3],
-                    paths.last().display()
-                );
-            }
-            let mut grads = GradientsParams::from_grads(terms.total.backward(), &model);
-            let norm = clip_global_norm(&model, &mut grads, tc.clip_norm);
-            if !norm.is_finite() {
-                bail!(
-                    "epoch {} step {}: non-finite gradient norm; stopped. The last good checkpoint is {}",
-                    epoch + 1,
-                    state.step,
-                    paths.last().display()
-                );
-            }
             lr = schedule.at(state.step);
-            model = optim.step(lr, model, grads);
+            let step_cfg = StepConfig {
+                loss: loss_cfg.clone(),
+                lr,
+                clip_norm: tc.clip_norm,
+                precision: tc.precision,
+            };
+            let (next, stats) =
+                train_step(model, &mut optim, &batch, &step_cfg, &mut state.loss_scale).map_err(
+                    |e| {
+                        anyhow!(
+                            "epoch {} step {}: {e}; stopped. The last good checkpoint is {}",
+                            epoch + 1,
+                            state.step,
+                            paths.last().display()
+                        )
+                    },
+                )?;
+            model = next;
             state.step += 1;
+            let values = stats.losses;
             for (s, v) in sums.iter_mut().zip(&values) {
                 *s += *v as f64;
             }
-            norm_sum += norm;
-            norm_max = norm_max.max(norm);
-            clipped += usize::from(norm > tc.clip_norm);
+            if stats.skipped {
+                skipped += 1;
+            } else {
+                let norm = stats.grad_norm;
+                norm_sum += norm;
+                norm_max = norm_max.max(norm);
+                clipped += usize::from(norm > tc.clip_norm);
+            }
             batches += 1;
             progress.batch(values[0], lr);
             if opts.stop_after_steps == Some(state.step) {
@@ -336,9 +316,9 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             }
         }
 
-        let eval_model = model.valid();
+        let valid = model.valid();
         let mut forecaster = ModelForecaster {
-            model: eval_model,
+            model: tc.precision.working(valid.clone()),
             device: device.clone(),
             label: "val".into(),
         };
@@ -350,9 +330,10 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         )?
         .metrics;
         let n = batches.max(1) as f64;
+        let n_norm = (batches - skipped).max(1) as f64;
         let seconds = epoch_start.elapsed().as_secs_f64();
         rows.push(format!(
-            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{:.6},{:.6},{},{:.2}",
+            "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{:.6},{:.6},{},{},{:.2}",
             epoch + 1,
             sums[0] / n,
             sums[1] / n,
@@ -363,18 +344,19 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             val.ade,
             val.fde,
             lr,
-            norm_sum / n,
+            norm_sum / n_norm,
             norm_max,
             clipped,
+            skipped,
             seconds
         ));
         state.epochs_done = epoch + 1;
         let improved = state.best.is_none_or(|(b, _)| val.min_ade < b);
         if improved {
             state.best = Some((val.min_ade, epoch + 1));
-            save_best(&paths, &model_cfg, &forecaster.model)?;
+            save_best(&paths, &model_cfg, &valid)?;
         }
-        save_last(&paths, &model_cfg, &forecaster.model, &optim, &state)?;
+        save_last(&paths, &model_cfg, &valid, &optim, &state)?;
         let mut csv = String::from(METRICS_HEADER);
         for r in &rows {
             csv.push('\n');
@@ -391,7 +373,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             val.min_ade,
             val.min_fde,
             lr,
-            norm_sum / n,
+            norm_sum / n_norm,
             seconds,
             if improved { " *best" } else { "" }
         ));
@@ -404,7 +386,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             // Resumed a finished run: report the stored best.
             let (_, model) = load_model(paths.last(), &device)?;
             let mut f = ModelForecaster {
-                model,
+                model: tc.precision.working(model),
                 device: device.clone(),
                 label: "val".into(),
             };

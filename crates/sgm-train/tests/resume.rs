@@ -2,88 +2,12 @@
 //! from its last checkpoint ends exactly where the uninterrupted run does; a run directory is
 //! never overwritten; bad numbers stop the run with a clear message.
 
+mod common;
+
 use std::path::Path;
 
-use sgm_train::{TrainFile, TrainOptions, train};
-
-/// Six walkers on gently curving paths, `frames` frames, written as a tracks CSV.
-fn write_tracks(path: &Path, frames: usize, phase: f32, scale: f32) {
-    let mut s = String::from("frame,agent,x,y\n");
-    for f in 0..frames {
-        for a in 0..6 {
-            let t = f as f32 * 0.4;
-            let heading = a as f32 * 1.05 + phase;
-            let x = (a as f32 - 2.5) * 1.5
-                + t * 1.1 * heading.cos()
-                + 0.05 * (t * 0.7 + a as f32).sin();
-            let y = (a % 2) as f32 * 2.0 + t * 1.1 * heading.sin();
-            s += &format!("{f},{a},{:.4},{:.4}\n", x * scale, y * scale);
-        }
-    }
-    std::fs::write(path, s).unwrap();
-}
-
-fn config(dir: &Path, extra: &str) -> TrainFile {
-    write_tracks(&dir.join("train.csv"), 40, 0.0, 1.0);
-    write_tracks(&dir.join("val.csv"), 20, 0.3, 1.0);
-    let text = format!(
-        r#"
-[data]
-dataset = "tracks"
-name = "toy"
-train = ["train.csv"]
-val = ["val.csv"]
-frame_step = 1
-dt = 0.4
-t_obs = 4
-t_pred = 3
-
-[model]
-preset = "cpu"
-d_model = 16
-d_embed = 8
-d_state = 4
-modes = 3
-decoder_hidden = 8
-max_communities = 3
-
-[train]
-batch_size = 8
-lr = 3e-3
-min_lr = 1e-5
-warmup_epochs = 1
-{extra}
-"#
-    );
-    TrainFile::parse(&text, "toy.toml").unwrap()
-}
-
-/// Burn's random generator is per process: runs in parallel test threads would interleave
-/// their draws, so these tests take turns (a real run is one process).
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
-    LOCK.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn options(cfg: &TrainFile, data: &Path, out: &Path) -> TrainOptions {
-    TrainOptions {
-        config: cfg.clone(),
-        data_dir: data.to_path_buf(),
-        out: out.to_path_buf(),
-        resume: false,
-        quiet: true,
-        stop_after_steps: None,
-    }
-}
-
-/// metrics.csv without the wall-time column.
-fn metrics(out: &Path) -> Vec<String> {
-    std::fs::read_to_string(out.join("metrics.csv"))
-        .unwrap()
-        .lines()
-        .map(|l| l.rsplit_once(',').unwrap().0.to_string())
-        .collect()
-}
+use common::{config, metrics, options, serial, write_tracks};
+use sgm_train::train;
 
 #[test]
 fn interrupted_and_resumed_run_matches_the_uninterrupted_one() {

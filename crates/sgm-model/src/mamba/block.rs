@@ -23,8 +23,8 @@ use burn::module::Param;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig1d, RmsNorm, RmsNormConfig};
 use burn::prelude::*;
-use burn::tensor::Distribution;
 use burn::tensor::activation::{silu, softplus};
+use burn::tensor::{DType, Distribution};
 
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
@@ -192,9 +192,20 @@ impl MambaBlock {
     pub fn zero_state(&self, batch: usize, device: &Device) -> MambaState {
         let (i, k, n) = (self.d_inner(), self.d_conv(), self.d_state);
         MambaState {
-            conv_bik: Tensor::zeros([batch, i, k - 1], device),
-            ssm_bin: Tensor::zeros([batch, i, n], device),
+            conv_bik: Tensor::zeros([batch, i, k - 1], (device, self.proj_dtype())),
+            ssm_bin: Tensor::zeros([batch, i, n], (device, self.scan_dtype())),
         }
+    }
+
+    /// Type of the projections (f16 in a mixed-precision working copy, see
+    /// [`crate::precision`]; otherwise the model's type).
+    pub fn proj_dtype(&self) -> DType {
+        self.in_proj.weight.val().dtype()
+    }
+
+    /// Type of the scan: that of `A_log`, which mixed precision keeps in f32.
+    pub fn scan_dtype(&self) -> DType {
+        self.a_log.val().dtype()
     }
 
     /// The mixer over a whole sequence from the zero state.
@@ -219,7 +230,9 @@ impl MambaBlock {
     ) -> (Tensor<3>, MambaState) {
         let [b, l, _] = x.dims();
         let (i, k, n, r) = (self.d_inner(), self.d_conv(), self.d_state, self.dt_rank);
-        let xz_bl2i = self.in_proj.forward(x);
+        // Mixed precision (crate::precision): projections in their type, the scan in A's.
+        let (io, proj, sd) = (x.dtype(), self.proj_dtype(), self.scan_dtype());
+        let xz_bl2i = self.in_proj.forward(x.cast(proj));
         let x_bli = xz_bl2i.clone().narrow(2, 0, i);
         let z_bli = xz_bl2i.narrow(2, i, i);
 
@@ -228,13 +241,16 @@ impl MambaBlock {
         let (conv_bil, conv_state) = match &state {
             None => {
                 let history = Tensor::cat(
-                    vec![Tensor::zeros([b, i, k - 1], &x_bil.device()), x_bil.clone()],
+                    vec![
+                        Tensor::zeros([b, i, k - 1], (&x_bil.device(), proj)),
+                        x_bil.clone(),
+                    ],
                     2,
                 );
                 (self.conv1d.forward(x_bil), history.narrow(2, l, k - 1))
             }
             Some(s) => {
-                let history = Tensor::cat(vec![s.conv_bik.clone(), x_bil], 2); // [b, i, k−1+l]
+                let history = Tensor::cat(vec![s.conv_bik.clone().cast(proj), x_bil], 2); // [b, i, k−1+l]
                 let full = self.conv1d.forward(history.clone()); // [b, i, k−1+l]
                 (full.narrow(2, k - 1, l), history.narrow(2, l, k - 1))
             }
@@ -249,24 +265,24 @@ impl MambaBlock {
         let delta_bli = softplus(self.dt_proj.forward(dt_blr), 1.0);
 
         let input = ScanInput {
-            x_bli: u_bli,
-            delta_bli,
+            x_bli: u_bli.cast(sd),
+            delta_bli: delta_bli.cast(sd),
             a_in: self.a_log.val().exp().neg(),
-            b_bln,
-            c_bln,
+            b_bln: b_bln.cast(sd),
+            c_bln: c_bln.cast(sd),
             d_i: self.d.val(),
-            h0_bin: state.map(|s| s.ssm_bin),
+            h0_bin: state.map(|s| s.ssm_bin.cast(sd)),
         };
         let out = match self.scan {
             ScanKind::Prefix => selective_scan(input),
             ScanKind::Sequential => selective_scan_naive(input),
         };
-        let y_bli = out.y_bli * silu(z_bli);
+        let y_bli = out.y_bli.cast(proj) * silu(z_bli);
         let state = MambaState {
             conv_bik: conv_state,
             ssm_bin: out.h_bin,
         };
-        (self.out_proj.forward(y_bli), state)
+        (self.out_proj.forward(y_bli).cast(io), state)
     }
 
     /// One token: the recurrent form of [`forward`](Self::forward).
@@ -277,11 +293,15 @@ impl MambaBlock {
     pub fn step(&self, x: Tensor<2>, state: MambaState) -> (Tensor<2>, MambaState) {
         let [b, _] = x.dims();
         let (i, k, n, r) = (self.d_inner(), self.d_conv(), self.d_state, self.dt_rank);
-        let xz_b2i = self.in_proj.forward(x);
+        let (io, proj, sd) = (x.dtype(), self.proj_dtype(), self.scan_dtype());
+        let xz_b2i = self.in_proj.forward(x.cast(proj));
         let x_bi = xz_b2i.clone().narrow(1, 0, i);
         let z_bi = xz_b2i.narrow(1, i, i);
 
-        let window_bik = Tensor::cat(vec![state.conv_bik, x_bi.unsqueeze_dim::<3>(2)], 2);
+        let window_bik = Tensor::cat(
+            vec![state.conv_bik.cast(proj), x_bi.unsqueeze_dim::<3>(2)],
+            2,
+        );
         let weight_ik = self.conv1d.weight.val().reshape([1, i, k]);
         let mut conv_bi = (window_bik.clone() * weight_ik).sum_dim(2).reshape([b, i]);
         if let Some(bias) = &self.conv1d.bias {
@@ -291,18 +311,21 @@ impl MambaBlock {
 
         let dbc = self.x_proj.forward(u_bi.clone());
         let dt_br = dbc.clone().narrow(1, 0, r);
-        let b_bn = dbc.clone().narrow(1, r, n);
-        let c_bn = dbc.narrow(1, r + n, n);
-        let delta_bi1 = softplus(self.dt_proj.forward(dt_br), 1.0).unsqueeze_dim::<3>(2);
+        let b_bn = dbc.clone().narrow(1, r, n).cast(sd);
+        let c_bn = dbc.narrow(1, r + n, n).cast(sd);
+        let delta_bi1 = softplus(self.dt_proj.forward(dt_br), 1.0)
+            .cast(sd)
+            .unsqueeze_dim::<3>(2);
+        let u_bi = u_bi.cast(sd);
         let a_1in = self.a_log.val().exp().neg().unsqueeze_dim::<3>(0);
         let decay = (delta_bi1.clone() * a_1in).exp();
         let input = delta_bi1 * u_bi.clone().unsqueeze_dim::<3>(2) * b_bn.unsqueeze_dim::<3>(1);
-        let h_bin = decay * state.ssm_bin + input;
+        let h_bin = decay * state.ssm_bin.cast(sd) + input;
         let y_bi = (h_bin.clone() * c_bn.unsqueeze_dim::<3>(1))
             .sum_dim(2)
             .reshape([b, i])
             + u_bi * self.d.val().reshape([1, i]);
-        let y = self.out_proj.forward(y_bi * silu(z_bi));
+        let y = self.out_proj.forward(y_bi.cast(proj) * silu(z_bi)).cast(io);
         let state = MambaState {
             conv_bik: window_bik.narrow(2, 1, k - 1),
             ssm_bin: h_bin,

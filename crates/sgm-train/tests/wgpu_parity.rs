@@ -1,0 +1,321 @@
+//! The wgpu path against the CPU reference (run with `--features wgpu`; CI uses Mesa's lavapipe,
+//! a Vulkan device on the CPU). The same weights, saved on ndarray and loaded on wgpu, give, in
+//! f32 on both sides:
+//!
+//! | quantity                                   | tolerance                                    |
+//! |--------------------------------------------|----------------------------------------------|
+//! | forward: trajectories and mode logits      | \|a − b\| ≤ 1e-4 + 1e-3·\|b\|                  |
+//! | the four loss terms, global gradient norm  | relative 1e-3                                |
+//! | each parameter's gradient                  | \|a − b\| ≤ 1e-3·max\|g\| of that tensor + 1e-7 |
+//! | each weight after one AdamW step (lr 1e-3) | 1e-6 + 1e-6 where \|g\| > 1% of its tensor's max; 2·lr + 1e-6 elsewhere |
+//!
+//! The differences come from the order of floating-point sums (GPU reductions, matmul tiling)
+//! and the shader's `exp`/`log`. AdamW's first step moves each weight by about lr·sign(g), so a
+//! weight whose gradient is at rounding level may move in opposite directions on the two
+//! backends: hence the two bounds of the last row. Seen on lavapipe (Mesa 22.3): forward
+//! within 0.2 % of its tolerance, weights after the step within 1.2e-7.
+//!
+//! Mixed precision (f16 Mamba projections, see `sgm_model::precision`): the f16 forward of f32
+//! weights stays within 1e-3·max|trajectory| of the f32 reference, and eight mixed steps keep
+//! f32 weights, finite gradients, and lower the loss of their batch.
+
+#![cfg(feature = "wgpu")]
+
+mod common;
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
+use burn::prelude::*;
+use burn::tensor::{DType, DeviceType};
+use common::{flat, max_abs_diff, model_config, params, windows, worst};
+use sgm_data::SceneBatch;
+use sgm_model::{Sgm, SgmInput, load_model, save_model, total_loss};
+use sgm_train::train_loop::optimizer;
+use sgm_train::{LossScale, Precision, StepConfig, TrainConfig, train_step};
+
+/// The wgpu device, or `None` (the test says SKIPPED) where the machine has no adapter, unless
+/// `SGM_REQUIRE_WGPU` is set: `.ci/run` sets it after installing lavapipe, so CI cannot skip.
+fn wgpu() -> Option<Device> {
+    if Device::enumerate(DeviceType::Wgpu).into_vec().is_empty() {
+        assert!(
+            std::env::var_os("SGM_REQUIRE_WGPU").is_none(),
+            "SGM_REQUIRE_WGPU is set but wgpu finds no adapter (Debian: apt-get install mesa-vulkan-drivers)"
+        );
+        println!(
+            "SKIPPED: wgpu finds no adapter (on a CPU-only Debian machine: apt-get install mesa-vulkan-drivers)"
+        );
+        return None;
+    }
+    Some(Device::wgpu(DeviceKind::DefaultDevice))
+}
+
+/// [`wgpu`] where its adapter has f16 (lavapipe does), else `None` with SKIPPED.
+fn wgpu_f16() -> Option<Device> {
+    let gpu = wgpu()?;
+    if let Err(e) = Precision::MixedF16.check(&gpu, "wgpu") {
+        assert!(std::env::var_os("SGM_REQUIRE_WGPU").is_none(), "{e}");
+        println!("SKIPPED: this wgpu adapter has no f16 ({e})");
+        return None;
+    }
+    Some(gpu)
+}
+
+fn ndarray() -> Device {
+    #[allow(deprecated)]
+    Device::ndarray()
+}
+
+fn forward(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<f32>) {
+    let batch = SceneBatch::from_windows(&windows(), device).unwrap();
+    let out = model.forward(SgmInput {
+        positions: batch.observed(),
+        mask: batch.mask.clone(),
+        ego: Some(batch.ego.clone()),
+        dt: Some(batch.dt.clone()),
+    });
+    (flat(out.trajectories), flat(out.logits))
+}
+
+struct GradOf<'a>(&'a GradientsParams, Vec<Vec<f32>>);
+
+impl ModuleVisitor for GradOf<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let n = param.val().shape().num_elements();
+        self.1
+            .push(self.0.get::<D>(param.id).map_or(vec![0.0; n], flat));
+    }
+}
+
+/// Loss terms and every parameter's gradient on the training batch.
+fn gradients(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<Vec<f32>>) {
+    let batch = SceneBatch::from_windows(&windows(), device).unwrap();
+    let out = model.forward(SgmInput {
+        positions: batch.observed(),
+        mask: batch.mask.clone(),
+        ego: Some(batch.ego.clone()),
+        dt: Some(batch.dt.clone()),
+    });
+    let terms = total_loss(
+        out.trajectories,
+        out.logits,
+        out.community_loss,
+        batch.future(),
+        batch.mask.clone(),
+        &TrainConfig::default().loss(),
+    );
+    let losses = flat(Tensor::cat(
+        vec![
+            terms.total.clone().detach(),
+            terms.regression.detach(),
+            terms.probability.detach(),
+            terms.community.detach(),
+        ],
+        0,
+    ));
+    let grads = GradientsParams::from_grads(terms.total.backward(), model);
+    let mut v = GradOf(&grads, Vec::new());
+    model.visit(&mut v);
+    (losses, v.1)
+}
+
+#[test]
+fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
+    let cfg = model_config();
+    let cpu = ndarray();
+    let Some(gpu) = wgpu() else { return };
+    cpu.seed(11);
+    let reference = cfg.init(&cpu.clone().autodiff());
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &reference.valid()).unwrap();
+    let (_, on_gpu) = load_model(dir.path(), &gpu.clone().autodiff()).unwrap();
+
+    // Forward (inference mode).
+    let (traj_c, logit_c) = forward(&reference.valid(), &cpu);
+    let (traj_g, logit_g) = forward(&on_gpu.valid(), &gpu);
+    let (wt, wl) = (
+        worst(&traj_g, &traj_c, 1e-4, 1e-3),
+        worst(&logit_g, &logit_c, 1e-4, 1e-3),
+    );
+    println!(
+        "forward: trajectories max |Δ| {:.2e} ({wt:.3} of tolerance), logits max |Δ| {:.2e} ({wl:.3})",
+        max_abs_diff(&traj_g, &traj_c),
+        max_abs_diff(&logit_g, &logit_c)
+    );
+    assert!(wt <= 1.0 && wl <= 1.0, "forward passes differ");
+    assert!(
+        traj_c.iter().any(|v| *v != 0.0),
+        "a forward of zeros proves nothing"
+    );
+
+    // Loss and gradients (training mode).
+    let (loss_c, grads_c) = gradients(&reference, &cpu.clone().autodiff());
+    let (loss_g, grads_g) = gradients(&on_gpu, &gpu.clone().autodiff());
+    println!("loss terms: ndarray {loss_c:?}, wgpu {loss_g:?}");
+    assert!(worst(&loss_g, &loss_c, 1e-6, 1e-3) <= 1.0, "losses differ");
+    let names = params(&reference);
+    let mut nonzero = 0;
+    for ((gc, gg), (name, _)) in grads_c.iter().zip(&grads_g).zip(&names) {
+        let scale = gc.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        nonzero += usize::from(scale > 0.0);
+        let d = max_abs_diff(gg, gc);
+        assert!(
+            d <= 1e-3 * scale + 1e-7,
+            "{name}: gradients differ by {d:.3e} (largest |g| {scale:.3e})"
+        );
+    }
+    assert!(
+        nonzero * 10 >= names.len() * 9,
+        "only {nonzero} of {} gradients are non-zero",
+        names.len()
+    );
+
+    // One optimiser step through the trainer's own step function.
+    let tc = TrainConfig::default();
+    let step = StepConfig {
+        loss: tc.loss(),
+        lr: 1e-3,
+        clip_norm: tc.clip_norm,
+        precision: Precision::F32,
+    };
+    let run = |model: Sgm, device: &Device| {
+        let batch = SceneBatch::from_windows(&windows(), device).unwrap();
+        let mut optim = optimizer(&tc).unwrap();
+        train_step(model, &mut optim, &batch, &step, &mut LossScale::default()).unwrap()
+    };
+    let (after_c, stats_c) = run(reference, &cpu.clone().autodiff());
+    let (after_g, stats_g) = run(on_gpu, &gpu.clone().autodiff());
+    println!(
+        "step: grad norm ndarray {:.6} wgpu {:.6}",
+        stats_c.grad_norm, stats_g.grad_norm
+    );
+    assert!(
+        ((stats_g.grad_norm - stats_c.grad_norm) / stats_c.grad_norm).abs() <= 1e-3,
+        "gradient norms differ"
+    );
+    let (pc, pg) = (params(&after_c), params(&after_g));
+    let mut worst_clear = 0.0f32;
+    for (((name, c), (_, g)), grad) in pc.iter().zip(&pg).zip(&grads_c) {
+        let scale = grad.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+        for ((a, b), gr) in g.iter().zip(c).zip(grad) {
+            let d = (a - b).abs();
+            assert!(
+                d <= 2.0 * 1e-3 + 1e-6,
+                "{name}: weights differ by {d:.3e} after a step"
+            );
+            if gr.abs() > 1e-2 * scale {
+                worst_clear = worst_clear.max(d);
+                assert!(
+                    d <= 1e-6 + 1e-3 * 1e-3,
+                    "{name}: weights with a clear gradient differ by {d:.3e} after a step"
+                );
+            }
+        }
+    }
+    println!("step: weights with a clear gradient differ by at most {worst_clear:.2e}");
+}
+
+#[test]
+fn mixed_f16_matches_f32_and_trains() {
+    let cfg = model_config();
+    let cpu = ndarray();
+    let Some(gpu) = wgpu_f16() else { return };
+    cpu.seed(5);
+    let reference = cfg.init(&cpu);
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &reference).unwrap();
+    let ad = gpu.clone().autodiff();
+    let (_, master) = load_model(dir.path(), &ad).unwrap();
+
+    let in_proj = |m: &Sgm| {
+        let scan = m
+            .global_scan
+            .as_ref()
+            .expect("the cpu preset has the global scan");
+        scan.layer.mixer.in_proj.weight.val().dtype()
+    };
+    assert_eq!(in_proj(&master), DType::F32);
+
+    // f16 inference of the same weights against f32 on ndarray.
+    let run = |model: &Sgm, device: &Device| {
+        let batch = SceneBatch::from_windows(&windows(), device).unwrap();
+        let out = model.forward(SgmInput {
+            positions: batch.observed(),
+            mask: batch.mask.clone(),
+            ego: Some(batch.ego.clone()),
+            dt: Some(batch.dt.clone()),
+        });
+        assert_eq!(out.trajectories.dtype(), DType::F32);
+        flat(out.trajectories)
+    };
+    let want = run(&reference, &cpu);
+    let half = Precision::MixedF16.working(master.valid());
+    assert_eq!(in_proj(&half), DType::F16);
+    assert_eq!(half.decoder.head_w1.val().dtype(), DType::F32);
+    let got = run(&half, &gpu);
+    let scale = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
+    let err = max_abs_diff(&got, &want);
+    println!("f16 forward: max |Δ| {err:.3e} with trajectories up to {scale:.2} m");
+    assert!(err <= 1e-3 * scale, "f16 forward too far from f32: {err}");
+
+    // Mixed-precision steps on one batch lower its loss.
+    let tc = TrainConfig::default();
+    let step = StepConfig {
+        loss: tc.loss(),
+        lr: 3e-3,
+        clip_norm: tc.clip_norm,
+        precision: Precision::MixedF16,
+    };
+    let batch = SceneBatch::from_windows(&windows(), &ad).unwrap();
+    let mut optim = optimizer(&tc).unwrap();
+    let mut scale = LossScale::default();
+    let mut model = master;
+    let mut losses = Vec::new();
+    for _ in 0..8 {
+        let (next, stats) = train_step(model, &mut optim, &batch, &step, &mut scale).unwrap();
+        model = next;
+        if !stats.skipped {
+            assert!(stats.grad_norm.is_finite() && stats.grad_norm > 0.0);
+        }
+        losses.push(stats.losses[0]);
+    }
+    println!(
+        "mixed f16 losses: {losses:?}, final loss scale {}",
+        scale.scale
+    );
+    assert_eq!(in_proj(&model), DType::F32, "the trained weights stay f32");
+    assert!(scale.scale >= 1.0);
+    assert!(
+        losses[7] < 0.9 * losses[0],
+        "8 mixed-precision steps did not lower the loss: {losses:?}"
+    );
+}
+
+#[test]
+fn a_mixed_precision_run_on_wgpu_validates_and_saves_f32_checkpoints() {
+    if wgpu_f16().is_none() {
+        return;
+    }
+    let data = tempfile::tempdir().unwrap();
+    let _serial = common::serial();
+    let cfg = common::config(
+        data.path(),
+        "epochs = 2\ndevice = \"wgpu\"\nprecision = \"mixed_f16\"",
+    );
+    let out = tempfile::tempdir().unwrap();
+    let summary = sgm_train::train(common::options(&cfg, data.path(), out.path())).unwrap();
+    assert_eq!(summary.epochs_done, 2);
+    let val = summary.last_val;
+    assert!(val.min_ade.is_finite() && val.min_ade > 0.0, "{val:?}");
+    let rows = common::metrics(out.path());
+    assert!(rows[0].contains("skipped_steps"), "{rows:?}");
+    assert_eq!(rows.len(), 3);
+    // The checkpoint is plain f32: it loads and predicts on ndarray.
+    let (_, model) = load_model(out.path().join("best"), &ndarray()).unwrap();
+    let batch = SceneBatch::from_windows(&windows()[..1], &ndarray()).unwrap();
+    let y = flat(
+        model
+            .forward(SgmInput::new(batch.observed(), batch.mask.clone()))
+            .trajectories,
+    );
+    assert!(y.iter().all(|v| v.is_finite()));
+}
