@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{DataError, Result};
 use crate::ethucy::{EthUcyConfig, count_frames};
 use crate::sdd::SddConfig;
+use crate::sim::SimConfig;
 use crate::split::Split;
 use crate::tracks::TracksConfig;
 use crate::window::{Unit, Window};
@@ -32,15 +33,18 @@ pub enum DatasetConfig {
     Sdd(SddConfig),
     /// A user's own tracks CSV.
     Tracks(TracksConfig),
+    /// Simulated crowds from `sgm-sim generate` (`<data_dir>/sim/`), with robot and groups.
+    Sim(SimConfig),
 }
 
 impl DatasetConfig {
-    /// Short name: `eth_ucy`, `sdd` or `tracks`.
+    /// Short name: `eth_ucy`, `sdd`, `tracks` or `sim`.
     pub fn name(&self) -> &'static str {
         match self {
             DatasetConfig::EthUcy(_) => "eth_ucy",
             DatasetConfig::Sdd(_) => "sdd",
             DatasetConfig::Tracks(_) => "tracks",
+            DatasetConfig::Sim(_) => "sim",
         }
     }
 
@@ -50,6 +54,7 @@ impl DatasetConfig {
             DatasetConfig::EthUcy(c) => c.scene.name().into(),
             DatasetConfig::Sdd(_) => "sdd".into(),
             DatasetConfig::Tracks(c) => c.name.clone(),
+            DatasetConfig::Sim(_) => "sim".into(),
         }
     }
 
@@ -59,6 +64,7 @@ impl DatasetConfig {
             DatasetConfig::EthUcy(_) => Unit::Meters,
             DatasetConfig::Sdd(_) => Unit::Pixels,
             DatasetConfig::Tracks(c) => c.unit(),
+            DatasetConfig::Sim(_) => Unit::Meters,
         }
     }
 
@@ -68,6 +74,7 @@ impl DatasetConfig {
             DatasetConfig::EthUcy(c) => c.load(data_dir, split),
             DatasetConfig::Sdd(c) => c.load(data_dir, split),
             DatasetConfig::Tracks(c) => c.load(data_dir, split),
+            DatasetConfig::Sim(c) => c.load(data_dir, split),
         }
     }
 }

@@ -1,7 +1,7 @@
 //! # sgm-data
 //!
 //! Trajectory data for Social Graph Mamba: ETH/UCY (leave-one-out), the Stanford Drone Dataset
-//! (TrajNet split) and a user's own tracks, cut into scene [`Window`]s exactly as the published
+//! (TrajNet split), a user's own tracks and simulated crowds (with robot and group labels), cut into scene [`Window`]s exactly as the published
 //! protocols do, then padded into [`SceneBatch`]es of Burn tensors.
 //!
 //! ```text
@@ -19,6 +19,7 @@ pub mod error;
 pub mod ethucy;
 pub mod io;
 pub mod sdd;
+pub mod sim;
 pub mod split;
 pub mod tracks;
 pub mod window;
@@ -30,6 +31,7 @@ pub use dataset::{DatasetConfig, SplitData, SplitStats};
 pub use error::{DataError, Result};
 pub use ethucy::EthUcyConfig;
 pub use sdd::SddConfig;
+pub use sim::{GenerateSpec, SimAgent, SimConfig};
 pub use split::{DATA_DIR_ENV, EthUcyScene, Split, data_dir};
 pub use tracks::{Homography, TracksConfig};
 pub use window::{AgentInfo, CoordScale, Unit, Window};

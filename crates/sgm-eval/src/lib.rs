@@ -19,4 +19,4 @@ pub use device::{DEVICE_NAMES, device};
 pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
 pub use metrics::{AgentErrors, MetricSums, Metrics};
 pub use report::{Report, SceneResult};
-pub use run::{RunDir, TopK};
+pub use run::{RunDir, TopK, score_run};

@@ -4,6 +4,7 @@
 //! sgm-eval --scene hotel                      # runs/hotel on eth_ucy hotel/test
 //! sgm-eval --scene all --markdown             # the five scenes and the Average
 //! sgm-eval --dataset sdd                      # runs/sdd
+//! sgm-eval --dataset sim                      # runs/sim on the simulated test split
 //! sgm-eval --scene all --baseline cvm-s       # no checkpoint
 //! sgm-eval --checkpoint runs/x --json r.json --export-predictions p.csv
 //! ```
@@ -12,7 +13,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
-use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, Split, Window, data_dir};
+use sgm_data::{
+    DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split, Window, data_dir,
+};
 use sgm_eval::{
     ConstantVelocity, Forecaster, ModelForecaster, Report, RunDir, SceneResult, TopK, device,
     evaluate,
@@ -30,6 +33,8 @@ enum Baseline {
 enum DatasetName {
     EthUcy,
     Sdd,
+    /// Simulated crowds (`sgm-sim generate`, `<data_dir>/sim`).
+    Sim,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -99,6 +104,7 @@ fn scenes(args: &Args) -> Result<Vec<String>> {
     }
     Ok(match args.dataset {
         DatasetName::Sdd => vec!["sdd".into()],
+        DatasetName::Sim => vec!["sim".into()],
         DatasetName::EthUcy if args.scene == "all" => EthUcyScene::ALL
             .iter()
             .map(|s| s.name().to_string())
@@ -113,6 +119,7 @@ fn scenes(args: &Args) -> Result<Vec<String>> {
 fn default_dataset(args: &Args, scene: &str) -> Result<DatasetConfig> {
     Ok(match args.dataset {
         DatasetName::Sdd => DatasetConfig::Sdd(SddConfig::default()),
+        DatasetName::Sim => DatasetConfig::Sim(SimConfig::default()),
         DatasetName::EthUcy => {
             DatasetConfig::EthUcy(EthUcyConfig::new(scene.parse::<EthUcyScene>()?))
         }

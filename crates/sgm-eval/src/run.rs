@@ -15,10 +15,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use burn::prelude::*;
 use serde::Deserialize;
-use sgm_data::{DatasetConfig, Window};
+use sgm_data::{DatasetConfig, Split, Window};
 use sgm_model::{Sgm, SgmConfig, load_model};
 
-use crate::forecast::{Forecaster, WindowForecast};
+use crate::forecast::{Forecaster, ModelForecaster, WindowForecast, evaluate};
+use crate::report::{Report, SceneResult};
 
 /// The `[data]` section of a run's `config.toml` (other sections are the trainer's).
 #[derive(Debug, Deserialize)]
@@ -82,6 +83,53 @@ impl RunDir {
         let (cfg, model) = load_model(&self.model_dir, device)?;
         Ok((cfg, model.valid()))
     }
+}
+
+/// Scores the best checkpoint of the run in `dir` on `split` of the data it was trained on,
+/// with its `k` most probable modes: the table `sgm-eval --checkpoint dir` prints.
+pub fn score_run(
+    dir: &Path,
+    data_dir: &Path,
+    split: Split,
+    device: &Device,
+    k: usize,
+    batch_size: usize,
+) -> Result<Report> {
+    let run = RunDir::open(dir)?;
+    let dataset = run.dataset()?.with_context(|| {
+        format!(
+            "{}: no config.toml, so the dataset is unknown",
+            dir.display()
+        )
+    })?;
+    let windows = dataset
+        .load(data_dir, split)
+        .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?
+        .windows;
+    let (_, model) = run.load(device)?;
+    let mut f = TopK {
+        inner: ModelForecaster {
+            model,
+            device: device.clone(),
+            label: format!("SGM ({})", dir.display()),
+        },
+        k,
+    };
+    let mut k_used = k;
+    let eval = evaluate(&mut f, &windows, batch_size, |_, _, fc, _| {
+        k_used = fc.probs.first().map_or(k_used, Vec::len);
+        Ok(())
+    })?;
+    Ok(Report {
+        method: f.name(),
+        unit: dataset.unit().suffix().to_string(),
+        k: k_used,
+        scenes: vec![SceneResult {
+            scene: dataset.scene_label(),
+            metrics: eval.metrics,
+            ms_per_window: eval.ms_per_window,
+        }],
+    })
 }
 
 /// Keeps the `k` most probable modes of another forecaster (renormalised).

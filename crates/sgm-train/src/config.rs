@@ -181,6 +181,9 @@ pub struct TrainConfig {
     /// `f32` (default) or `mixed_f16` (f16 forward/backward with f32 master weights and
     /// dynamic loss scaling; needs a backend with f16 arithmetic, e.g. wgpu on a GPU).
     pub precision: crate::step::Precision,
+    /// After the last epoch, score `best/` on the test split and print the table (the test
+    /// split is read only then). The offline default `configs/sim.toml` does.
+    pub evaluate_test: bool,
 }
 
 impl Default for TrainConfig {
@@ -206,6 +209,7 @@ impl Default for TrainConfig {
             max_val_windows: 0,
             device: "ndarray".into(),
             precision: crate::step::Precision::F32,
+            evaluate_test: false,
         }
     }
 }

@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::Parser;
+use sgm_data::Split;
 use sgm_train::train_loop::default_run_dir;
 use sgm_train::{TrainFile, TrainOptions, train};
 
@@ -65,9 +66,12 @@ fn main() -> Result<()> {
         config.train.precision = p;
     }
     let out = args.out.unwrap_or_else(|| default_run_dir(&config));
+    let data_dir = sgm_data::data_dir(args.data_dir.as_deref());
+    let evaluate_test = config.train.evaluate_test;
+    let device_name = config.train.device.clone();
     let summary = train(TrainOptions {
         config,
-        data_dir: sgm_data::data_dir(args.data_dir.as_deref()),
+        data_dir: data_dir.clone(),
         out,
         resume: args.resume,
         quiet: args.quiet,
@@ -88,6 +92,13 @@ fn main() -> Result<()> {
             "done: nothing to train; run in {}",
             summary.run_dir.display()
         ),
+    }
+    if evaluate_test && summary.best.is_some() {
+        let device = sgm_eval::device(&device_name)?;
+        let report =
+            sgm_eval::score_run(&summary.run_dir, &data_dir, Split::Test, &device, 20, 64)?;
+        println!("\nbest/ on the test split (train.evaluate_test):");
+        print!("{}", report.text());
     }
     Ok(())
 }

@@ -11,7 +11,7 @@
 //! the model, the AdamW moments and the step count, so a run resumed from `last/` retraces the
 //! uninterrupted run exactly. The test split is never loaded here.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -20,7 +20,7 @@ use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
-use sgm_data::{RandomRotation, SceneBatch, Split, Window};
+use sgm_data::{DatasetConfig, RandomRotation, SceneBatch, Split, Window};
 use sgm_eval::{Metrics, ModelForecaster, evaluate};
 use sgm_model::checkpoint::write_atomic;
 use sgm_model::load_model;
@@ -157,6 +157,42 @@ fn check_resumable(saved: &TrainFile, now: &TrainFile) -> Result<()> {
     Ok(())
 }
 
+/// Generates the simulated dataset where a `[data]` section asks for it (`generate = {..}`) and
+/// it is not there yet; anything else is left as it is.
+pub fn prepare_data(data: &DatasetConfig, data_dir: &Path, quiet: bool) -> Result<()> {
+    let DatasetConfig::Sim(sim) = data else {
+        return Ok(());
+    };
+    let Some(spec) = sim.generate else {
+        return Ok(());
+    };
+    if sim.exists(data_dir) {
+        return Ok(());
+    }
+    let root = sim.root(data_dir);
+    let started = Instant::now();
+    let report = sgm_sim::generate(
+        &root,
+        spec.scenarios,
+        spec.seed,
+        &sgm_sim::ScenarioConfig::default(),
+        true,
+    )
+    .with_context(|| format!("generating the simulated dataset in {}", root.display()))?;
+    if !quiet {
+        println!(
+            "generated {}: {} / {} / {} train / val / test scenarios (seed {}) in {:.1}s",
+            root.display(),
+            report.splits[0],
+            report.splits[1],
+            report.splits[2],
+            spec.seed,
+            started.elapsed().as_secs_f64()
+        );
+    }
+    Ok(())
+}
+
 /// Trains (or resumes) a run; returns when it is done or fails.
 pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     let started = Instant::now();
@@ -176,6 +212,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         );
     }
 
+    prepare_data(&file.data, &opts.data_dir, opts.quiet)?;
     let train_data = file.data.load(&opts.data_dir, Split::Train)?;
     let val_data = file.data.load(&opts.data_dir, Split::Val)?;
     let train_windows = subsample(train_data.windows, tc.max_train_windows);

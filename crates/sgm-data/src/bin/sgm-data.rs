@@ -12,7 +12,9 @@ use std::process::ExitCode;
 use anyhow::{Context, Result, bail};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::{Value, json};
-use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, Split, SplitStats, data_dir};
+use sgm_data::{
+    DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split, SplitStats, data_dir,
+};
 
 #[derive(Parser)]
 #[command(
@@ -65,6 +67,8 @@ enum Dataset {
     EthUcy,
     /// Stanford Drone Dataset, TrajNet split (pixels).
     Sdd,
+    /// Simulated crowds from `sgm-sim generate` in `<data_dir>/sim` (meters).
+    Sim,
 }
 
 fn main() -> ExitCode {
@@ -130,6 +134,12 @@ fn stats(dir: PathBuf, dataset: Dataset, scene: &str, json: bool) -> Result<()> 
                 bail!("SDD has a single benchmark split; use --scene all (got `{scene}`)");
             }
             vec![("sdd".into(), DatasetConfig::Sdd(SddConfig::default()))]
+        }
+        Dataset::Sim => {
+            if !matches!(scene, "all" | "sim") {
+                bail!("the simulated dataset has a single split; use --scene all (got `{scene}`)");
+            }
+            vec![("sim".into(), DatasetConfig::Sim(SimConfig::default()))]
         }
     };
     let mut objects = Vec::new();

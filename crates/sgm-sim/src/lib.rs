@@ -1,0 +1,22 @@
+//! # sgm-sim
+//!
+//! The simulated crowd of Social Graph Mamba (paper Sec. IV-A; DECISIONS 11): a Social Force
+//! Model ([`sfm`]) with Moussaïd group forces ([`groups`]) and a robot, scenarios of one robot
+//! and 15-29 pedestrians in 3-5 groups ([`scenario`]), and the dataset writer behind
+//! `sgm-sim generate` ([`dataset`]), whose files sgm-data reads with robot flags and
+//! ground-truth groups.
+//!
+//! ```text
+//! (seed, index) ──► scenario::sample ──► World ──► simulate (SFM + groups, 0.02 s steps)
+//!               ──► Recording (10 FPS) ──► dataset::generate ──► <out>/{train,val,test}/
+//! ```
+
+pub mod dataset;
+pub mod groups;
+pub mod scenario;
+pub mod sfm;
+
+pub use dataset::{GenerateReport, generate};
+pub use groups::GroupParams;
+pub use scenario::{Layout, ScenarioConfig, World};
+pub use sfm::{Agent, SfmParams};
