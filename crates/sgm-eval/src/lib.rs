@@ -3,9 +3,11 @@
 //! Benchmark tables for Social Graph Mamba, scored the way published tables are (DECISIONS 10):
 //! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
 //! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
-//! every prediction ([`export`]), PNG figures ([`plot`]), and run-directory loading ([`run`]).
+//! every prediction ([`export`]), PNG figures ([`plot`]), run-directory loading ([`run`]), and
+//! community-recovery scores against true groups ([`community`]).
 
 pub mod baselines;
+pub mod community;
 pub mod device;
 pub mod export;
 pub mod forecast;
