@@ -40,16 +40,20 @@ pub struct ModelForecaster {
     pub label: String,
 }
 
-/// Runs the model on a batch and returns trajectories `[B, N, K, T', 2]` (model units) and
-/// probabilities `[B, N, K]` as flat host vectors with their dims.
-pub fn model_outputs(model: &Sgm, batch: &SceneBatch) -> Result<(Vec<f32>, Vec<f32>, [usize; 5])> {
-    let input = SgmInput {
+/// The model's input for a batch: observed positions, mask, robot ego and step length.
+pub fn model_input(batch: &SceneBatch) -> SgmInput {
+    SgmInput {
         positions: batch.observed(),
         mask: batch.mask.clone(),
         ego: Some(batch.ego.clone()),
         dt: Some(batch.dt.clone()),
-    };
-    let out = model.forward(input);
+    }
+}
+
+/// Runs the model on a batch and returns trajectories `[B, N, K, T', 2]` (model units) and
+/// probabilities `[B, N, K]` as flat host vectors with their dims.
+pub fn model_outputs(model: &Sgm, batch: &SceneBatch) -> Result<(Vec<f32>, Vec<f32>, [usize; 5])> {
+    let out = model.forward(model_input(batch));
     let dims = out.trajectories.dims();
     let probs = out.probabilities();
     let traj = out

@@ -21,8 +21,9 @@ use burn::prelude::*;
 use burn::tensor::{DType, FloatDType};
 use serde::{Deserialize, Serialize};
 use sgm_data::SceneBatch;
+pub use sgm_eval::forecast::model_input;
 use sgm_model::precision::half_mixers;
-use sgm_model::{LossConfig, Sgm, SgmInput, total_loss};
+use sgm_model::{LossConfig, LossTerms, Sgm, total_loss};
 
 use crate::clip::clip_global_norm;
 
@@ -161,6 +162,36 @@ pub struct StepConfig {
     pub precision: Precision,
 }
 
+/// The training loss of `model` on `batch` (DECISIONS 8).
+pub fn batch_loss(model: &Sgm, batch: &SceneBatch, loss: &LossConfig) -> LossTerms {
+    let out = model.forward(model_input(batch));
+    total_loss(
+        out.trajectories,
+        out.logits,
+        out.community_loss,
+        batch.future(),
+        batch.mask.clone(),
+        loss,
+    )
+}
+
+/// Total, regression, probability and community loss, read back to the host.
+pub fn flat_losses(terms: &LossTerms) -> Result<Vec<f32>, String> {
+    Tensor::cat(
+        vec![
+            terms.total.clone().detach(),
+            terms.regression.clone().detach(),
+            terms.probability.clone().detach(),
+            terms.community.clone().detach(),
+        ],
+        0,
+    )
+    .into_data()
+    .convert::<f32>()
+    .try_to_vec::<f32>()
+    .map_err(|e| format!("{e:?}"))
+}
+
 /// Runs one step on `batch` (a batch on the autodiff device) and returns the updated model.
 /// `scale` is used and updated in mixed precision only. On an error the model is dropped: the
 /// caller's last checkpoint is the state to go back to.
@@ -172,33 +203,8 @@ pub fn train_step(
     scale: &mut LossScale,
 ) -> Result<(Sgm, StepStats), StepError> {
     let working = cfg.precision.working(model.clone());
-    let out = working.forward(SgmInput {
-        positions: batch.observed(),
-        mask: batch.mask.clone(),
-        ego: Some(batch.ego.clone()),
-        dt: Some(batch.dt.clone()),
-    });
-    let terms = total_loss(
-        out.trajectories,
-        out.logits,
-        out.community_loss,
-        batch.future(),
-        batch.mask.clone(),
-        &cfg.loss,
-    );
-    let read: Vec<f32> = Tensor::cat(
-        vec![
-            terms.total.clone().detach(),
-            terms.regression.detach(),
-            terms.probability.detach(),
-            terms.community.detach(),
-        ],
-        0,
-    )
-    .into_data()
-    .convert::<f32>()
-    .try_to_vec::<f32>()
-    .map_err(|e| StepError::Read(format!("{e:?}")))?;
+    let terms = batch_loss(&working, batch, &cfg.loss);
+    let read = flat_losses(&terms).map_err(StepError::Read)?;
     let losses = [read[0], read[1], read[2], read[3]];
     if losses.iter().any(|v| !v.is_finite()) {
         return Err(StepError::NonFiniteLoss(losses));

@@ -29,7 +29,8 @@ use burn::prelude::*;
 use burn::tensor::{DType, DeviceType};
 use common::{flat, max_abs_diff, model_config, params, windows, worst};
 use sgm_data::SceneBatch;
-use sgm_model::{Sgm, SgmInput, load_model, save_model, total_loss};
+use sgm_model::{Sgm, SgmInput, load_model, save_model};
+use sgm_train::step::{batch_loss, flat_losses, model_input};
 use sgm_train::train_loop::optimizer;
 use sgm_train::{LossScale, Precision, StepConfig, TrainConfig, train_step};
 
@@ -67,12 +68,7 @@ fn ndarray() -> Device {
 
 fn forward(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<f32>) {
     let batch = SceneBatch::from_windows(&windows(), device).unwrap();
-    let out = model.forward(SgmInput {
-        positions: batch.observed(),
-        mask: batch.mask.clone(),
-        ego: Some(batch.ego.clone()),
-        dt: Some(batch.dt.clone()),
-    });
+    let out = model.forward(model_input(&batch));
     (flat(out.trajectories), flat(out.logits))
 }
 
@@ -89,29 +85,8 @@ impl ModuleVisitor for GradOf<'_> {
 /// Loss terms and every parameter's gradient on the training batch.
 fn gradients(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<Vec<f32>>) {
     let batch = SceneBatch::from_windows(&windows(), device).unwrap();
-    let out = model.forward(SgmInput {
-        positions: batch.observed(),
-        mask: batch.mask.clone(),
-        ego: Some(batch.ego.clone()),
-        dt: Some(batch.dt.clone()),
-    });
-    let terms = total_loss(
-        out.trajectories,
-        out.logits,
-        out.community_loss,
-        batch.future(),
-        batch.mask.clone(),
-        &TrainConfig::default().loss(),
-    );
-    let losses = flat(Tensor::cat(
-        vec![
-            terms.total.clone().detach(),
-            terms.regression.detach(),
-            terms.probability.detach(),
-            terms.community.detach(),
-        ],
-        0,
-    ));
+    let terms = batch_loss(model, &batch, &TrainConfig::default().loss());
+    let losses = flat_losses(&terms).unwrap();
     let grads = GradientsParams::from_grads(terms.total.backward(), model);
     let mut v = GradOf(&grads, Vec::new());
     model.visit(&mut v);
@@ -238,12 +213,7 @@ fn mixed_f16_matches_f32_and_trains() {
     // f16 inference of the same weights against f32 on ndarray.
     let run = |model: &Sgm, device: &Device| {
         let batch = SceneBatch::from_windows(&windows(), device).unwrap();
-        let out = model.forward(SgmInput {
-            positions: batch.observed(),
-            mask: batch.mask.clone(),
-            ego: Some(batch.ego.clone()),
-            dt: Some(batch.dt.clone()),
-        });
+        let out = model.forward(model_input(&batch));
         assert_eq!(out.trajectories.dtype(), DType::F32);
         flat(out.trajectories)
     };
