@@ -111,12 +111,7 @@ impl EthUcyConfig {
 
     fn validate(&self) -> Result<()> {
         self.window_spec().validate()?;
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(DataError::config(
-                "dt",
-                format!("must be positive seconds, got {}", self.dt),
-            ));
-        }
+        crate::windowing::check_dt(self.dt)?;
         if !(-1..=12).contains(&self.round_decimals) {
             return Err(DataError::config(
                 "round_decimals",

@@ -131,12 +131,7 @@ impl SddConfig {
                 format!("must be positive, got {s}"),
             ));
         }
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(DataError::config(
-                "dt",
-                format!("must be positive seconds, got {}", self.dt),
-            ));
-        }
+        crate::windowing::check_dt(self.dt)?;
         Ok(())
     }
 

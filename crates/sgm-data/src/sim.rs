@@ -168,12 +168,7 @@ impl SimConfig {
     pub fn load(&self, data_dir: &Path, split: Split) -> Result<SplitData> {
         let spec = self.window_spec();
         spec.validate()?;
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(DataError::config(
-                "dt",
-                format!("must be positive seconds, got {}", self.dt),
-            ));
-        }
+        crate::windowing::check_dt(self.dt)?;
         let mut data = SplitData::new(format!("sim {}/{split}", self.dir.display()), split);
         for path in self.split_files(data_dir, split)? {
             let mut rows = read_file(&path, None)?;

@@ -137,12 +137,7 @@ impl TracksConfig {
     pub fn load(&self, data_dir: &Path, split: Split) -> Result<SplitData> {
         let spec = self.window_spec();
         spec.validate()?;
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(DataError::config(
-                "dt",
-                format!("must be positive seconds, got {}", self.dt),
-            ));
-        }
+        crate::windowing::check_dt(self.dt)?;
         if !(self.coord_scale.is_finite() && self.coord_scale > 0.0) {
             return Err(DataError::config(
                 "coord_scale",

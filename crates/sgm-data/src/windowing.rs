@@ -117,6 +117,17 @@ impl WindowSpec {
     }
 }
 
+/// Checks a `dt` setting: positive, finite seconds per step.
+pub(crate) fn check_dt(dt: f32) -> Result<()> {
+    if !(dt.is_finite() && dt > 0.0) {
+        return Err(DataError::config(
+            "dt",
+            format!("must be positive seconds, got {dt}"),
+        ));
+    }
+    Ok(())
+}
+
 /// What a window inherits from the recording it is cut from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SourceInfo {

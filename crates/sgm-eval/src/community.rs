@@ -17,21 +17,26 @@ use std::collections::HashMap;
 
 use sgm_data::Window;
 
-fn contingency(a: &[i64], b: &[i64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+/// Contingency table of two labelings: cell counts n_ij and the row and column sums.
+struct Contingency {
+    cells: HashMap<(i64, i64), f64>,
+    rows: HashMap<i64, f64>,
+    cols: HashMap<i64, f64>,
+}
+
+fn contingency(a: &[i64], b: &[i64]) -> Contingency {
     assert_eq!(a.len(), b.len(), "two labelings of the same agents");
-    let mut cells: HashMap<(i64, i64), f64> = HashMap::new();
-    let mut rows: HashMap<i64, f64> = HashMap::new();
-    let mut cols: HashMap<i64, f64> = HashMap::new();
+    let mut t = Contingency {
+        cells: HashMap::new(),
+        rows: HashMap::new(),
+        cols: HashMap::new(),
+    };
     for (&x, &y) in a.iter().zip(b) {
-        *cells.entry((x, y)).or_default() += 1.0;
-        *rows.entry(x).or_default() += 1.0;
-        *cols.entry(y).or_default() += 1.0;
+        *t.cells.entry((x, y)).or_default() += 1.0;
+        *t.rows.entry(x).or_default() += 1.0;
+        *t.cols.entry(y).or_default() += 1.0;
     }
-    (
-        cells.into_values().collect(),
-        rows.into_values().collect(),
-        cols.into_values().collect(),
-    )
+    t
 }
 
 fn pairs(n: f64) -> f64 {
@@ -41,10 +46,10 @@ fn pairs(n: f64) -> f64 {
 /// Adjusted Rand index of two labelings of the same agents.
 pub fn adjusted_rand_index(a: &[i64], b: &[i64]) -> f64 {
     let n = a.len() as f64;
-    let (cells, rows, cols) = contingency(a, b);
-    let sum_cells: f64 = cells.iter().map(|&c| pairs(c)).sum();
-    let sum_rows: f64 = rows.iter().map(|&c| pairs(c)).sum();
-    let sum_cols: f64 = cols.iter().map(|&c| pairs(c)).sum();
+    let t = contingency(a, b);
+    let sum_cells: f64 = t.cells.values().map(|&c| pairs(c)).sum();
+    let sum_rows: f64 = t.rows.values().map(|&c| pairs(c)).sum();
+    let sum_cols: f64 = t.cols.values().map(|&c| pairs(c)).sum();
     let total = pairs(n);
     if total == 0.0 {
         return 1.0;
@@ -72,24 +77,18 @@ pub fn normalized_mutual_information(a: &[i64], b: &[i64]) -> f64 {
     if n == 0.0 {
         return 1.0;
     }
-    let mut cells: HashMap<(i64, i64), f64> = HashMap::new();
-    let mut rows: HashMap<i64, f64> = HashMap::new();
-    let mut cols: HashMap<i64, f64> = HashMap::new();
-    for (&x, &y) in a.iter().zip(b) {
-        *cells.entry((x, y)).or_default() += 1.0;
-        *rows.entry(x).or_default() += 1.0;
-        *cols.entry(y).or_default() += 1.0;
-    }
+    let t = contingency(a, b);
     let (ha, hb) = (
-        entropy(&rows.values().copied().collect::<Vec<_>>(), n),
-        entropy(&cols.values().copied().collect::<Vec<_>>(), n),
+        entropy(&t.rows.values().copied().collect::<Vec<_>>(), n),
+        entropy(&t.cols.values().copied().collect::<Vec<_>>(), n),
     );
     if ha == 0.0 && hb == 0.0 {
         return 1.0;
     }
-    let mi: f64 = cells
+    let mi: f64 = t
+        .cells
         .iter()
-        .map(|(&(x, y), &c)| (c / n) * ((c * n) / (rows[&x] * cols[&y])).ln())
+        .map(|(&(x, y), &c)| (c / n) * ((c * n) / (t.rows[&x] * t.cols[&y])).ln())
         .sum();
     let denom = 0.5 * (ha + hb);
     (mi / denom).clamp(0.0, 1.0)

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use serde::Serialize;
-use sgm_data::sim::{AGENTS_SUFFIX, META_FILE, write_agents};
+use sgm_data::sim::{AGENTS_SUFFIX, META_FILE, agents_path, write_agents};
 use sgm_data::windowing::Row;
 use sgm_data::{Split, ethucy::write_text};
 
@@ -110,7 +110,7 @@ pub fn generate(
     for index in 0..scenarios {
         let rec = sample(cfg, seed, index).simulate(cfg);
         let dir = out.join(split_of(index, counts).name());
-        let base: PathBuf = dir.join(format!("scenario_{index:04}"));
+        let track_file: PathBuf = dir.join(format!("scenario_{index:04}.txt"));
         let rows: Vec<Row> = rec
             .rows
             .iter()
@@ -122,11 +122,8 @@ pub fn generate(
                 line: 0,
             })
             .collect();
-        write_text(&base.with_extension("txt"), &rows)?;
-        write_agents(
-            &dir.join(format!("scenario_{index:04}{AGENTS_SUFFIX}")),
-            &rec.agents,
-        )?;
+        write_text(&track_file, &rows)?;
+        write_agents(&agents_path(&track_file), &rec.agents)?;
         report.frames += rec.frames;
         report.rows += rows.len();
         report.layouts.push(rec.layout);

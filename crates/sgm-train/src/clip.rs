@@ -45,28 +45,17 @@ pub fn global_norm<M: Module>(module: &M, grads: &GradientsParams) -> f64 {
         .map_or(0.0, |t| (t.into_scalar::<f32>() as f64).sqrt())
 }
 
-/// Multiplies every gradient of `module` by `factor` (mixed precision's unscaling).
-pub fn scale_grads<M: Module>(
-    module: &M,
-    mut grads: GradientsParams,
-    factor: f64,
-) -> GradientsParams {
-    module.visit(&mut Scale {
-        grads: &mut grads,
-        factor,
-    });
-    grads
+/// Multiplies every gradient of `module` by `factor` in place (clipping, and mixed precision's
+/// unscaling).
+pub fn scale_grads<M: Module>(module: &M, grads: &mut GradientsParams, factor: f64) {
+    module.visit(&mut Scale { grads, factor });
 }
 
 /// Clips in place to `max_norm`; returns the norm before clipping.
 pub fn clip_global_norm<M: Module>(module: &M, grads: &mut GradientsParams, max_norm: f64) -> f64 {
     let norm = global_norm(module, grads);
     if norm.is_finite() && norm > max_norm {
-        let mut v = Scale {
-            grads,
-            factor: max_norm / (norm + 1e-6),
-        };
-        module.visit(&mut v);
+        scale_grads(module, grads, max_norm / (norm + 1e-6));
     }
     norm
 }

@@ -23,7 +23,7 @@ struct Args {
     #[arg(long)]
     device: Option<String>,
     /// Arithmetic: f32 or mixed_f16 (overrides train.precision; mixed_f16 needs wgpu/f16).
-    #[arg(long, value_parser = parse_precision)]
+    #[arg(long, value_enum)]
     precision: Option<sgm_train::Precision>,
     /// Run directory (default: runs/<scene>).
     #[arg(long)]
@@ -40,14 +40,6 @@ struct Args {
     /// No progress output.
     #[arg(long)]
     quiet: bool,
-}
-
-fn parse_precision(s: &str) -> Result<sgm_train::Precision, String> {
-    match s {
-        "f32" => Ok(sgm_train::Precision::F32),
-        "mixed_f16" => Ok(sgm_train::Precision::MixedF16),
-        other => Err(format!("expected f32 or mixed_f16, found {other:?}")),
-    }
 }
 
 fn main() -> Result<()> {

@@ -25,11 +25,12 @@ pub use sgm_eval::forecast::model_input;
 use sgm_model::precision::half_mixers;
 use sgm_model::{LossConfig, LossTerms, Sgm, total_loss};
 
-use crate::clip::clip_global_norm;
+use crate::clip::{clip_global_norm, scale_grads};
 
 /// Arithmetic of the forward and backward passes (`train.precision`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum Precision {
     /// Everything in f32 (default; the only choice on ndarray and flex).
     #[default]
@@ -218,8 +219,7 @@ pub fn train_step(
     };
     let mut grads = GradientsParams::from_grads(objective.backward(), &model);
     if mixed {
-        let inv = 1.0 / scale.scale;
-        grads = crate::clip::scale_grads(&model, grads, inv);
+        scale_grads(&model, &mut grads, 1.0 / scale.scale);
     }
     let norm = clip_global_norm(&model, &mut grads, cfg.clip_norm);
     if !mixed && !norm.is_finite() {

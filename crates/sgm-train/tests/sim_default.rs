@@ -26,20 +26,13 @@ fn generates_once_trains_and_scores_the_test_split() {
     let data = tempfile::tempdir().unwrap();
     let _serial = common::serial();
     let cfg = TrainFile::parse(
-        r#"
+        &format!(
+            r#"
 [data]
 dataset = "sim"
-generate = { scenarios = 4, seed = 3 }
+generate = {{ scenarios = 4, seed = 3 }}
 
-[model]
-preset = "cpu"
-d_model = 16
-d_embed = 8
-d_state = 4
-modes = 3
-decoder_hidden = 8
-max_communities = 3
-
+{}
 [train]
 epochs = 1
 batch_size = 8
@@ -49,6 +42,8 @@ max_train_windows = 16
 max_val_windows = 8
 evaluate_test = true
 "#,
+            common::TINY_MODEL
+        ),
         "sim-tiny.toml",
     )
     .unwrap();

@@ -29,6 +29,17 @@ pub fn write_tracks(path: &Path, frames: usize, phase: f32, scale: f32) {
     std::fs::write(path, s).unwrap();
 }
 
+/// A `[model]` section small enough that a toy run trains in seconds.
+pub const TINY_MODEL: &str = "[model]
+preset = \"cpu\"
+d_model = 16
+d_embed = 8
+d_state = 4
+modes = 3
+decoder_hidden = 8
+max_communities = 3
+";
+
 pub fn config(dir: &Path, extra: &str) -> TrainFile {
     write_tracks(&dir.join("train.csv"), 40, 0.0, 1.0);
     write_tracks(&dir.join("val.csv"), 20, 0.3, 1.0);
@@ -44,15 +55,7 @@ dt = 0.4
 t_obs = 4
 t_pred = 3
 
-[model]
-preset = "cpu"
-d_model = 16
-d_embed = 8
-d_state = 4
-modes = 3
-decoder_hidden = 8
-max_communities = 3
-
+{TINY_MODEL}
 [train]
 batch_size = 8
 lr = 3e-3
