@@ -96,7 +96,11 @@ impl Forecaster for ConstantVelocity {
                 modes.push(agent);
             }
             let probs = vec![vec![1.0 / self.samples as f32; self.samples]; w.num_agents()];
-            out.push(WindowForecast { modes, probs });
+            out.push(WindowForecast {
+                modes,
+                probs,
+                assignments: None,
+            });
         }
         Ok(out)
     }

@@ -12,9 +12,16 @@
 //! Both are 1 for identical partitions (up to renaming) and about 0 for unrelated ones. Edge
 //! cases follow scikit-learn: two labelings that are both one cluster, or both all singletons,
 //! score 1.
+//!
+//! [`CommunitySums`] scores every window whose pedestrians carry true group ids (the simulated
+//! crowd; ETH/UCY and SDD have none): the model's partition is the argmax of its assignment
+//! matrix S per agent (Eq. 12), the baseline's is [`distance_heading_groups`] with
+//! [`GroupingBaseline`]'s thresholds. The robot is left out (it belongs to no group). Scores are
+//! means over windows.
 
 use std::collections::HashMap;
 
+use serde::Serialize;
 use sgm_data::Window;
 
 /// Contingency table of two labelings: cell counts n_ij and the row and column sums.
@@ -151,6 +158,166 @@ pub fn distance_heading_groups(
     (0..n).map(|i| find(&mut parent, i) as i64).collect()
 }
 
+/// Thresholds of the distance-and-heading baseline. The defaults are the best of a grid
+/// (distance 1-3 m, heading 20-45°, speed 0.3-1 m/s) by mean ARI on the simulated validation
+/// split (0.744; 2 m / 30° / 0.5 m/s gave 0.70), so the baseline is a tuned one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroupingBaseline {
+    /// Link agents closer than this (m).
+    pub max_distance: f32,
+    /// ... whose headings differ by less than this (degrees) ...
+    pub max_heading_deg: f32,
+    /// ... and whose speeds differ by less than this (m/s).
+    pub max_speed_diff: f32,
+}
+
+impl Default for GroupingBaseline {
+    fn default() -> Self {
+        Self {
+            max_distance: 1.5,
+            max_heading_deg: 20.0,
+            max_speed_diff: 1.0,
+        }
+    }
+}
+
+impl GroupingBaseline {
+    /// One label per agent of `window`.
+    pub fn labels(&self, window: &Window) -> Vec<i64> {
+        distance_heading_groups(
+            window,
+            self.max_distance,
+            self.max_heading_deg,
+            self.max_speed_diff,
+        )
+    }
+}
+
+/// The scored agents of a window (pedestrians with a true group id) and their group ids, or
+/// `None` when fewer than two have one.
+pub fn true_groups(window: &Window) -> Option<(Vec<usize>, Vec<i64>)> {
+    let (idx, groups): (Vec<usize>, Vec<i64>) = window
+        .agents
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| !a.is_robot)
+        .filter_map(|(i, a)| a.group.map(|g| (i, g)))
+        .unzip();
+    (idx.len() >= 2).then_some((idx, groups))
+}
+
+/// Hard communities: the argmax of each agent's row of S.
+pub fn argmax_labels(assignments: &[Vec<f32>]) -> Vec<i64> {
+    assignments
+        .iter()
+        .map(|row| {
+            row.iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map_or(0, |(c, _)| c as i64)
+        })
+        .collect()
+}
+
+/// Mean ARI and NMI of one partition method.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Recovery {
+    /// Adjusted Rand index.
+    pub ari: f64,
+    /// Normalised mutual information.
+    pub nmi: f64,
+}
+
+/// Community recovery on one split.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct CommunityScores {
+    /// Windows scored.
+    pub windows: usize,
+    /// Agents scored (pedestrians with a group id, summed over windows).
+    pub agents: usize,
+    /// The model's argmax S (absent when it has no community module, or for baselines).
+    pub model: Option<Recovery>,
+    /// The distance-and-heading baseline.
+    pub baseline: Recovery,
+    /// Mean number of true groups (singletons included) per window.
+    pub true_groups: f64,
+    /// Mean number of distinct argmax communities per window (model), when scored.
+    pub model_groups: Option<f64>,
+}
+
+/// Accumulates [`CommunityScores`] window by window.
+#[derive(Debug, Clone, Default)]
+pub struct CommunitySums {
+    baseline: GroupingBaseline,
+    windows: usize,
+    agents: usize,
+    model_windows: usize,
+    model: Recovery,
+    base: Recovery,
+    true_groups: f64,
+    model_groups: f64,
+}
+
+fn distinct(labels: &[i64]) -> usize {
+    labels
+        .iter()
+        .collect::<std::collections::BTreeSet<_>>()
+        .len()
+}
+
+impl CommunitySums {
+    /// Sums that score the baseline with `baseline`'s thresholds.
+    pub fn new(baseline: GroupingBaseline) -> Self {
+        Self {
+            baseline,
+            ..Self::default()
+        }
+    }
+
+    /// Scores one window; `assignments` is the forecaster's S for its agents, if any. Windows
+    /// without true groups are not counted.
+    pub fn add(&mut self, window: &Window, assignments: Option<&[Vec<f32>]>) {
+        let Some((idx, truth)) = true_groups(window) else {
+            return;
+        };
+        self.windows += 1;
+        self.agents += idx.len();
+        self.true_groups += distinct(&truth) as f64;
+        let all = self.baseline.labels(window);
+        let base: Vec<i64> = idx.iter().map(|&i| all[i]).collect();
+        self.base.ari += adjusted_rand_index(&truth, &base);
+        self.base.nmi += normalized_mutual_information(&truth, &base);
+        if let Some(s) = assignments {
+            let all = argmax_labels(s);
+            let model: Vec<i64> = idx.iter().map(|&i| all[i]).collect();
+            self.model_windows += 1;
+            self.model.ari += adjusted_rand_index(&truth, &model);
+            self.model.nmi += normalized_mutual_information(&truth, &model);
+            self.model_groups += distinct(&model) as f64;
+        }
+    }
+
+    /// The means, or `None` when no window had true groups.
+    pub fn finish(&self) -> Option<CommunityScores> {
+        if self.windows == 0 {
+            return None;
+        }
+        let mean = |r: Recovery, n: usize| Recovery {
+            ari: r.ari / n as f64,
+            nmi: r.nmi / n as f64,
+        };
+        let scored = self.model_windows == self.windows;
+        Some(CommunityScores {
+            windows: self.windows,
+            agents: self.agents,
+            model: scored.then(|| mean(self.model, self.windows)),
+            baseline: mean(self.base, self.windows),
+            true_groups: self.true_groups / self.windows as f64,
+            model_groups: scored.then(|| self.model_groups / self.windows as f64),
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -212,5 +379,82 @@ mod tests {
         };
         let g = distance_heading_groups(&w, 2.0, 30.0, 0.5);
         assert_eq!(g, vec![0, 0, 2, 3]);
+    }
+
+    fn grouped_window() -> Window {
+        // Same layout as above; truth: {0, 1} walk together, 2 and 3 alone; 4 is the robot.
+        let starts = [[0.0, 0.0], [0.0, 0.7], [1.0, 1.4], [0.0, 6.0], [3.0, 3.0]];
+        let vels = [[1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [1.0, 0.0], [0.0, 1.0]];
+        let (t_obs, t_pred, dt) = (3, 1, 0.5f32);
+        let mut positions = Vec::new();
+        for (s, v) in starts.iter().zip(&vels) {
+            for t in 0..t_obs + t_pred {
+                positions.push([s[0] + v[0] * dt * t as f32, s[1] + v[1] * dt * t as f32]);
+            }
+        }
+        let groups = [Some(10), Some(10), Some(11), Some(12), None];
+        let agents = groups
+            .iter()
+            .enumerate()
+            .map(|(i, &g)| AgentInfo {
+                group: g,
+                is_robot: i == 4,
+                ..AgentInfo::pedestrian(i as i64)
+            })
+            .collect();
+        Window {
+            scene: "toy".into(),
+            source: "toy".into(),
+            frames: (0..4).collect(),
+            t_obs,
+            t_pred,
+            dt,
+            unit: Unit::Meters,
+            coord_scale: CoordScale::IDENTITY,
+            agents,
+            positions,
+        }
+    }
+
+    #[test]
+    fn sums_score_argmax_s_and_the_baseline_on_pedestrians_only() {
+        let w = grouped_window();
+        let (idx, truth) = true_groups(&w).unwrap();
+        assert_eq!(idx, vec![0, 1, 2, 3]);
+        assert_eq!(truth, vec![10, 10, 11, 12]);
+        // S whose argmax is the truth (the robot's row says "community 0", and is ignored).
+        let right = vec![
+            vec![0.9, 0.1, 0.0],
+            vec![0.6, 0.3, 0.1],
+            vec![0.2, 0.7, 0.1],
+            vec![0.1, 0.2, 0.7],
+            vec![0.9, 0.1, 0.0],
+        ];
+        // S that puts everyone in one community.
+        let lumped = vec![vec![1.0, 0.0, 0.0]; 5];
+        let mut sums = CommunitySums::default();
+        sums.add(&w, Some(&right));
+        sums.add(&w, Some(&lumped));
+        let r = sums.finish().unwrap();
+        assert_eq!((r.windows, r.agents), (2, 8));
+        assert_eq!(r.true_groups, 3.0);
+        assert_eq!(r.model_groups, Some(2.0));
+        // ARI: 1 for the right S, 0 for one community (its Σ C(a_i, 2) equals E): mean 0.5.
+        let m = r.model.unwrap();
+        assert!((m.ari - 0.5).abs() < 1e-12, "{m:?}");
+        assert!((m.nmi - 0.5).abs() < 1e-12, "{m:?}");
+        // The baseline recovers this toy crowd exactly.
+        assert!((r.baseline.ari - 1.0).abs() < 1e-12, "{r:?}");
+        // A forecaster without S: the model column is absent, the baseline still scored.
+        let mut none = CommunitySums::default();
+        none.add(&w, None);
+        let r = none.finish().unwrap();
+        assert!(r.model.is_none() && r.model_groups.is_none());
+        // Windows without groups are not counted.
+        let mut plain = w.clone();
+        plain.agents.iter_mut().for_each(|a| a.group = None);
+        let mut sums = CommunitySums::default();
+        sums.add(&plain, Some(&right));
+        assert!(sums.finish().is_none());
     }
 }

@@ -11,6 +11,7 @@ use burn::prelude::*;
 use sgm_data::{SceneBatch, Window};
 use sgm_model::{Sgm, SgmInput};
 
+use crate::community::{CommunityScores, CommunitySums};
 use crate::metrics::{AgentErrors, MetricSums, Metrics};
 
 /// K futures of every agent of one window, in native units.
@@ -20,6 +21,9 @@ pub struct WindowForecast {
     pub modes: Vec<Vec<Vec<[f32; 2]>>>,
     /// `probs[i][k]`: probability of agent i's mode k.
     pub probs: Vec<Vec<f32>>,
+    /// `assignments[i][c]`: the model's soft community assignment S of agent i (Eq. 12), when
+    /// the forecaster has one (the model with its community module on; not the baselines).
+    pub assignments: Option<Vec<Vec<f32>>>,
 }
 
 /// A predictor that can be scored.
@@ -50,24 +54,44 @@ pub fn model_input(batch: &SceneBatch) -> SgmInput {
     }
 }
 
-/// Runs the model on a batch and returns trajectories `[B, N, K, T', 2]` (model units) and
-/// probabilities `[B, N, K]` as flat host vectors with their dims.
-pub fn model_outputs(model: &Sgm, batch: &SceneBatch) -> Result<(Vec<f32>, Vec<f32>, [usize; 5])> {
+/// The model's outputs for a batch as flat host vectors.
+#[derive(Debug, Clone)]
+pub struct HostOutputs {
+    /// Trajectories `[B, N, K, T', 2]`, model units.
+    pub trajectories: Vec<f32>,
+    /// Probabilities `[B, N, K]`.
+    pub probs: Vec<f32>,
+    /// Community assignments S `[B, N, C]` and C, when the community module is on.
+    pub assignments: Option<(Vec<f32>, usize)>,
+    /// `[B, N, K, T', 2]`.
+    pub dims: [usize; 5],
+}
+
+fn host<const D: usize>(t: Tensor<D>, what: &str) -> Result<Vec<f32>> {
+    t.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("reading {what}: {e:?}"))
+}
+
+/// Runs the model on a batch and copies its outputs to the host.
+pub fn model_outputs(model: &Sgm, batch: &SceneBatch) -> Result<HostOutputs> {
     let out = model.forward(model_input(batch));
     let dims = out.trajectories.dims();
-    let probs = out.probabilities();
-    let traj = out
-        .trajectories
-        .into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .map_err(|e| anyhow::anyhow!("reading predictions: {e:?}"))?;
-    let probs = probs
-        .into_data()
-        .convert::<f32>()
-        .try_to_vec::<f32>()
-        .map_err(|e| anyhow::anyhow!("reading probabilities: {e:?}"))?;
-    Ok((traj, probs, dims))
+    let probs = host(out.probabilities(), "probabilities")?;
+    let assignments = match out.assignments {
+        Some(s) => {
+            let c = s.dims()[2];
+            Some((host(s, "community assignments")?, c))
+        }
+        None => None,
+    };
+    Ok(HostOutputs {
+        trajectories: host(out.trajectories, "predictions")?,
+        probs,
+        assignments,
+        dims,
+    })
 }
 
 impl Forecaster for ModelForecaster {
@@ -77,7 +101,9 @@ impl Forecaster for ModelForecaster {
 
     fn forecast(&mut self, windows: &[Window]) -> Result<Vec<WindowForecast>> {
         let batch = SceneBatch::from_windows(windows, &self.device).context("batching windows")?;
-        let (traj, probs, [_, n, k, tp, _]) = model_outputs(&self.model, &batch)?;
+        let out = model_outputs(&self.model, &batch)?;
+        let [_, n, k, tp, _] = out.dims;
+        let (traj, probs) = (&out.trajectories, &out.probs);
         Ok(windows
             .iter()
             .enumerate()
@@ -100,7 +126,16 @@ impl Forecaster for ModelForecaster {
                 let probs = (0..w.num_agents())
                     .map(|i| probs[(b * n + i) * k..(b * n + i + 1) * k].to_vec())
                     .collect();
-                WindowForecast { modes, probs }
+                let assignments = out.assignments.as_ref().map(|(s, c)| {
+                    (0..w.num_agents())
+                        .map(|i| s[(b * n + i) * c..(b * n + i + 1) * c].to_vec())
+                        .collect()
+                });
+                WindowForecast {
+                    modes,
+                    probs,
+                    assignments,
+                }
             })
             .collect())
     }
@@ -129,10 +164,13 @@ pub struct Evaluation {
     pub windows: Vec<WindowScore>,
     /// Mean forecast time per window (ms), including host↔device transfers.
     pub ms_per_window: f64,
+    /// Community recovery, when the windows carry true group ids (simulated data).
+    pub community: Option<CommunityScores>,
 }
 
-/// Scores `forecaster` on `windows` in batches of `batch_size`; `visit` sees every window with
-/// its forecast and errors (for export and plots).
+/// Scores `forecaster` on `windows` in batches of `batch_size`, with community recovery where
+/// the windows have true groups; `visit` sees every window with its forecast and errors (for
+/// export and plots).
 pub fn evaluate(
     forecaster: &mut dyn Forecaster,
     windows: &[Window],
@@ -140,6 +178,7 @@ pub fn evaluate(
     mut visit: impl FnMut(usize, &Window, &WindowForecast, &[AgentErrors]) -> Result<()>,
 ) -> Result<Evaluation> {
     let mut sums = MetricSums::default();
+    let mut communities = CommunitySums::default();
     let mut scores = Vec::with_capacity(windows.len());
     let mut seconds = 0.0;
     for (c, chunk) in windows.chunks(batch_size.max(1)).enumerate() {
@@ -158,6 +197,7 @@ pub fn evaluate(
                 .map(|i| AgentErrors::new(&f.modes[i], &f.probs[i], future(w, i)))
                 .collect();
             sums.add_window(&errors);
+            communities.add(w, f.assignments.as_deref());
             let mean = errors.iter().map(|e| e.min_ade()).sum::<f32>() / errors.len().max(1) as f32;
             scores.push(WindowScore {
                 index,
@@ -170,5 +210,6 @@ pub fn evaluate(
         metrics: sums.finish(),
         windows: scores,
         ms_per_window: seconds * 1000.0 / windows.len().max(1) as f64,
+        community: communities.finish(),
     })
 }

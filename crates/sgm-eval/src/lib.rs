@@ -4,8 +4,10 @@
 //! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
 //! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
 //! every prediction ([`export`]), PNG figures ([`plot`]), run-directory loading ([`run`]), and
-//! community-recovery scores against true groups ([`community`]).
+//! community-recovery scores against true groups ([`community`]), and the ablation tables
+//! ([`ablation`]).
 
+pub mod ablation;
 pub mod baselines;
 pub mod community;
 pub mod device;

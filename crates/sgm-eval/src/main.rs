@@ -7,6 +7,7 @@
 //! sgm-eval --dataset sim                      # runs/sim on the simulated test split
 //! sgm-eval --scene all --baseline cvm-s       # no checkpoint
 //! sgm-eval --checkpoint runs/x --json r.json --export-predictions p.csv
+//! sgm-eval --ablation runs/ablation --markdown  # the two ablation tables (scripts/ablation.sh)
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -95,6 +96,10 @@ struct Args {
     /// Windows per kind to draw with --plot: this many best, worst and random ones.
     #[arg(long, default_value_t = 3)]
     plot_count: usize,
+    /// Score every run under this directory and print the module-ablation and number-of-modes
+    /// tables (each run on its own data's test split, with all its modes).
+    #[arg(long, conflicts_with_all = ["checkpoint", "baseline", "plot", "export_predictions", "json"])]
+    ablation: Option<PathBuf>,
 }
 
 fn scenes(args: &Args) -> Result<Vec<String>> {
@@ -170,6 +175,15 @@ fn load_windows(dataset: &DatasetConfig, dir: &Path, split: Split) -> Result<Vec
 fn main() -> Result<()> {
     let args = Args::parse();
     let data = data_dir(args.data_dir.as_deref());
+    if let Some(root) = &args.ablation {
+        let device = device(&args.device)?;
+        let runs = sgm_eval::ablation::score_runs(root, &data, &device, args.batch_size)?;
+        print!(
+            "{}",
+            sgm_eval::ablation::AblationTables::new(&runs).render(args.markdown)
+        );
+        return Ok(());
+    }
     let split = match args.split {
         SplitName::Val => Split::Val,
         SplitName::Test => Split::Test,
@@ -217,6 +231,7 @@ fn main() -> Result<()> {
             scene: scene.clone(),
             metrics: eval.metrics,
             ms_per_window: eval.ms_per_window,
+            community: eval.community,
         });
     }
     if let Some(mut out) = export {

@@ -2,6 +2,14 @@
 //! one PNG: observed tracks (blue, dots at each step), ground truth (green), and the K modes (red,
 //! opacity by probability), on equal axes in the dataset's unit. Windows are chosen by their mean
 //! minADE: the best, the worst, and a seeded random sample.
+//!
+//! Where the window has true groups and the forecaster has community assignments (the model on
+//! simulated data), a second PNG per window is the paper's Fig. 4 in three panels, left to
+//! right: observed tracks coloured by true group, the same tracks coloured by discovered
+//! community (argmax S), and S itself as a heatmap (one row per agent, top to bottom in agent
+//! order; one column per community; white 0, dark blue 1). Matching colours across the first two
+//! panels are not meaningful, only which agents share one. The robot is drawn in black. Plotters
+//! is built without fonts, so panels carry no text.
 
 use std::path::{Path, PathBuf};
 
@@ -11,6 +19,7 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use sgm_data::Window;
 
+use crate::community::{argmax_labels, true_groups};
 use crate::forecast::{WindowForecast, WindowScore};
 
 /// Which windows to draw: `count` best, `count` worst and `count` random ones (distinct).
@@ -107,7 +116,103 @@ pub fn draw_window(path: &Path, window: &Window, forecast: &WindowForecast) -> R
     Ok(())
 }
 
-/// Draws the chosen windows of one scene into `dir`; returns the files written.
+/// Small colour indices for labels, in order of first appearance.
+fn colour_indices(labels: &[i64]) -> Vec<usize> {
+    let mut seen: Vec<i64> = Vec::new();
+    labels
+        .iter()
+        .map(|l| match seen.iter().position(|s| s == l) {
+            Some(p) => p,
+            None => {
+                seen.push(*l);
+                seen.len() - 1
+            }
+        })
+        .collect()
+}
+
+/// Draws the community figure (see the module docs) of one window to `path`; returns false
+/// (and writes nothing) when the window has no true groups or the forecast no assignments.
+pub fn draw_communities(path: &Path, window: &Window, forecast: &WindowForecast) -> Result<bool> {
+    let (Some(s), Some(_)) = (&forecast.assignments, true_groups(window)) else {
+        return Ok(false);
+    };
+    let err = |e: &dyn std::fmt::Debug| anyhow!("{}: {e:?}", path.display());
+    let n = window.num_agents();
+    let truth: Vec<i64> = window
+        .agents
+        .iter()
+        .enumerate()
+        .map(|(i, a)| a.group.unwrap_or(-1 - i as i64))
+        .collect();
+    let found = argmax_labels(s);
+    let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+    for i in 0..n {
+        for p in &window.track(i)[..window.t_obs] {
+            x0 = x0.min(p[0]);
+            x1 = x1.max(p[0]);
+            y0 = y0.min(p[1]);
+            y1 = y1.max(p[1]);
+        }
+    }
+    let half = ((x1 - x0).max(y1 - y0) * 0.54).max(0.5) as f64;
+    let (cx, cy) = (((x0 + x1) / 2.0) as f64, ((y0 + y1) / 2.0) as f64);
+    let xy = |p: &[f32; 2]| (p[0] as f64, p[1] as f64);
+
+    let root = BitMapBackend::new(path, (1560, 520)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let panels = root.split_evenly((1, 3));
+    for (panel, labels) in panels.iter().zip([&truth, &found]) {
+        let colours = colour_indices(labels);
+        let mut chart = ChartBuilder::on(panel)
+            .margin(12)
+            .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
+            .map_err(|e| err(&e))?;
+        for (i, &colour) in colours.iter().enumerate() {
+            let colour = if window.agents[i].is_robot {
+                BLACK.to_rgba()
+            } else {
+                Palette99::pick(colour).to_rgba()
+            };
+            let observed = &window.track(i)[..window.t_obs];
+            chart
+                .draw_series(LineSeries::new(
+                    observed.iter().map(xy),
+                    colour.stroke_width(3),
+                ))
+                .map_err(|e| err(&e))?;
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    xy(&observed[window.t_obs - 1]),
+                    6,
+                    colour.filled(),
+                )))
+                .map_err(|e| err(&e))?;
+        }
+    }
+    let c = s.first().map_or(1, Vec::len).max(1);
+    let mut heat = ChartBuilder::on(&panels[2])
+        .margin(12)
+        .build_cartesian_2d(0.0..c as f64, 0.0..n.max(1) as f64)
+        .map_err(|e| err(&e))?;
+    heat.draw_series(s.iter().enumerate().flat_map(|(i, row)| {
+        row.iter().enumerate().map(move |(k, &v)| {
+            let v = v.clamp(0.0, 1.0) as f64;
+            let shade = |hi: f64| (255.0 - v * (255.0 - hi)) as u8;
+            let top = (n - i) as f64;
+            Rectangle::new(
+                [(k as f64, top - 1.0), (k as f64 + 1.0, top)],
+                RGBColor(shade(20.0), shade(50.0), shade(140.0)).filled(),
+            )
+        })
+    }))
+    .map_err(|e| err(&e))?;
+    root.present().map_err(|e| err(&e))?;
+    Ok(true)
+}
+
+/// Draws the chosen windows of one scene into `dir` (and their community figures, where
+/// [`draw_communities`] has one); returns the files written.
 pub fn draw_chosen(
     dir: &Path,
     scene: &str,
@@ -124,6 +229,12 @@ pub fn draw_chosen(
         let path = dir.join(format!("{scene}_{kind}_{n:02}_window{index}.png"));
         draw_window(&path, &windows[*index], forecast)?;
         written.push(path);
+        let path = dir.join(format!(
+            "{scene}_{kind}_{n:02}_window{index}_communities.png"
+        ));
+        if draw_communities(&path, &windows[*index], forecast)? {
+            written.push(path);
+        }
     }
     Ok(written)
 }
@@ -131,6 +242,11 @@ pub fn draw_chosen(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn colours_follow_first_appearance() {
+        assert_eq!(colour_indices(&[7, 3, 7, -2, 3]), vec![0, 1, 0, 2, 1]);
+    }
 
     #[test]
     fn chooses_best_worst_and_random_without_repeats() {

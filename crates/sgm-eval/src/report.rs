@@ -3,6 +3,7 @@
 
 use serde_json::{Map, Value, json};
 
+use crate::community::CommunityScores;
 use crate::metrics::Metrics;
 
 /// Published minADE_20 / minFDE_20 (paper Tables I and II).
@@ -60,6 +61,8 @@ pub struct SceneResult {
     pub metrics: Metrics,
     /// Forecast time per window (ms).
     pub ms_per_window: f64,
+    /// Community recovery (simulated data only).
+    pub community: Option<CommunityScores>,
 }
 
 /// A full report: what was evaluated, on which scenes.
@@ -144,54 +147,62 @@ impl Report {
             .collect()
     }
 
-    /// An aligned plain-text table.
-    pub fn text(&self) -> String {
-        let header = self.header();
-        let cells = self.cells();
-        let widths: Vec<usize> = (0..header.len())
-            .map(|c| {
-                cells
-                    .iter()
-                    .map(|r| r[c].len())
-                    .chain([header[c].len()])
-                    .max()
-                    .unwrap_or(0)
+    fn community_header() -> Vec<String> {
+        [
+            "scene",
+            "windows",
+            "agents",
+            "true groups",
+            "SGM ARI",
+            "SGM NMI",
+            "SGM communities",
+            "dist+heading ARI",
+            "dist+heading NMI",
+        ]
+        .map(String::from)
+        .to_vec()
+    }
+
+    fn community_cells(&self) -> Vec<Vec<String>> {
+        let opt = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.3}"));
+        self.scenes
+            .iter()
+            .filter_map(|s| s.community.map(|c| (s, c)))
+            .map(|(s, c)| {
+                vec![
+                    s.scene.clone(),
+                    c.windows.to_string(),
+                    c.agents.to_string(),
+                    format!("{:.2}", c.true_groups),
+                    opt(c.model.map(|m| m.ari)),
+                    opt(c.model.map(|m| m.nmi)),
+                    c.model_groups.map_or("-".into(), |g| format!("{g:.2}")),
+                    format!("{:.3}", c.baseline.ari),
+                    format!("{:.3}", c.baseline.nmi),
+                ]
             })
-            .collect();
-        let line = |row: &[String]| {
-            row.iter()
-                .zip(&widths)
-                .enumerate()
-                .map(|(c, (v, w))| {
-                    if c == 0 {
-                        format!("{v:<w$}")
-                    } else {
-                        format!("{v:>w$}")
-                    }
-                })
-                .collect::<Vec<_>>()
-                .join("  ")
-        };
+            .collect()
+    }
+
+    /// An aligned plain-text table, and the community-recovery table where there is one.
+    pub fn text(&self) -> String {
         let mut out = format!("{} (K = {}, {})\n", self.method, self.k, self.unit);
-        out += &line(&header);
-        out.push('\n');
-        for row in &cells {
-            out += &line(row);
-            out.push('\n');
+        out += &text_table(&self.header(), &self.cells());
+        let community = self.community_cells();
+        if !community.is_empty() {
+            out += "\ncommunity recovery vs true groups (argmax S; mean over windows)\n";
+            out += &text_table(&Self::community_header(), &community);
         }
         out
     }
 
-    /// A markdown table.
+    /// A markdown table, and the community-recovery table where there is one.
     pub fn markdown(&self) -> String {
-        let header = self.header();
-        let mut out = format!(
-            "| {} |\n|{}|\n",
-            header.join(" | "),
-            vec!["---"; header.len()].join("|")
-        );
-        for row in self.cells() {
-            out += &format!("| {} |\n", row.join(" | "));
+        let mut out = markdown_table(&self.header(), &self.cells());
+        let community = self.community_cells();
+        if !community.is_empty() {
+            out.push('\n');
+            out += &markdown_table(&Self::community_header(), &community);
         }
         out
     }
@@ -207,7 +218,11 @@ impl Report {
         };
         let mut scenes = Map::new();
         for s in &self.scenes {
-            scenes.insert(s.scene.clone(), entry(&s.metrics, s.ms_per_window));
+            let mut e = entry(&s.metrics, s.ms_per_window);
+            if let Some(c) = &s.community {
+                e["community"] = json!(c);
+            }
+            scenes.insert(s.scene.clone(), e);
         }
         let average = match self.average() {
             Some((m, ms)) => entry(&m, ms),
@@ -219,6 +234,54 @@ impl Report {
         };
         json!({"method": self.method, "unit": self.unit, "k": self.k, "scenes": scenes, "average": average})
     }
+}
+
+/// Columns padded to their widest cell; the first left-aligned, the rest right-aligned.
+pub fn text_table(header: &[String], cells: &[Vec<String>]) -> String {
+    let widths: Vec<usize> = (0..header.len())
+        .map(|c| {
+            cells
+                .iter()
+                .map(|r| r[c].len())
+                .chain([header[c].len()])
+                .max()
+                .unwrap_or(0)
+        })
+        .collect();
+    let line = |row: &[String]| {
+        row.iter()
+            .zip(&widths)
+            .enumerate()
+            .map(|(c, (v, w))| {
+                if c == 0 {
+                    format!("{v:<w$}")
+                } else {
+                    format!("{v:>w$}")
+                }
+            })
+            .collect::<Vec<_>>()
+            .join("  ")
+    };
+    let mut out = line(header);
+    out.push('\n');
+    for row in cells {
+        out += &line(row);
+        out.push('\n');
+    }
+    out
+}
+
+/// A markdown table.
+pub fn markdown_table(header: &[String], cells: &[Vec<String>]) -> String {
+    let mut out = format!(
+        "| {} |\n|{}|\n",
+        header.join(" | "),
+        vec!["---"; header.len()].join("|")
+    );
+    for row in cells {
+        out += &format!("| {} |\n", row.join(" | "));
+    }
+    out
 }
 
 #[cfg(test)]
@@ -245,11 +308,26 @@ mod tests {
                     scene: "eth".into(),
                     metrics: m(1.0),
                     ms_per_window: 1.0,
+                    community: None,
                 },
                 SceneResult {
                     scene: "hotel".into(),
                     metrics: m(3.0),
                     ms_per_window: 3.0,
+                    community: Some(CommunityScores {
+                        windows: 3,
+                        agents: 40,
+                        model: Some(crate::community::Recovery {
+                            ari: 0.5,
+                            nmi: 0.75,
+                        }),
+                        baseline: crate::community::Recovery {
+                            ari: 0.25,
+                            nmi: 0.5,
+                        },
+                        true_groups: 9.0,
+                        model_groups: Some(4.0),
+                    }),
                 },
             ],
         }
@@ -262,6 +340,9 @@ mod tests {
         assert_eq!(v["scenes"]["eth"]["agents"], 7);
         assert_eq!(v["average"]["min_fde"], 4.0);
         assert_eq!(v["average"]["windows"], 6);
+        assert_eq!(v["scenes"]["hotel"]["community"]["model"]["nmi"], 0.75);
+        assert_eq!(v["scenes"]["hotel"]["community"]["baseline"]["ari"], 0.25);
+        assert!(v["scenes"]["eth"].get("community").is_none());
     }
 
     #[test]
@@ -270,5 +351,12 @@ mod tests {
         assert!(md.contains("| eth | 1.000 | 2.000 |"), "{md}");
         assert!(md.contains("0.37/0.52") && md.contains("0.35/0.47"), "{md}");
         assert!(report().text().contains("average"));
+        // Only the scene with true groups gets a community row.
+        assert!(
+            md.contains("| hotel | 3 | 40 | 9.00 | 0.500 | 0.750 | 4.00 | 0.250 | 0.500 |"),
+            "{md}"
+        );
+        assert!(!md.contains("| eth | 3 | 7 |"), "{md}");
+        assert!(report().text().contains("community recovery"));
     }
 }

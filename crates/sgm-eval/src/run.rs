@@ -128,6 +128,7 @@ pub fn score_run(
             scene: dataset.scene_label(),
             metrics: eval.metrics,
             ms_per_window: eval.ms_per_window,
+            community: eval.community,
         }],
     })
 }

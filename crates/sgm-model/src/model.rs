@@ -236,7 +236,11 @@ pub fn ego_weights(weights: Tensor<3>, ego: Tensor<1, Int>, mask: Tensor<2, Bool
     let row = weights
         .gather(1, ego.clone().reshape([b, 1, 1]).expand([b, 1, n]))
         .reshape([b, n]);
-    let is_ego = ego.one_hot::<2>(n).equal_elem(1);
+    // arange == ego rather than one_hot, which refuses fewer than two classes (a scene of one).
+    let is_ego = Tensor::<1, Int>::arange(0..n as i64, &row.device())
+        .reshape([1, n])
+        .expand([b, n])
+        .equal(ego.reshape([b, 1]).expand([b, n]));
     row.mask_fill(is_ego, 1.0) * mask.float()
 }
 
@@ -303,6 +307,24 @@ mod tests {
             .unwrap();
         assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-5));
         assert!(out.community_loss.into_scalar::<f32>().is_finite());
+    }
+
+    #[test]
+    fn a_scene_of_one_agent_and_a_single_community_slot_are_valid_inputs() {
+        // A robot alone in its scene (sgm-sim navigate asks for such forecasts), and C = 1.
+        let device = device();
+        device.seed(72);
+        for cfg in [tiny(), tiny().with_max_communities(1)] {
+            let model = cfg.init(&device);
+            let out = model.forward(SgmInput::new(
+                walkers(1, 1, 4, 3, &device),
+                all_real(1, 1, &device),
+            ));
+            assert_eq!(out.trajectories.dims(), [1, 1, 3, 3, 2]);
+            let traj: Vec<f32> = out.trajectories.into_data().try_to_vec().unwrap();
+            assert!(traj.iter().all(|v| v.is_finite()));
+            assert!(out.community_loss.into_scalar::<f32>().is_finite());
+        }
     }
 
     #[test]

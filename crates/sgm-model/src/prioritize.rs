@@ -137,7 +137,13 @@ fn chunk_keys(scores: Tensor<3>, mask: Tensor<2, Bool>, s: Tensor<3>) -> Tensor<
     let c = s.dims()[2];
     let community = s.argmax(2).reshape([b, n]); // [b, n]
     let real = mask.float().reshape([b, n, 1]);
-    let member = community.clone().one_hot::<3>(c).float() * real.clone(); // [b, n, c]
+    // arange == community rather than one_hot, which refuses C = 1.
+    let member = Tensor::<1, Int>::arange(0..c as i64, &scores.device())
+        .reshape([1, 1, c])
+        .expand([b, n, c])
+        .equal(community.clone().reshape([b, n, 1]).expand([b, n, c]))
+        .float()
+        * real.clone(); // [b, n, c]
     let counts = member.clone().sum_dim(1); // [b, 1, c]
     let mean = scores.clone().matmul(member) / counts.clone().clamp_min(1.0); // [b, t, c]
     let mean = mean.mask_fill(counts.equal_elem(0.0).expand([b, t, c]), PADDED_KEY);

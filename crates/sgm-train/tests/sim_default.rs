@@ -1,6 +1,8 @@
 //! The offline default: a `[data]` section with `dataset = "sim"` and `generate = {..}` makes
 //! the trainer generate the simulated dataset when it is missing (and only then), train on it
-//! and score the run on its test split. `configs/sim.toml` itself parses.
+//! and score the run on its test split, community recovery included. The same run then feeds
+//! the ablation tables and drives the robot of the navigation experiment for a short trial.
+//! `configs/sim.toml` and every `configs/ablation/*.toml` parse.
 
 mod common;
 
@@ -19,6 +21,47 @@ fn configs_sim_toml_is_the_offline_default() {
     };
     assert!(sim.generate.is_some(), "it must generate its own data");
     assert!(f.train.evaluate_test);
+}
+
+#[test]
+fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablation");
+    let full = TrainFile::load(&dir.join("full.toml")).unwrap();
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let f = TrainFile::load(&path).unwrap();
+        assert_eq!(f.data, full.data, "{}", path.display());
+        assert_eq!(f.train, full.train, "{}", path.display());
+        let model = |f: &TrainFile| f.model.resolve(10, 20, 0.1).unwrap();
+        let (a, b) = (model(&full), model(&f));
+        let differences = [
+            a.global_scan != b.global_scan,
+            a.community != b.community,
+            a.triplet != b.triplet,
+            a.modes != b.modes,
+        ];
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        match name.as_str() {
+            "full" => assert!(!differences.iter().any(|&d| d)),
+            "minimal" => assert!(!b.global_scan && !b.community && !b.triplet),
+            _ => assert_eq!(differences.iter().filter(|&&d| d).count(), 1, "{name}"),
+        }
+        names.push(name);
+    }
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "full",
+            "k1",
+            "k5",
+            "minimal",
+            "no_community",
+            "no_global_scan",
+            "no_triplet"
+        ]
+    );
 }
 
 #[test]
@@ -56,17 +99,48 @@ evaluate_test = true
     prepare_data(&cfg.data, data.path(), true).unwrap();
     assert_eq!(std::fs::metadata(&meta).unwrap().modified().unwrap(), stamp);
 
-    let out = tempfile::tempdir().unwrap();
-    let summary = train(common::options(&cfg, data.path(), out.path())).unwrap();
+    let runs = tempfile::tempdir().unwrap();
+    let out = runs.path().join("tiny");
+    let summary = train(common::options(&cfg, data.path(), &out)).unwrap();
     assert_eq!(summary.epochs_done, 1);
     assert_eq!(std::fs::read(&meta).unwrap(), first);
     #[allow(deprecated)]
     let device = burn::prelude::Device::ndarray();
-    let report =
-        sgm_eval::score_run(out.path(), data.path(), Split::Test, &device, 20, 16).unwrap();
+    let report = sgm_eval::score_run(&out, data.path(), Split::Test, &device, 20, 16).unwrap();
     let scene = &report.scenes[0];
     assert_eq!(scene.scene, "sim");
     assert_eq!(report.k, 3, "the model's 3 modes");
     assert!(scene.metrics.windows > 0 && scene.metrics.min_ade.is_finite());
     assert!(report.text().contains("sim"));
+    // Simulated windows carry true groups and the model has S: community recovery is scored.
+    let community = scene.community.expect("sim windows have groups");
+    assert!(community.windows > 0 && community.agents >= 2 * community.windows);
+    let recovery = community.model.expect("the model's argmax S is scored");
+    assert!((-1.0..=1.0).contains(&recovery.ari) && (0.0..=1.0).contains(&recovery.nmi));
+    assert!(report.text().contains("community recovery"));
+
+    // The ablation tables read the directory of runs.
+    let ablation = sgm_eval::ablation::score_runs(runs.path(), data.path(), &device, 16).unwrap();
+    assert_eq!(ablation.len(), 1);
+    let md = sgm_eval::ablation::AblationTables::new(&ablation).render(true);
+    assert!(md.contains("| tiny | ✓ | ✓ | ✓ |"), "{md}");
+    assert!(md.contains("| tiny | 3 |"), "{md}");
+
+    // The trained model drives the robot: one short trial, predicting every frame.
+    let (model_cfg, model) = sgm_eval::RunDir::open(&out).unwrap().load(&device).unwrap();
+    let nav = sgm_sim::navigate::NavConfig {
+        time_limit: 2.0,
+        t_obs: model_cfg.t_obs,
+        t_pred: model_cfg.t_pred,
+        ..Default::default()
+    };
+    let mut sgm = sgm_eval::ModelForecaster {
+        model,
+        device: device.clone(),
+        label: "tiny".into(),
+    };
+    let world = sgm_sim::navigate::trial_world(&nav.scenario, 0, 0);
+    let r = sgm_sim::navigate::run_trial(world, &nav, Some(&mut sgm), None).unwrap();
+    assert_eq!(r.frames, 20, "2 s at 10 FPS, the goal being 14 m away");
+    assert!(!r.reached && r.predict_ms > 0.0 && r.min_clearance.is_finite());
 }

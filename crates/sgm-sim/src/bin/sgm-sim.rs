@@ -1,10 +1,17 @@
-//! `sgm-sim generate --out DIR --scenarios N --seed S [--force]`
+//! ```text
+//! sgm-sim generate --out DIR --scenarios N --seed S [--force]
+//! sgm-sim navigate --checkpoint DIR --trials 100 --seed S [--plot FILE] [--markdown]
+//! ```
 
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result, ensure};
 use clap::{Parser, Subcommand};
+use sgm_eval::{ConstantVelocity, Forecaster, ModelForecaster, RunDir};
+use sgm_sim::navigate::{
+    NavConfig, Summary, TrialResult, TrialTrace, Variant, run_trial, table, trial_world,
+};
 use sgm_sim::{ScenarioConfig, generate};
 
 /// The simulated crowd of Social Graph Mamba.
@@ -33,6 +40,150 @@ enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// Drive the robot across simulated crowds with a social-force controller that reacts to
+    /// current positions, to constant-velocity forecasts, and to SGM's forecasts; print the
+    /// table of the paper's physical experiment.
+    Navigate {
+        /// A run or model directory of a model trained on simulated data (sgm-train --config
+        /// configs/sim.toml writes runs/sim). Without it only the first two rows are run.
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Trials per controller (the same crowds for each).
+        #[arg(long, default_value_t = 100)]
+        trials: usize,
+        /// Seed of the crowds (salted: never the same crowds as `generate --seed`).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Backend of the model.
+        #[arg(long, default_value = "ndarray")]
+        device: String,
+        /// Draw one trial (every controller side by side) to this PNG.
+        #[arg(long)]
+        plot: Option<PathBuf>,
+        /// Which trial --plot draws.
+        #[arg(long, default_value_t = 0)]
+        plot_trial: usize,
+        /// Print a markdown table.
+        #[arg(long)]
+        markdown: bool,
+        /// Write every trial's metrics and the summaries as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+struct NavigateArgs {
+    checkpoint: Option<PathBuf>,
+    trials: usize,
+    seed: u64,
+    device: String,
+    plot: Option<PathBuf>,
+    plot_trial: usize,
+    markdown: bool,
+    json: Option<PathBuf>,
+}
+
+fn navigate(a: NavigateArgs) -> Result<()> {
+    ensure!(a.trials >= 1, "--trials must be at least 1");
+    ensure!(
+        a.plot.is_none() || a.plot_trial < a.trials,
+        "--plot-trial {} is not among the {} trials",
+        a.plot_trial,
+        a.trials
+    );
+    let mut cfg = NavConfig::default();
+    let mut variants: Vec<(Variant, Option<Box<dyn Forecaster>>)> = vec![
+        (Variant::Reactive, None),
+        (
+            Variant::ConstantVelocity,
+            Some(Box::new(ConstantVelocity::new())),
+        ),
+    ];
+    match &a.checkpoint {
+        Some(dir) => {
+            let device = sgm_eval::device(&a.device)?;
+            let (model_cfg, model) = RunDir::open(dir)?.load(&device)?;
+            let frame = 1.0 / cfg.scenario.fps;
+            ensure!(
+                (model_cfg.dt - frame).abs() < 1e-6,
+                "{}: the model was trained on {} s steps; navigate observes the crowd every {frame} s (train on configs/sim.toml)",
+                dir.display(),
+                model_cfg.dt
+            );
+            cfg.t_obs = model_cfg.t_obs;
+            cfg.t_pred = model_cfg.t_pred;
+            variants.push((
+                Variant::Sgm,
+                Some(Box::new(ModelForecaster {
+                    model,
+                    device,
+                    label: format!("SGM ({})", dir.display()),
+                })),
+            ));
+        }
+        None => eprintln!("note: no --checkpoint, so no SFM + SGM row"),
+    }
+    let started = Instant::now();
+    let mut summaries = Vec::new();
+    let mut all: Vec<(Variant, Vec<TrialResult>)> = Vec::new();
+    let mut traces: Vec<TrialTrace> = Vec::new();
+    for (variant, mut forecaster) in variants {
+        let t0 = Instant::now();
+        let mut results = Vec::with_capacity(a.trials);
+        for trial in 0..a.trials {
+            let world = trial_world(&cfg.scenario, a.seed, trial);
+            let mut trace = TrialTrace::default();
+            let record = (a.plot.is_some() && trial == a.plot_trial).then_some(&mut trace);
+            let f = forecaster
+                .as_mut()
+                .map(|f| f.as_mut() as &mut dyn Forecaster);
+            let r = run_trial(world, &cfg, f, record)
+                .with_context(|| format!("{} trial {trial}", variant.label()))?;
+            results.push(r);
+            if a.plot.is_some() && trial == a.plot_trial {
+                traces.push(trace);
+            }
+        }
+        eprintln!(
+            "{}: {} trials in {:.1}s",
+            variant.label(),
+            a.trials,
+            t0.elapsed().as_secs_f64()
+        );
+        summaries.push(Summary::new(variant, &results));
+        all.push((variant, results));
+    }
+    print!("{}", table(&summaries, a.markdown));
+    println!(
+        "{} trials per controller, seed {}, {:.1}s in all",
+        a.trials,
+        a.seed,
+        started.elapsed().as_secs_f64()
+    );
+    if let Some(path) = &a.plot {
+        let world = trial_world(&cfg.scenario, a.seed, a.plot_trial);
+        let goal = world
+            .agents
+            .iter()
+            .find(|x| x.robot)
+            .map(|r| r.goal)
+            .unwrap_or_default();
+        let refs: Vec<&TrialTrace> = traces.iter().collect();
+        sgm_sim::nav_plot::draw_trial(path, &refs, cfg.scenario.arena, goal)?;
+        eprintln!("trial {} drawn to {}", a.plot_trial, path.display());
+    }
+    if let Some(path) = &a.json {
+        let trials: serde_json::Map<String, serde_json::Value> = all
+            .iter()
+            .map(|(v, r)| (v.label().to_string(), serde_json::json!(r)))
+            .collect();
+        let text = serde_json::to_string_pretty(
+            &serde_json::json!({"seed": a.seed, "summaries": summaries, "trials": trials}),
+        )?;
+        sgm_data::io::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 fn main() -> Result<()> {
@@ -57,6 +208,25 @@ fn main() -> Result<()> {
                 started.elapsed().as_secs_f64()
             );
         }
+        Command::Navigate {
+            checkpoint,
+            trials,
+            seed,
+            device,
+            plot,
+            plot_trial,
+            markdown,
+            json,
+        } => navigate(NavigateArgs {
+            checkpoint,
+            trials,
+            seed,
+            device,
+            plot,
+            plot_trial,
+            markdown,
+            json,
+        })?,
     }
     Ok(())
 }

@@ -1,0 +1,322 @@
+//! `sgm-eval --ablation DIR`: the paper's two ablation tables (Sec. IV-A) from a directory of
+//! runs, as `scripts/ablation.sh` trains them (`runs/ablation/<name>`, one per
+//! `configs/ablation/*.toml`).
+//!
+//! Every run's best checkpoint is scored on the test split of the data it was trained on, with
+//! all of its K modes. A run's row is placed by its model config, not its name:
+//! - "Module ablation": the runs with the largest K, one row per module combination (global
+//!   scan, community, triplet), most modules first; with community recovery (ARI / NMI of
+//!   argmax S against the true groups) where the data has groups and the model has S.
+//! - "Number of modes": the runs with all three modules on, one row per K, ascending.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use burn::module::Module;
+use burn::prelude::*;
+use sgm_data::Split;
+use sgm_model::SgmConfig;
+
+use crate::report::{Report, markdown_table, text_table};
+use crate::run::{RunDir, score_run};
+
+/// One scored run.
+#[derive(Debug, Clone)]
+pub struct AblationRun {
+    /// Directory name (`full`, `no_triplet`, ...).
+    pub name: String,
+    /// Its directory.
+    pub dir: PathBuf,
+    /// Its model config.
+    pub config: SgmConfig,
+    /// Trainable parameters.
+    pub params: usize,
+    /// Training time: the sum of metrics.csv's `seconds` (train + validation per epoch).
+    pub train_seconds: Option<f64>,
+    /// Its test report (one scene).
+    pub report: Report,
+}
+
+impl AblationRun {
+    fn modules(&self) -> [bool; 3] {
+        [
+            self.config.global_scan,
+            self.config.community,
+            self.config.triplet,
+        ]
+    }
+}
+
+/// Sum of the `seconds` column of a run's metrics.csv, if it has one.
+fn train_seconds(dir: &Path) -> Result<Option<f64>> {
+    let path = dir.join("metrics.csv");
+    if !path.exists() {
+        return Ok(None);
+    }
+    let mut reader =
+        csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
+    let col = reader
+        .headers()
+        .with_context(|| format!("{}: header", path.display()))?
+        .iter()
+        .position(|h| h == "seconds")
+        .with_context(|| format!("{}: no `seconds` column", path.display()))?;
+    let mut total = 0.0;
+    for (line, record) in reader.records().enumerate() {
+        let record = record.with_context(|| format!("{}: line {}", path.display(), line + 2))?;
+        let v: f64 = record.get(col).unwrap_or("").parse().with_context(|| {
+            format!(
+                "{}: line {}, field `seconds`: not a number",
+                path.display(),
+                line + 2
+            )
+        })?;
+        total += v;
+    }
+    Ok(Some(total))
+}
+
+/// Scores every run directory under `root` (in name order).
+pub fn score_runs(
+    root: &Path,
+    data_dir: &Path,
+    device: &Device,
+    batch_size: usize,
+) -> Result<Vec<AblationRun>> {
+    let entries =
+        std::fs::read_dir(root).with_context(|| format!("{}: no run directory", root.display()))?;
+    let mut dirs: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.join("best")
+                .join(sgm_model::checkpoint::CONFIG_FILE)
+                .exists()
+        })
+        .collect();
+    dirs.sort();
+    if dirs.is_empty() {
+        bail!(
+            "{}: no finished runs (directories with best/{}); run scripts/ablation.sh",
+            root.display(),
+            sgm_model::checkpoint::CONFIG_FILE
+        );
+    }
+    dirs.into_iter()
+        .map(|dir| {
+            let run = RunDir::open(&dir)?;
+            let (config, model) = run.load(device)?;
+            let params = model.num_params();
+            let report = score_run(
+                &dir,
+                data_dir,
+                Split::Test,
+                device,
+                config.modes,
+                batch_size,
+            )
+            .with_context(|| format!("scoring {}", dir.display()))?;
+            Ok(AblationRun {
+                name: dir
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+                train_seconds: train_seconds(&dir)?,
+                dir,
+                config,
+                params,
+                report,
+            })
+        })
+        .collect()
+}
+
+/// The two tables, as header and rows each.
+pub struct AblationTables {
+    /// Module ablation.
+    pub modules: (Vec<String>, Vec<Vec<String>>),
+    /// Number of modes.
+    pub modes: (Vec<String>, Vec<Vec<String>>),
+}
+
+fn tick(on: bool) -> String {
+    if on { "✓".into() } else { "✗".into() }
+}
+
+fn seconds(s: Option<f64>) -> String {
+    s.map_or("-".into(), |s| format!("{s:.0}"))
+}
+
+impl AblationTables {
+    /// Builds both tables from scored runs.
+    pub fn new(runs: &[AblationRun]) -> Self {
+        let unit = runs
+            .first()
+            .map_or("m".to_string(), |r| r.report.unit.clone());
+        let max_k = runs.iter().map(|r| r.config.modes).max().unwrap_or(0);
+        let mut module_rows: Vec<&AblationRun> =
+            runs.iter().filter(|r| r.config.modes == max_k).collect();
+        module_rows.sort_by_key(|r| {
+            let m = r.modules();
+            (
+                std::cmp::Reverse(m.iter().filter(|&&b| b).count()),
+                std::cmp::Reverse(m),
+            )
+        });
+        let fmt = |v: f64| format!("{v:.3}");
+        let opt = |v: Option<f64>| v.map_or("-".into(), fmt);
+        let modules = (
+            [
+                "run".to_string(),
+                "global scan".into(),
+                "community".into(),
+                "triplet".into(),
+                format!("minADE_{max_k} ({unit})"),
+                format!("minFDE_{max_k} ({unit})"),
+                "community ARI".into(),
+                "community NMI".into(),
+                "params".into(),
+                "train s".into(),
+            ]
+            .to_vec(),
+            module_rows
+                .iter()
+                .map(|r| {
+                    let s = &r.report.scenes[0];
+                    let [g, c, t] = r.modules();
+                    let model = s.community.and_then(|c| c.model);
+                    vec![
+                        r.name.clone(),
+                        tick(g),
+                        tick(c),
+                        tick(t),
+                        fmt(s.metrics.min_ade),
+                        fmt(s.metrics.min_fde),
+                        opt(model.map(|m| m.ari)),
+                        opt(model.map(|m| m.nmi)),
+                        r.params.to_string(),
+                        seconds(r.train_seconds),
+                    ]
+                })
+                .collect(),
+        );
+        let mut mode_rows: Vec<&AblationRun> =
+            runs.iter().filter(|r| r.modules() == [true; 3]).collect();
+        mode_rows.sort_by_key(|r| r.config.modes);
+        let modes = (
+            [
+                "run".to_string(),
+                "K".into(),
+                format!("minADE_K ({unit})"),
+                format!("minFDE_K ({unit})"),
+                format!("ADE ({unit})"),
+                format!("FDE ({unit})"),
+                "train s".into(),
+            ]
+            .to_vec(),
+            mode_rows
+                .iter()
+                .map(|r| {
+                    let m = &r.report.scenes[0].metrics;
+                    vec![
+                        r.name.clone(),
+                        r.config.modes.to_string(),
+                        fmt(m.min_ade),
+                        fmt(m.min_fde),
+                        fmt(m.ade),
+                        fmt(m.fde),
+                        seconds(r.train_seconds),
+                    ]
+                })
+                .collect(),
+        );
+        Self { modules, modes }
+    }
+
+    /// Both tables as markdown (or aligned text), with their titles.
+    pub fn render(&self, markdown: bool) -> String {
+        let table = |(h, c): &(Vec<String>, Vec<Vec<String>>)| {
+            if markdown {
+                markdown_table(h, c)
+            } else {
+                text_table(h, c)
+            }
+        };
+        let title = |t: &str| {
+            if markdown {
+                format!("**{t}**\n\n")
+            } else {
+                format!("{t}\n")
+            }
+        };
+        format!(
+            "{}{}\n{}{}",
+            title("Module ablation (test split; ADE/FDE over the best of K modes)"),
+            table(&self.modules),
+            title("Number of modes (all modules on)"),
+            table(&self.modes)
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::Metrics;
+    use crate::report::SceneResult;
+
+    fn run(name: &str, cfg: SgmConfig, ade: f64) -> AblationRun {
+        AblationRun {
+            name: name.into(),
+            dir: PathBuf::from(name),
+            config: cfg,
+            params: 10,
+            train_seconds: Some(12.4),
+            report: Report {
+                method: name.into(),
+                unit: "m".into(),
+                k: 20,
+                scenes: vec![SceneResult {
+                    scene: "sim".into(),
+                    metrics: Metrics {
+                        min_ade: ade,
+                        min_fde: 2.0 * ade,
+                        ade,
+                        fde: ade,
+                        joint_min_ade: ade,
+                        joint_min_fde: ade,
+                        windows: 1,
+                        agents: 1,
+                    },
+                    ms_per_window: 1.0,
+                    community: None,
+                }],
+            },
+        }
+    }
+
+    #[test]
+    fn rows_are_placed_by_config_not_name() {
+        let c = SgmConfig::cpu;
+        let runs = vec![
+            run("a_minimal", c().minimal(), 0.5),
+            run("b_k5", c().with_modes(5), 0.4),
+            run("c_full", c(), 0.2),
+            run("d_no_triplet", c().with_triplet(false), 0.3),
+            run("e_k1", c().with_modes(1), 0.9),
+        ];
+        let t = AblationTables::new(&runs);
+        let names: Vec<&str> = t.modules.1.iter().map(|r| r[0].as_str()).collect();
+        assert_eq!(names, ["c_full", "d_no_triplet", "a_minimal"]);
+        assert_eq!(&t.modules.1[1][1..4], ["✓", "✓", "✗"]);
+        assert_eq!(t.modules.1[0][4], "0.200");
+        assert_eq!(t.modules.1[0][9], "12");
+        let ks: Vec<&str> = t.modes.1.iter().map(|r| r[1].as_str()).collect();
+        assert_eq!(ks, ["1", "5", "20"]);
+        let md = t.render(true);
+        assert!(
+            md.contains("| c_full | ✓ | ✓ | ✓ | 0.200 | 0.400 | - | - | 10 | 12 |"),
+            "{md}"
+        );
+        assert!(md.contains("| e_k1 | 1 | 0.900 | 1.800 |"), "{md}");
+    }
+}

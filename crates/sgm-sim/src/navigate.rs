@@ -1,0 +1,677 @@
+//! The robot navigation experiment (paper Table "Physical experiment"; DECISIONS 12): a robot
+//! driven by [`ControllerParams`] crosses a simulated crowd to its goal, in three variants that
+//! differ only in what the controller is told about the pedestrians.
+//!
+//! ```text
+//! every frame (0.1 s):  last T_obs frames of every agent in the scene ──► forecaster (SGM, CV)
+//!                       ──► K modes + π per pedestrian ──► controller ──► robot acceleration,
+//!                       held for the frame's SFM steps (0.02 s) while the crowd moves
+//! ```
+//!
+//! - [`Variant::Reactive`]: repulsion from the pedestrians' current positions only (λ = 0).
+//! - [`Variant::ConstantVelocity`]: also from their constant-velocity futures.
+//! - [`Variant::Sgm`]: also from SGM's K modes, weighted by π, predicted online from the last
+//!   T_obs observations (the robot is in the scene, as the ego).
+//!
+//! An agent that entered less than T_obs frames ago is padded back with its first observed
+//! position. Pedestrians react to the robot with the SFM, as to each other.
+//!
+//! Per trial: success = goal reached, no collision (robot and pedestrian bodies overlapping at
+//! any SFM step), within the time limit; time to goal; minimum clearance (the smallest gap
+//! between the robot's body and a pedestrian's, m; negative is an overlap); minimum
+//! time-to-collision (at every frame, for every pedestrian, the time until the two bodies touch
+//! if both kept their velocities, capped at [`NavConfig::ttc_cap`]); prediction time per frame.
+
+use std::time::Instant;
+
+use anyhow::{Result, ensure};
+use glam::DVec2;
+use serde::Serialize;
+use sgm_data::{AgentInfo, CoordScale, Unit, Window};
+use sgm_eval::{Forecaster, WindowForecast};
+
+use crate::controller::{ControllerParams, Modes, Perceived, RobotState};
+use crate::scenario::{ScenarioConfig, World, sample};
+use crate::sfm::step;
+
+/// Which information the controller gets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Variant {
+    /// Current positions only.
+    Reactive,
+    /// Constant-velocity forecasts.
+    ConstantVelocity,
+    /// SGM's forecasts.
+    Sgm,
+}
+
+impl Variant {
+    /// Row label.
+    pub fn label(self) -> &'static str {
+        match self {
+            Variant::Reactive => "SFM (current positions)",
+            Variant::ConstantVelocity => "SFM + constant velocity",
+            Variant::Sgm => "SFM + SGM",
+        }
+    }
+}
+
+/// The experiment's settings.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavConfig {
+    /// The crowd (the dataset's defaults).
+    pub scenario: ScenarioConfig,
+    /// The robot's controller.
+    pub controller: ControllerParams,
+    /// Longest trial, s (a 14 m crossing at 1 m/s takes about 14 s).
+    pub time_limit: f64,
+    /// Time-to-collision above this counts as this, s.
+    pub ttc_cap: f64,
+    /// Observed frames given to the forecaster (the model's T_obs).
+    pub t_obs: usize,
+    /// Predicted frames asked for (the model's T_pred).
+    pub t_pred: usize,
+}
+
+impl Default for NavConfig {
+    fn default() -> Self {
+        Self {
+            scenario: ScenarioConfig::default(),
+            controller: ControllerParams::default(),
+            time_limit: 40.0,
+            ttc_cap: 10.0,
+            t_obs: 10,
+            t_pred: 20,
+        }
+    }
+}
+
+/// Scenario `trial` of the navigation experiment for `seed`. The seed is salted, so the
+/// navigation crowds never coincide with `sgm-sim generate`'s for the same seed.
+pub fn trial_world(cfg: &ScenarioConfig, seed: u64, trial: usize) -> World {
+    sample(cfg, seed ^ 0x6E61_7669_6761_7465, trial)
+}
+
+/// What one trial recorded.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TrialResult {
+    /// Goal reached within the time limit.
+    pub reached: bool,
+    /// Bodies overlapped at some SFM step.
+    pub collided: bool,
+    /// Time the robot reached its goal, s.
+    pub time_to_goal: Option<f64>,
+    /// Smallest body-to-body gap to any pedestrian, m.
+    pub min_clearance: f64,
+    /// Smallest time-to-collision, s (capped).
+    pub min_ttc: f64,
+    /// Mean forecaster time per frame, ms (0 for the reactive baseline).
+    pub predict_ms: f64,
+    /// Frames simulated.
+    pub frames: usize,
+}
+
+impl TrialResult {
+    /// Goal reached, no collision, within the time limit.
+    pub fn success(&self) -> bool {
+        self.reached && !self.collided
+    }
+}
+
+/// One agent at one frame of a [`TrialTrace`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Traced {
+    /// Its id.
+    pub id: i64,
+    /// Position, m.
+    pub pos: DVec2,
+    /// Whether it is the robot.
+    pub robot: bool,
+    /// Its social group, if any.
+    pub group: Option<usize>,
+}
+
+/// The frame where the robot came closest to a pedestrian, with the forecasts it was given.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Closest {
+    /// Frame index.
+    pub frame: usize,
+    /// Per pedestrian id, the modes the controller saw (empty for the reactive baseline).
+    pub forecasts: Vec<(i64, Modes)>,
+}
+
+/// A trial's full record, for plots and tests.
+#[derive(Debug, Clone, Default)]
+pub struct TrialTrace {
+    /// Per frame, every agent in the scene.
+    pub frames: Vec<Vec<Traced>>,
+    /// The frame with the smallest clearance.
+    pub closest: Option<Closest>,
+}
+
+/// Time until two discs at relative position `p` (m) with relative velocity `v` (m/s) touch
+/// (combined radius `r`); 0 if they overlap, `None` if they never touch.
+pub fn time_to_collision(p: DVec2, v: DVec2, r: f64) -> Option<f64> {
+    let c = p.length_squared() - r * r;
+    if c <= 0.0 {
+        return Some(0.0);
+    }
+    let a = v.length_squared();
+    let b = p.dot(v);
+    if a < 1e-12 || b >= 0.0 {
+        return None; // not approaching
+    }
+    let disc = b * b - a * c;
+    if disc < 0.0 {
+        return None;
+    }
+    Some((-b - disc.sqrt()) / a)
+}
+
+/// The window the forecaster sees at the current frame: every agent in the scene, its last
+/// `t_obs` positions (padded back with the first), and `t_pred` placeholder future steps.
+fn observation_window(
+    history: &[(i64, bool, Vec<DVec2>)],
+    t_obs: usize,
+    t_pred: usize,
+    dt: f64,
+) -> Window {
+    let t = t_obs + t_pred;
+    let mut positions = Vec::with_capacity(history.len() * t);
+    for (_, _, h) in history {
+        let last = *h.last().expect("an agent in the scene has a position");
+        for s in 0..t_obs {
+            let back = t_obs - s; // 1 = now
+            let p = if back <= h.len() {
+                h[h.len() - back]
+            } else {
+                h[0]
+            };
+            positions.push([p.x as f32, p.y as f32]);
+        }
+        positions.extend(std::iter::repeat_n([last.x as f32, last.y as f32], t_pred));
+    }
+    Window {
+        scene: "navigate".into(),
+        source: "navigate".into(),
+        frames: (0..t as i64).collect(),
+        t_obs,
+        t_pred,
+        dt: dt as f32,
+        unit: Unit::Meters,
+        coord_scale: CoordScale::IDENTITY,
+        agents: history
+            .iter()
+            .map(|&(id, robot, _)| AgentInfo {
+                id,
+                is_robot: robot,
+                group: None,
+            })
+            .collect(),
+        positions,
+    }
+}
+
+/// Runs one trial: `forecaster` is `None` for the reactive baseline.
+pub fn run_trial(
+    mut world: World,
+    cfg: &NavConfig,
+    mut forecaster: Option<&mut dyn Forecaster>,
+    mut trace: Option<&mut TrialTrace>,
+) -> Result<TrialResult> {
+    let sc = &cfg.scenario;
+    let frame_dt = 1.0 / sc.fps;
+    let per_frame = (frame_dt / sc.sfm.dt).round() as usize;
+    ensure!(per_frame >= 1, "the SFM step must divide a frame");
+    let robot_idx = world
+        .agents
+        .iter()
+        .position(|a| a.robot)
+        .ok_or_else(|| anyhow::anyhow!("a navigation world needs a robot"))?;
+    let max_frames = (cfg.time_limit * sc.fps).round() as usize;
+    let mut histories: Vec<Vec<DVec2>> = vec![Vec::new(); world.agents.len()];
+    let (mut min_clear, mut min_ttc) = (f64::INFINITY, cfg.ttc_cap);
+    let mut closest_frame = f64::INFINITY;
+    let (mut collided, mut time_to_goal) = (false, None);
+    let (mut predict_s, mut predictions) = (0.0, 0usize);
+    let mut t = 0.0;
+    let mut frames = 0;
+    for frame in 0..max_frames {
+        // Observe.
+        for (a, h) in world.agents.iter().zip(histories.iter_mut()) {
+            if a.active {
+                h.push(a.pos);
+                if h.len() > cfg.t_obs {
+                    h.remove(0);
+                }
+            }
+        }
+        let robot = &world.agents[robot_idx];
+        let in_scene: Vec<usize> = (0..world.agents.len())
+            .filter(|&i| world.agents[i].active && !histories[i].is_empty())
+            .collect();
+        // Forecast.
+        let mut forecasts: Vec<Modes> = vec![Vec::new(); world.agents.len()];
+        if let Some(f) = forecaster.as_deref_mut()
+            && robot.active
+        {
+            let history: Vec<(i64, bool, Vec<DVec2>)> = in_scene
+                .iter()
+                .map(|&i| {
+                    let a = &world.agents[i];
+                    (a.id, a.robot, histories[i].clone())
+                })
+                .collect();
+            let window = observation_window(&history, cfg.t_obs, cfg.t_pred, frame_dt);
+            let start = Instant::now();
+            let out: Vec<WindowForecast> = f.forecast(std::slice::from_ref(&window))?;
+            predict_s += start.elapsed().as_secs_f64();
+            predictions += 1;
+            let fc = &out[0];
+            for (slot, &i) in in_scene.iter().enumerate() {
+                forecasts[i] = fc.modes[slot]
+                    .iter()
+                    .zip(&fc.probs[slot])
+                    .map(|(m, &p)| {
+                        (
+                            m.iter()
+                                .map(|q| DVec2::new(q[0] as f64, q[1] as f64))
+                                .collect(),
+                            p as f64,
+                        )
+                    })
+                    .collect();
+            }
+        }
+        // Control.
+        let state = RobotState {
+            pos: robot.pos,
+            vel: robot.vel,
+            goal: robot.goal,
+            speed: robot.speed,
+            radius: robot.radius,
+        };
+        let perceived: Vec<Perceived> = in_scene
+            .iter()
+            .filter(|&&i| i != robot_idx)
+            .map(|&i| Perceived {
+                pos: world.agents[i].pos,
+                radius: world.agents[i].radius,
+                modes: std::mem::take(&mut forecasts[i]),
+            })
+            .collect();
+        let command = cfg
+            .controller
+            .command(&state, &perceived, forecaster.is_some(), frame_dt);
+        // Time-to-collision and the trace at this frame.
+        if robot.active {
+            for &i in in_scene.iter().filter(|&&i| i != robot_idx) {
+                let p = &world.agents[i];
+                if let Some(ttc) = time_to_collision(
+                    robot.pos - p.pos,
+                    robot.vel - p.vel,
+                    robot.radius + p.radius,
+                ) {
+                    min_ttc = min_ttc.min(ttc);
+                }
+            }
+        }
+        let frame_clearance = in_scene
+            .iter()
+            .filter(|&&i| i != robot_idx && robot.active)
+            .map(|&i| {
+                let p = &world.agents[i];
+                (robot.pos - p.pos).length() - robot.radius - p.radius
+            })
+            .fold(f64::INFINITY, f64::min);
+        if let Some(tr) = trace.as_deref_mut() {
+            tr.frames.push(
+                in_scene
+                    .iter()
+                    .map(|&i| {
+                        let a = &world.agents[i];
+                        Traced {
+                            id: a.id,
+                            pos: a.pos,
+                            robot: a.robot,
+                            group: a.group,
+                        }
+                    })
+                    .collect(),
+            );
+            if frame_clearance < closest_frame {
+                closest_frame = frame_clearance;
+                let forecasts = in_scene
+                    .iter()
+                    .filter(|&&i| i != robot_idx)
+                    .zip(&perceived)
+                    .map(|(&i, p)| (world.agents[i].id, p.modes.clone()))
+                    .collect();
+                tr.closest = Some(Closest { frame, forecasts });
+            }
+        }
+        min_clear = min_clear.min(frame_clearance);
+        // Move everyone for one frame.
+        for _ in 0..per_frame {
+            step(
+                &mut world.agents,
+                t,
+                &sc.sfm,
+                &sc.group_forces,
+                Some(command),
+            );
+            t += sc.sfm.dt;
+            let r = &world.agents[robot_idx];
+            if r.active {
+                for p in world.agents.iter().filter(|a| a.active && !a.robot) {
+                    let gap = (r.pos - p.pos).length() - r.radius - p.radius;
+                    min_clear = min_clear.min(gap);
+                    collided |= gap < 0.0;
+                }
+            }
+        }
+        frames = frame + 1;
+        if world.agents[robot_idx].arrived {
+            time_to_goal = Some(t);
+            break;
+        }
+    }
+    Ok(TrialResult {
+        reached: time_to_goal.is_some(),
+        collided,
+        time_to_goal,
+        min_clearance: min_clear,
+        min_ttc,
+        predict_ms: if predictions > 0 {
+            predict_s * 1000.0 / predictions as f64
+        } else {
+            0.0
+        },
+        frames,
+    })
+}
+
+/// Mean and standard deviation (population) of `v`; `None` when empty.
+pub fn mean_std(v: &[f64]) -> Option<(f64, f64)> {
+    if v.is_empty() {
+        return None;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    Some((mean, var.sqrt()))
+}
+
+/// One variant's row of the table.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Variant.
+    pub variant: Variant,
+    /// Trials run.
+    pub trials: usize,
+    /// Fraction of successful trials.
+    pub success_rate: f64,
+    /// Trials with a collision.
+    pub collisions: usize,
+    /// Trials that ran out of time.
+    pub timeouts: usize,
+    /// Time to goal over the trials that reached it, s (mean, std).
+    pub time_to_goal: Option<(f64, f64)>,
+    /// Minimum clearance over all trials, m (mean, std).
+    pub min_clearance: (f64, f64),
+    /// Minimum time-to-collision over all trials, s (mean, std).
+    pub min_ttc: (f64, f64),
+    /// Prediction time per frame, ms (mean over trials).
+    pub predict_ms: f64,
+}
+
+impl Summary {
+    /// Summarises `results` of `variant`.
+    pub fn new(variant: Variant, results: &[TrialResult]) -> Self {
+        let n = results.len();
+        let col = |f: &dyn Fn(&TrialResult) -> f64| results.iter().map(f).collect::<Vec<_>>();
+        let times: Vec<f64> = results.iter().filter_map(|r| r.time_to_goal).collect();
+        Self {
+            variant,
+            trials: n,
+            success_rate: results.iter().filter(|r| r.success()).count() as f64 / n.max(1) as f64,
+            collisions: results.iter().filter(|r| r.collided).count(),
+            timeouts: results.iter().filter(|r| !r.reached).count(),
+            time_to_goal: mean_std(&times),
+            min_clearance: mean_std(&col(&|r| r.min_clearance)).unwrap_or((f64::NAN, 0.0)),
+            min_ttc: mean_std(&col(&|r| r.min_ttc)).unwrap_or((f64::NAN, 0.0)),
+            predict_ms: mean_std(&col(&|r| r.predict_ms)).map_or(0.0, |m| m.0),
+        }
+    }
+
+    fn cells(&self) -> Vec<String> {
+        let pm = |(m, s): (f64, f64)| format!("{m:.2} ± {s:.2}");
+        vec![
+            self.variant.label().to_string(),
+            format!("{:.0} %", 100.0 * self.success_rate),
+            self.collisions.to_string(),
+            self.timeouts.to_string(),
+            self.time_to_goal.map_or("-".into(), pm),
+            pm(self.min_clearance),
+            pm(self.min_ttc),
+            format!("{:.3}", self.predict_ms),
+        ]
+    }
+}
+
+/// The table header.
+pub fn header() -> Vec<String> {
+    [
+        "controller",
+        "success",
+        "collisions",
+        "timeouts",
+        "time to goal (s)",
+        "min clearance (m)",
+        "min TTC (s)",
+        "predict ms/step",
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
+/// The table, markdown or aligned text.
+pub fn table(rows: &[Summary], markdown: bool) -> String {
+    let cells: Vec<Vec<String>> = rows.iter().map(Summary::cells).collect();
+    if markdown {
+        sgm_eval::report::markdown_table(&header(), &cells)
+    } else {
+        sgm_eval::report::text_table(&header(), &cells)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::Layout;
+    use crate::sfm::Agent;
+
+    fn agent(id: i64, pos: [f64; 2], goal: [f64; 2], speed: f64, robot: bool) -> Agent {
+        Agent {
+            id,
+            pos: DVec2::from(pos),
+            vel: DVec2::ZERO,
+            goal: DVec2::from(goal),
+            speed,
+            radius: if robot { 0.35 } else { 0.3 },
+            group: None,
+            robot,
+            start: 0.0,
+            active: false,
+            arrived: false,
+        }
+    }
+
+    #[test]
+    fn time_to_collision_by_hand() {
+        // 5 m apart, closing at 2 m/s, radii summing to 1 m: touch after 2 s.
+        let t = time_to_collision(DVec2::new(5.0, 0.0), DVec2::new(-2.0, 0.0), 1.0).unwrap();
+        assert!((t - 2.0).abs() < 1e-12);
+        assert_eq!(
+            time_to_collision(DVec2::new(0.5, 0.0), DVec2::ZERO, 1.0),
+            Some(0.0)
+        );
+        assert_eq!(
+            time_to_collision(DVec2::new(5.0, 0.0), DVec2::new(2.0, 0.0), 1.0),
+            None
+        );
+        // Passing 2 m to the side never touches.
+        assert_eq!(
+            time_to_collision(DVec2::new(5.0, 2.0), DVec2::new(-2.0, 0.0), 1.0),
+            None
+        );
+    }
+
+    #[test]
+    fn the_observation_window_pads_late_arrivals_back() {
+        let h = vec![
+            (
+                0,
+                true,
+                (0..12).map(|t| DVec2::new(t as f64, 0.0)).collect(),
+            ),
+            (4, false, vec![DVec2::new(9.0, 9.0), DVec2::new(8.0, 9.0)]),
+        ];
+        let w = observation_window(&h, 3, 2, 0.1);
+        assert_eq!(
+            w.track(0),
+            &[
+                [9.0, 0.0],
+                [10.0, 0.0],
+                [11.0, 0.0],
+                [11.0, 0.0],
+                [11.0, 0.0]
+            ]
+        );
+        assert_eq!(w.track(1)[..3], [[9.0, 9.0], [9.0, 9.0], [8.0, 9.0]]);
+        assert!(w.agents[0].is_robot && !w.agents[1].is_robot);
+        assert_eq!(w.robot_index(), Some(0));
+    }
+
+    /// A scripted crossing: the robot drives 8 m along x past one pedestrian standing 1.5 m to
+    /// the side of its line (its goal far away, preferred speed zero).
+    fn scripted() -> World {
+        World {
+            layout: Layout::CounterFlow,
+            agents: vec![
+                agent(0, [0.0, 0.0], [8.0, 0.0], 1.0, true),
+                agent(1, [4.0, 1.5], [4.0, 100.0], 0.0, false),
+            ],
+            groups: 0,
+        }
+    }
+
+    #[test]
+    fn a_scripted_crossing_reaches_the_goal_and_its_metrics_match_the_trace() {
+        let cfg = NavConfig::default();
+        // Alone: 7.5 m (to the 0.5 m arrival radius) at 1 m/s, plus τ = 0.5 s lost to reaching
+        // speed from standstill (v = 1 − e^(−t/τ)): 8.0 s, to within an SFM step or two.
+        let mut alone = scripted();
+        alone.agents.truncate(1);
+        let r = run_trial(alone, &cfg, None, None).unwrap();
+        let t = r.time_to_goal.unwrap();
+        assert!((t - 8.0).abs() < 0.1, "{t}");
+        assert_eq!(r.min_clearance, f64::INFINITY);
+        // Past the pedestrian: slower (it brakes and swerves), still successful.
+        let mut trace = TrialTrace::default();
+        let r = run_trial(scripted(), &cfg, None, Some(&mut trace)).unwrap();
+        assert!(r.reached && !r.collided && r.success(), "{r:?}");
+        let t_ped = r.time_to_goal.unwrap();
+        assert!(t_ped > t && t_ped < 14.0, "{t_ped}");
+        assert_eq!(r.predict_ms, 0.0);
+        // Clearance recomputed from the per-frame trace: the trial's minimum is at most it (the
+        // trial also checks between frames) and within a frame's travel of it.
+        let from_trace = trace
+            .frames
+            .iter()
+            .filter_map(|f| {
+                let robot = f.iter().find(|a| a.robot)?;
+                let ped = f.iter().find(|a| !a.robot)?;
+                Some((robot.pos - ped.pos).length() - 0.65)
+            })
+            .fold(f64::INFINITY, f64::min);
+        assert!(r.min_clearance <= from_trace + 1e-12, "{r:?} {from_trace}");
+        assert!(from_trace - r.min_clearance < 0.11, "{r:?} {from_trace}");
+        // The robot swerves away from the pedestrian: the gap exceeds the 0.85 m of a straight
+        // line, but not absurdly.
+        assert!((0.85..2.5).contains(&r.min_clearance), "{r:?}");
+        // Never on a collision course with a standing pedestrian it passes: the TTC stays capped.
+        assert_eq!(r.min_ttc, cfg.ttc_cap);
+        assert_eq!(trace.frames.len(), r.frames);
+    }
+
+    #[test]
+    fn a_forecaster_is_called_every_frame_and_changes_nothing_for_a_static_crowd() {
+        // Constant velocity of a standing pedestrian is "stays there": with λ = 0.5 the push
+        // is different from the reactive one, but the trial still succeeds, and every frame
+        // asked for a forecast.
+        let cfg = NavConfig::default();
+        let mut cv = sgm_eval::ConstantVelocity::new();
+        let r = run_trial(scripted(), &cfg, Some(&mut cv), None).unwrap();
+        assert!(r.success(), "{r:?}");
+        assert!(r.predict_ms > 0.0);
+    }
+
+    #[test]
+    fn head_on_collisions_are_detected() {
+        // A controller with no repulsion drives straight into a pedestrian walking at it.
+        let cfg = NavConfig {
+            controller: ControllerParams {
+                strength: 0.0,
+                ..Default::default()
+            },
+            time_limit: 6.0,
+            ..Default::default()
+        };
+        let mut w = scripted();
+        w.agents[1] = agent(1, [6.0, 0.0], [-20.0, 0.0], 1.0, false);
+        w.agents[1].vel = DVec2::new(-1.0, 0.0);
+        let r = run_trial(w, &cfg, None, None).unwrap();
+        assert!(r.collided && !r.success(), "{r:?}");
+        assert!(r.min_clearance < 0.0);
+        assert_eq!(r.min_ttc, 0.0);
+    }
+
+    #[test]
+    fn summaries_by_hand() {
+        let t = |reached: bool, collided: bool, time: f64, clear: f64| TrialResult {
+            reached,
+            collided,
+            time_to_goal: reached.then_some(time),
+            min_clearance: clear,
+            min_ttc: 2.0,
+            predict_ms: 1.0,
+            frames: 10,
+        };
+        let s = Summary::new(
+            Variant::Sgm,
+            &[
+                t(true, false, 10.0, 0.5),
+                t(true, true, 14.0, -0.1),
+                t(false, false, 0.0, 0.3),
+            ],
+        );
+        assert!((s.success_rate - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!((s.collisions, s.timeouts), (1, 1));
+        assert_eq!(s.time_to_goal, Some((12.0, 2.0)));
+        assert!((s.min_clearance.0 - 0.7 / 3.0).abs() < 1e-12);
+        assert_eq!(s.min_ttc, (2.0, 0.0));
+        let md = table(&[s], true);
+        assert!(
+            md.contains("| SFM + SGM | 33 % | 1 | 1 | 12.00 ± 2.00 | 0.23 ± 0.25 |"),
+            "{md}"
+        );
+    }
+
+    #[test]
+    fn trial_worlds_are_seeded_and_differ_from_the_datasets() {
+        let cfg = ScenarioConfig::default();
+        assert_eq!(trial_world(&cfg, 0, 3), trial_world(&cfg, 0, 3));
+        assert_ne!(trial_world(&cfg, 0, 3), sample(&cfg, 0, 3));
+    }
+}

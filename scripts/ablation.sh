@@ -1,0 +1,32 @@
+#!/usr/bin/env bash
+# The paper's two ablation tables on the simulated crowd (Sec. IV-A): module ablation (full,
+# w/o global scan, w/o community, w/o triplet, minimal) and number of modes (K = 1, 5, 20).
+#
+#   scripts/ablation.sh                  # train the seven configs/ablation/*.toml, then print
+#   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
+#
+# Runs go to runs/ablation/<name>; an interrupted run resumes from its last checkpoint when the
+# script is run again, and a finished one is not retrained. The simulated data is generated into
+# $SGM_DATA_DIR/sim (default datasets/sim) on first use. The tables score each run's best
+# checkpoint on the simulated test split with all of its modes (sgm-eval --ablation).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+device="${DEVICE:-ndarray}"
+features=()
+if [[ "$device" != "ndarray" ]]; then features=(--features "sgm-train/$device,sgm-eval/$device"); fi
+
+cargo build --release --locked -p sgm-train -p sgm-eval "${features[@]}"
+total=$(date +%s)
+for config in configs/ablation/*.toml; do
+    name=$(basename "$config" .toml)
+    out="runs/ablation/$name"
+    resume=()
+    if [[ -f "$out/last/state.json" ]]; then resume=(--resume); fi
+    echo "== $name ($config, $device)"
+    start=$(date +%s)
+    ./target/release/sgm-train --config "$config" --device "$device" --out "$out" --quiet "${resume[@]}"
+    echo "== $name took $(( $(date +%s) - start )) s"
+done
+echo "== training took $(( $(date +%s) - total )) s"
+./target/release/sgm-eval --ablation runs/ablation --device "$device" --markdown
