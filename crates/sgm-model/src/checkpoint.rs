@@ -98,17 +98,40 @@ pub fn save_model(
     write_atomic(&weights_path, &bytes).map_err(io(&weights_path))
 }
 
-/// Reads the config of a model directory.
+/// Lays `file` over `defaults`, key by key, so that keys a config file lacks take their
+/// defaults.
+fn overlay(defaults: &mut serde_json::Value, file: serde_json::Value) {
+    match (defaults, file) {
+        (serde_json::Value::Object(d), serde_json::Value::Object(f)) => {
+            for (k, v) in f {
+                match d.get_mut(&k) {
+                    Some(slot) => overlay(slot, v),
+                    None => {
+                        d.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
+
+/// Reads the config of a model directory. Keys added to [`SgmConfig`] after the checkpoint was
+/// written take their documented defaults (so older checkpoints keep loading).
 pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> {
     let path = dir.as_ref().join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
         path: path.clone(),
         source,
     })?;
-    let config: SgmConfig = serde_json::from_str(&text).map_err(|e| CheckpointError::Config {
+    let bad = |e: serde_json::Error| CheckpointError::Config {
         path: path.clone(),
         message: e.to_string(),
-    })?;
+    };
+    let file: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
+    let mut merged = serde_json::to_value(SgmConfig::new()).map_err(bad)?;
+    overlay(&mut merged, file);
+    let config: SgmConfig = serde_json::from_value(merged).map_err(bad)?;
     config
         .validate()
         .map_err(|message| CheckpointError::Config { path, message })?;

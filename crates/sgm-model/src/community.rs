@@ -9,13 +9,21 @@
 //! H^comm_i = Σ_c S_ic |C_c| / n + 0.5·H(s_i) / log C  (Eq. 11)
 //! L_cut = −Tr(SᵀAS) / (Tr(SᵀDS) + ε)                   (Eq. 12)
 //! L_conf = −(1/n) Σ_i Σ_c S_ic log S_ic                (Eq. 13)
-//! L_comm = mean over scenes of L_cut + 0.5·L_conf
+//! L_comm = mean over scenes of L_cut + 0.5·L_conf (+ w_o·L_orth, off by default)
+//! L_orth = ‖SᵀS / ‖SᵀS‖_F − I_C' / √C'‖_F             (Bianchi et al. 2020; not the paper's)
 //! ```
 //!
 //! n is the scene's real agent count, A the symmetrised adjacency of the last observed step.
 //! The entropy is normalised by the log of the usable slots, min(C, n) (C when the paper's
 //! N ≥ C; a scene with one agent has entropy 0). The abstract's "group-conditioned contrastive
 //! embedding loss" is never defined in the method section and is not part of the loss.
+//!
+//! The paper's L_comm has no balance term ("without balance constraints"), and L_cut is −1,
+//! its minimum, when every agent is in one community, which L_conf (lowest for one-hot rows)
+//! does not oppose: trained on the simulated crowd, argmax S puts every agent in one community
+//! (README, "Community recovery"). `orthogonality` > 0 adds MinCutPool's orthogonality loss,
+//! which is smallest for hard, equally sized communities over the C' = min(C, n) usable slots;
+//! 0, the default, is the paper.
 //!
 //! Dimension legend: B scenes, N agents, T observed steps, d model, C max communities.
 
@@ -37,6 +45,9 @@ pub struct CommunityEncoderConfig {
     /// ε in the MinCut denominator.
     #[config(default = 1e-8)]
     pub eps: f64,
+    /// Weight w_o of the orthogonality loss in L_comm (0: the paper's loss).
+    #[config(default = 0.0)]
+    pub orthogonality: f64,
 }
 
 /// Soft community discovery and feature enrichment.
@@ -52,6 +63,8 @@ pub struct CommunityEncoder {
     pub norm: LayerNorm,
     /// ε of the MinCut denominator.
     pub eps: f64,
+    /// Weight of the orthogonality loss.
+    pub orthogonality: f64,
 }
 
 /// What the community module gives the rest of the model.
@@ -69,12 +82,17 @@ pub struct CommunityOutput {
     pub cut_loss: Tensor<1>,
     /// L_conf per scene `[B]`.
     pub confidence_loss: Tensor<1>,
+    /// w_o·L_orth per scene `[B]` (zeros when the weight is 0).
+    pub orthogonality_loss: Tensor<1>,
 }
 
 impl CommunityOutput {
-    /// L_comm = mean over scenes of L_cut + 0.5·L_conf, `[1]`.
+    /// L_comm = mean over scenes of L_cut + 0.5·L_conf (+ w_o·L_orth), `[1]`.
     pub fn loss(&self) -> Tensor<1> {
-        (self.cut_loss.clone() + self.confidence_loss.clone() * 0.5).mean()
+        (self.cut_loss.clone()
+            + self.confidence_loss.clone() * 0.5
+            + self.orthogonality_loss.clone())
+        .mean()
     }
 }
 
@@ -93,6 +111,7 @@ impl CommunityEncoderConfig {
             fuse: MlpConfig::new(2 * d, d, d).init(device),
             norm: LayerNormConfig::new(d).init(device),
             eps: self.eps,
+            orthogonality: self.orthogonality,
         }
     }
 }
@@ -126,6 +145,51 @@ pub fn mincut_loss(s: Tensor<3>, adjacency: Tensor<3>, eps: f64) -> Tensor<1> {
     let volume = (s.powi_scalar(2) * degree).sum_dims(&[1, 2]).reshape([b]);
     assert_shape!(cut, [b]);
     cut.neg() / (volume + eps)
+}
+
+/// L_orth per scene: ‖SᵀS / ‖SᵀS‖_F − I_C' / √C'‖_F with C' = min(C, n) the usable slots.
+///
+/// # Shapes
+/// - `s`: `[B, N, C]` (rows of padded agents zero), `mask`: `[B, N]`
+/// - output: `[B]`
+pub fn orthogonality_loss(s: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<1> {
+    let [b, _, c] = s.dims();
+    let device = s.device();
+    let sts = s.clone().swap_dims(1, 2).matmul(s); // [b, c, c]
+    let norm = sts
+        .clone()
+        .powi_scalar(2)
+        .sum_dims(&[1, 2])
+        .sqrt()
+        .clamp_min(1e-12); // [b, 1, 1]
+    let usable = mask
+        .int()
+        .sum_dim(1)
+        .float()
+        .clamp_max(c as f64)
+        .clamp_min(1.0)
+        .reshape([b, 1, 1]); // [b, 1, 1]
+    let slots = Tensor::<1, Int>::arange(0..c as i64, &device).float();
+    let on = slots
+        .clone()
+        .reshape([1, c])
+        .equal(slots.reshape([c, 1]))
+        .float()
+        .reshape([1, c, c]); // I_C
+    let in_range = Tensor::<1, Int>::arange(0..c as i64, &device)
+        .float()
+        .reshape([1, 1, c])
+        .expand([b, 1, c])
+        .lower(usable.clone().expand([b, 1, c]))
+        .float(); // [b, 1, c]
+    let target = on * in_range / usable.sqrt(); // [b, c, c]
+    let loss = (sts / norm - target)
+        .powi_scalar(2)
+        .sum_dims(&[1, 2])
+        .sqrt()
+        .reshape([b]);
+    assert_shape!(loss, [b]);
+    loss
 }
 
 /// Entropy H(s_i) of each agent's assignment row (0 for padded agents, whose rows are zero).
@@ -213,6 +277,11 @@ impl CommunityEncoder {
             features,
             cut_loss: mincut_loss(s.clone(), adjacency, self.eps),
             confidence_loss: mean_entropy(entropy, n_real),
+            orthogonality_loss: if self.orthogonality > 0.0 {
+                orthogonality_loss(s.clone(), mask.clone()) * self.orthogonality
+            } else {
+                Tensor::zeros([b], &s.device())
+            },
             assignments: s,
             prototype_context: c_proto * mask_f,
             centrality,
@@ -228,6 +297,34 @@ mod tests {
 
     fn t3(v: Vec<f32>, s: [usize; 3], device: &Device) -> Tensor<3> {
         Tensor::from_data(TensorData::new(v, s), device)
+    }
+
+    #[test]
+    fn orthogonality_is_zero_for_balanced_hard_communities_and_large_for_one() {
+        let device = device();
+        // Four agents, C = 3: two slots used equally (rows one-hot) is not balanced over the
+        // three usable slots; three agents in three slots (one padded) is.
+        let mask = Tensor::<2>::from_data(
+            TensorData::new(vec![1.0f32, 1.0, 1.0, 0.0], [1, 4]),
+            &device,
+        )
+        .equal_elem(1.0);
+        let balanced = t3(
+            vec![1., 0., 0., 0., 1., 0., 0., 0., 1., 0., 0., 0.],
+            [1, 4, 3],
+            &device,
+        );
+        let lumped = t3(
+            vec![1., 0., 0., 1., 0., 0., 1., 0., 0., 0., 0., 0.],
+            [1, 4, 3],
+            &device,
+        );
+        let zero = orthogonality_loss(balanced, mask.clone()).into_scalar::<f32>();
+        assert!(zero.abs() < 1e-5, "{zero}");
+        // All in one: SᵀS/‖SᵀS‖ = e₁e₁ᵀ; ‖e₁e₁ᵀ − I/√3‖² = (1 − 1/√3)² + 2/3.
+        let one = orthogonality_loss(lumped, mask).into_scalar::<f32>();
+        let want = ((1.0 - 1.0 / 3f32.sqrt()).powi(2) + 2.0 / 3.0).sqrt();
+        assert!((one - want).abs() < 1e-5, "{one} {want}");
     }
 
     #[test]

@@ -70,6 +70,10 @@ pub struct SgmConfig {
     /// Maximum communities C.
     #[config(default = 8)]
     pub max_communities: usize,
+    /// Weight of MinCutPool's orthogonality loss in L_comm (0: the paper's loss, which lets
+    /// every agent fall into one community; see [`crate::community`]).
+    #[config(default = 0.0)]
+    pub community_orthogonality: f64,
     /// Ego choice.
     #[config(default = "EgoMode::Robot")]
     pub ego: EgoMode,
@@ -158,6 +162,12 @@ impl SgmConfig {
                 self.dt
             ));
         }
+        if !(self.community_orthogonality.is_finite() && self.community_orthogonality >= 0.0) {
+            return Err(format!(
+                "model.community_orthogonality must be ≥ 0, got {}",
+                self.community_orthogonality
+            ));
+        }
         if !(self.perm_noise.is_finite() && self.perm_noise >= 0.0) {
             return Err(format!(
                 "model.perm_noise must be ≥ 0, got {}",
@@ -180,6 +190,7 @@ impl SgmConfig {
             community: self.community.then(|| {
                 CommunityEncoderConfig::new(d)
                     .with_max_communities(self.max_communities)
+                    .with_orthogonality(self.community_orthogonality)
                     .init(device)
             }),
             prioritizer: NodePrioritizerConfig::new()

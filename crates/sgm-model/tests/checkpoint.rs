@@ -70,3 +70,26 @@ fn errors_name_the_file() {
     let e = load_model(dir.path(), &device).unwrap_err().to_string();
     assert!(e.contains("model.bpk"), "{e}");
 }
+
+#[test]
+fn a_config_written_before_a_key_existed_loads_with_its_default() {
+    // Checkpoints written before `community_orthogonality` (and any later key) keep loading.
+    let device = device();
+    device.seed(92);
+    let cfg = config().with_max_communities(5);
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &cfg.init(&device)).unwrap();
+    let path = dir.path().join("model_config.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    json.as_object_mut()
+        .unwrap()
+        .remove("community_orthogonality")
+        .expect("the key is written");
+    json["graph"].as_object_mut().unwrap().remove("top_k");
+    std::fs::write(&path, serde_json::to_string(&json).unwrap()).unwrap();
+    let (back, _) = load_model(dir.path(), &device).unwrap();
+    assert_eq!(back.community_orthogonality, 0.0);
+    assert_eq!(back.graph.top_k, SgmConfig::new().graph.top_k);
+    assert_eq!(back.max_communities, 5, "keys present are kept");
+}

@@ -64,6 +64,7 @@ pub struct ModelSection {
     pub modes: Option<usize>,
     pub decoder_hidden: Option<usize>,
     pub max_communities: Option<usize>,
+    pub community_orthogonality: Option<f64>,
     /// `robot` or `most_central`.
     pub ego: Option<String>,
     pub perm_noise: Option<f64>,
@@ -103,6 +104,7 @@ impl ModelSection {
         set!(
             decoder_hidden,
             max_communities,
+            community_orthogonality,
             perm_noise,
             eval_orderings,
             global_scan,
