@@ -71,9 +71,10 @@ fn main() -> Result<()> {
     })?;
     match summary.best {
         Some((ade, epoch)) => println!(
-            "done: {} epochs in {:.1}s; best val minADE {:.3} at epoch {} (last: minADE {:.3}, minFDE {:.3}); run in {}",
-            summary.epochs_done,
+            "done: {} epochs in {:.1}s ({} in all); best val minADE {:.3} at epoch {} (last: minADE {:.3}, minFDE {:.3}); run in {}",
+            summary.epochs_run,
             summary.seconds,
+            summary.epochs_done,
             ade,
             epoch,
             summary.last_val.min_ade,

@@ -53,6 +53,8 @@ pub struct TrainOptions {
 pub struct TrainSummary {
     /// Epochs finished.
     pub epochs_done: usize,
+    /// Epochs this invocation trained (0 when it resumed a finished run).
+    pub epochs_run: usize,
     /// Best val minADE and its epoch (1-based).
     pub best: Option<(f64, usize)>,
     /// Val metrics of the last epoch.
@@ -286,6 +288,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     let loss_cfg = tc.loss();
     let mut last_val = None;
 
+    let first_epoch = state.epochs_done;
     for epoch in state.epochs_done..tc.epochs {
         let epoch_start = Instant::now();
         progress.start_epoch(steps_per_epoch);
@@ -432,6 +435,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     };
     Ok(TrainSummary {
         epochs_done: state.epochs_done,
+        epochs_run: state.epochs_done - first_epoch,
         best: state.best,
         last_val,
         run_dir: paths.root.clone(),

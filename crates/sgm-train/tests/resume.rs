@@ -45,8 +45,9 @@ fn interrupted_and_resumed_run_matches_the_uninterrupted_one() {
     assert!(err.contains("--resume"), "{err}");
     let mut resume = options(&cfg, data.path(), &b);
     resume.resume = true;
-    let resumed = train(resume).unwrap();
+    let resumed = train(resume.clone()).unwrap();
     assert_eq!(resumed.epochs_done, 3);
+    assert_eq!((full.epochs_run, resumed.epochs_run), (3, 2));
     assert_eq!(metrics(&a), metrics(&b));
     assert_eq!(full.last_val, resumed.last_val);
     // The final weights are identical: same predictions, bit for bit.
@@ -66,6 +67,11 @@ fn interrupted_and_resumed_run_matches_the_uninterrupted_one() {
         out.trajectories.into_data().try_to_vec::<f32>().unwrap()
     };
     assert!(predict(&a) == predict(&b), "resumed weights differ");
+    // Resuming a finished run trains nothing and reports the same validation.
+    let again = train(resume).unwrap();
+    assert_eq!((again.epochs_done, again.epochs_run), (3, 0));
+    assert_eq!(again.last_val, resumed.last_val);
+    assert_eq!(metrics(&a), metrics(&b), "metrics.csv untouched");
     // The loss went down.
     let loss = |row: &str| row.split(',').nth(1).unwrap().parse::<f64>().unwrap();
     let m = metrics(&a);
