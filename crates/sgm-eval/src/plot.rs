@@ -244,6 +244,48 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_community_figure_needs_groups_and_assignments() {
+        use sgm_data::{AgentInfo, CoordScale, Unit};
+        let (t_obs, t_pred) = (3, 2);
+        let positions = (0..3)
+            .flat_map(|i| (0..t_obs + t_pred).map(move |t| [t as f32 * 0.4, i as f32]))
+            .collect();
+        let mut w = Window {
+            scene: "toy".into(),
+            source: "toy".into(),
+            frames: (0..5).collect(),
+            t_obs,
+            t_pred,
+            dt: 0.4,
+            unit: Unit::Meters,
+            coord_scale: CoordScale::IDENTITY,
+            agents: (0..3)
+                .map(|i| AgentInfo {
+                    group: Some(i / 2),
+                    ..AgentInfo::pedestrian(i)
+                })
+                .collect(),
+            positions,
+        };
+        let mut f = WindowForecast {
+            modes: vec![vec![vec![[0.0, 0.0]; t_pred]]; 3],
+            probs: vec![vec![1.0]; 3],
+            assignments: Some(vec![vec![0.9, 0.1], vec![0.8, 0.2], vec![0.3, 0.7]]),
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("c.png");
+        assert!(draw_communities(&path, &w, &f).unwrap());
+        assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
+        std::fs::remove_file(&path).unwrap();
+        f.assignments = None;
+        assert!(!draw_communities(&path, &w, &f).unwrap());
+        f.assignments = Some(vec![vec![1.0, 0.0]; 3]);
+        w.agents.iter_mut().for_each(|a| a.group = None);
+        assert!(!draw_communities(&path, &w, &f).unwrap());
+        assert!(!path.exists());
+    }
+
+    #[test]
     fn colours_follow_first_appearance() {
         assert_eq!(colour_indices(&[7, 3, 7, -2, 3]), vec![0, 1, 0, 2, 1]);
     }

@@ -143,3 +143,35 @@ fn missing_and_mismatched_runs_are_clear_errors() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("model.bpk"), "{err}");
 }
+
+#[test]
+fn ablation_tables_from_a_directory_of_runs() {
+    let root = tempfile::tempdir().unwrap();
+    let run = root.path().join("toy");
+    std::fs::create_dir(&run).unwrap();
+    toy_run(&run);
+    let out = sgm_eval(&[
+        "--ablation",
+        root.path().to_str().unwrap(),
+        "--data-dir",
+        run.to_str().unwrap(),
+        "--markdown",
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(stdout.contains("Module ablation") && stdout.contains("Number of modes"));
+    // The toy data has no groups: no community scores; no metrics.csv: no training time.
+    assert!(stdout.contains("| toy | ✓ | ✓ | ✓ |"), "{stdout}");
+    assert!(stdout.contains("| - | - |"), "{stdout}");
+    assert!(stdout.contains("| toy | 4 |"), "{stdout}");
+
+    let empty = tempfile::tempdir().unwrap();
+    let out = sgm_eval(&["--ablation", empty.path().to_str().unwrap()]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("no finished runs"), "{err}");
+}
