@@ -8,6 +8,7 @@
 
 use burn::prelude::*;
 
+use crate::attention::AgentAttentionConfig;
 use crate::community::CommunityEncoderConfig;
 use crate::decoder::MultimodalDecoderConfig;
 use crate::embed::EmbeddingConfig;
@@ -26,6 +27,16 @@ pub enum EgoMode {
     Robot,
     /// Always the agent with the largest weighted degree at the last observed step.
     MostCentral,
+}
+
+/// What mixes information across agents at every step (the `global_scan` switch turns it off).
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum GlobalInteraction {
+    /// The paper's global interaction scan: a Mamba layer along the prioritized agents, O(N).
+    Scan,
+    /// Multi-head self-attention over the agents, O(N²): the baseline of the latency table
+    /// (not the paper's method; [`crate::attention`]).
+    Attention,
 }
 
 /// Configuration of the whole [`Sgm`] model.
@@ -86,6 +97,12 @@ pub struct SgmConfig {
     /// Global interaction scan on.
     #[config(default = true)]
     pub global_scan: bool,
+    /// The global interaction's mixer when `global_scan` is on.
+    #[config(default = "GlobalInteraction::Scan")]
+    pub global_interaction: GlobalInteraction,
+    /// Heads of the attention baseline (`global_interaction = Attention`).
+    #[config(default = 4)]
+    pub attention_heads: usize,
     /// Community-aware encoding on.
     #[config(default = true)]
     pub community: bool,
@@ -146,12 +163,21 @@ impl SgmConfig {
             ("eval_orderings", self.eval_orderings),
             ("goal_steps", self.goal_steps),
             ("graph.top_k", self.graph.top_k),
+            ("attention_heads", self.attention_heads),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(format!("model.{name} must be at least 1"));
         }
         if self.d_conv < 2 {
             return Err("model.d_conv must be at least 2".into());
+        }
+        if self.global_interaction == GlobalInteraction::Attention
+            && !self.d_model.is_multiple_of(self.attention_heads)
+        {
+            return Err(format!(
+                "model.attention_heads ({}) must divide model.d_model ({})",
+                self.attention_heads, self.d_model
+            ));
         }
         if self.triplet && self.triplet_layers == 0 {
             return Err("model.triplet_layers must be at least 1 when the triplet is on".into());
@@ -203,9 +229,15 @@ impl SgmConfig {
                     .init(device)
             }),
             gate: self.triplet.then(|| SocialGateConfig::new(d).init(device)),
-            global_scan: self
-                .global_scan
+            global_scan: (self.global_scan && self.global_interaction == GlobalInteraction::Scan)
                 .then(|| GlobalInteractionScanConfig::new(mamba.clone()).init(device)),
+            global_attention: (self.global_scan
+                && self.global_interaction == GlobalInteraction::Attention)
+                .then(|| {
+                    AgentAttentionConfig::new(d)
+                        .with_heads(self.attention_heads)
+                        .init(device)
+                }),
             decoder: MultimodalDecoderConfig::new(d)
                 .with_d_hidden(self.decoder_hidden)
                 .with_modes(self.modes)

@@ -6,7 +6,8 @@
 //! positions [B,N,T,2] ─► graph (W, degree) ─► embed [p̄,v] → MLP → d_e → proj → d
 //!   ─► community enrichment (S, Z', H^comm) ─► node prioritization (order per step)
 //!   ─► social triplet (temporal / egocentric / goalcentric Cycle Mamba) ─► social gate
-//!   ─► global interaction scan (Mamba along agents, prioritized order, restored)
+//!   ─► global interaction scan (Mamba along agents, prioritized order, restored;
+//!       or, as a latency baseline, attention over the agents: `attention`)
 //!   ─► multimodal decoder (K heads, cumsum anchoring, π conditioned on S)
 //! ```
 //!
@@ -17,6 +18,7 @@
 //! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,
 //! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
 
+pub mod attention;
 pub mod checkpoint;
 pub mod community;
 pub mod config;
@@ -33,9 +35,10 @@ pub mod precision;
 pub mod prioritize;
 pub mod triplet;
 
+pub use attention::{AgentAttention, AgentAttentionConfig};
 pub use checkpoint::{CheckpointError, load_model, save_model};
 pub use community::{CommunityEncoder, CommunityEncoderConfig, CommunityOutput};
-pub use config::{EgoMode, SgmConfig};
+pub use config::{EgoMode, GlobalInteraction, SgmConfig};
 pub use decoder::{DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
 pub use embed::{Embedding, EmbeddingConfig};
 pub use gate::{SocialGate, SocialGateConfig};

@@ -21,6 +21,7 @@
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
+use crate::attention::AgentAttention;
 use crate::community::{CommunityEncoder, CommunityOutput};
 use crate::config::EgoMode;
 use crate::decoder::MultimodalDecoder;
@@ -48,6 +49,8 @@ pub struct Sgm {
     pub gate: Option<SocialGate>,
     /// Global interaction scan (switch `global_scan`).
     pub global_scan: Option<GlobalInteractionScan>,
+    /// The attention baseline in its place (`global_interaction = Attention`).
+    pub global_attention: Option<AgentAttention>,
     /// Multimodal decoder.
     pub decoder: MultimodalDecoder,
     /// Default seconds per step.
@@ -162,9 +165,10 @@ impl Sgm {
             _ => (z, None),
         };
 
-        let z_global = match &self.global_scan {
-            None => fused,
-            Some(scan) => {
+        let z_global = match (&self.global_scan, &self.global_attention) {
+            (None, Some(attention)) => attention.forward(fused, mask.clone()),
+            (None, None) => fused,
+            (Some(scan), _) => {
                 let assignments = community.as_ref().map(|c| c.assignments.clone());
                 let averaged = !self.prioritizer.is_training(&device) && self.eval_orderings > 1;
                 let runs = if averaged { self.eval_orderings } else { 1 };
@@ -325,6 +329,37 @@ mod tests {
             assert!(traj.iter().all(|v| v.is_finite()));
             assert!(out.community_loss.into_scalar::<f32>().is_finite());
         }
+    }
+
+    #[test]
+    fn the_attention_baseline_replaces_the_scan_and_ignores_agent_order() {
+        use crate::config::GlobalInteraction;
+        let device = device();
+        device.seed(73);
+        let cfg = tiny()
+            .with_global_interaction(GlobalInteraction::Attention)
+            .with_attention_heads(2)
+            .with_community(false)
+            .with_triplet(false);
+        let model = cfg.init(&device);
+        assert!(model.global_scan.is_none() && model.global_attention.is_some());
+        let x = walkers(1, 4, 4, 5, &device);
+        let out = model.forward(SgmInput::new(x.clone(), all_real(1, 4, &device)));
+        assert_eq!(out.trajectories.dims(), [1, 4, 3, 3, 2]);
+        // Swapping two agents swaps their predictions: attention has no agent order (the
+        // ego, the most central agent, is the same agent either way).
+        let perm = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64, 2, 1, 3], [4]), &device);
+        let swapped = model.forward(SgmInput::new(
+            x.select(1, perm.clone()),
+            all_real(1, 4, &device),
+        ));
+        assert_close(out.trajectories.select(1, perm), swapped.trajectories, 1e-4);
+        // The scan variant's model has no attention; heads must divide d.
+        assert!(tiny().init(&device).global_attention.is_none());
+        let bad = tiny()
+            .with_global_interaction(GlobalInteraction::Attention)
+            .with_attention_heads(3);
+        assert!(bad.validate().unwrap_err().contains("attention_heads"));
     }
 
     #[test]

@@ -20,7 +20,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sgm_data::DatasetConfig;
-use sgm_model::{EgoMode, LossConfig, ScanKind, SgmConfig};
+use sgm_model::{EgoMode, GlobalInteraction, LossConfig, ScanKind, SgmConfig};
 
 /// A whole config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -74,6 +74,9 @@ pub struct ModelSection {
     pub triplet: Option<bool>,
     /// `prefix` or `sequential`.
     pub scan: Option<String>,
+    /// `scan` (the paper) or `attention` (the latency baseline).
+    pub global_interaction: Option<String>,
+    pub attention_heads: Option<usize>,
     /// Ablation "minimal": graph + embedding + decoder only.
     pub minimal: Option<bool>,
 }
@@ -103,6 +106,7 @@ impl ModelSection {
         );
         set!(
             decoder_hidden,
+            attention_heads,
             max_communities,
             community_orthogonality,
             perm_noise,
@@ -127,6 +131,15 @@ impl ModelSection {
                 other => {
                     bail!("model.scan: expected \"prefix\" or \"sequential\", found {other:?}")
                 }
+            };
+        }
+        if let Some(g) = &self.global_interaction {
+            c.global_interaction = match g.as_str() {
+                "scan" => GlobalInteraction::Scan,
+                "attention" => GlobalInteraction::Attention,
+                other => bail!(
+                    "model.global_interaction: expected \"scan\" or \"attention\", found {other:?}"
+                ),
             };
         }
         if self.minimal == Some(true) {
