@@ -52,6 +52,19 @@ pub fn choose(scores: &[WindowScore], count: usize, seed: u64) -> Vec<(&'static 
     chosen
 }
 
+/// Centre and half-width of square axes around `points` with an 8 % margin (at least 0.5).
+fn equal_axes(points: &[[f32; 2]]) -> (f64, f64, f64) {
+    let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+    for p in points {
+        x0 = x0.min(p[0]);
+        x1 = x1.max(p[0]);
+        y0 = y0.min(p[1]);
+        y1 = y1.max(p[1]);
+    }
+    let half = ((x1 - x0).max(y1 - y0) * 0.54).max(0.5) as f64;
+    (((x0 + x1) / 2.0) as f64, ((y0 + y1) / 2.0) as f64, half)
+}
+
 /// Draws one window to `path` (PNG).
 pub fn draw_window(path: &Path, window: &Window, forecast: &WindowForecast) -> Result<()> {
     let mut all: Vec<[f32; 2]> = window.positions.clone();
@@ -60,16 +73,7 @@ pub fn draw_window(path: &Path, window: &Window, forecast: &WindowForecast) -> R
             all.extend(mode.iter().copied());
         }
     }
-    let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-    for p in &all {
-        x0 = x0.min(p[0]);
-        x1 = x1.max(p[0]);
-        y0 = y0.min(p[1]);
-        y1 = y1.max(p[1]);
-    }
-    // Equal axes, 8 % margin.
-    let half = ((x1 - x0).max(y1 - y0) * 0.54).max(0.5) as f64;
-    let (cx, cy) = (((x0 + x1) / 2.0) as f64, ((y0 + y1) / 2.0) as f64);
+    let (cx, cy, half) = equal_axes(&all);
     let err = |e: &dyn std::fmt::Debug| anyhow!("{}: {e:?}", path.display());
 
     let root = BitMapBackend::new(path, (720, 720)).into_drawing_area();
@@ -146,17 +150,10 @@ pub fn draw_communities(path: &Path, window: &Window, forecast: &WindowForecast)
         .map(|(i, a)| a.group.unwrap_or(-1 - i as i64))
         .collect();
     let found = argmax_labels(s);
-    let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-    for i in 0..n {
-        for p in &window.track(i)[..window.t_obs] {
-            x0 = x0.min(p[0]);
-            x1 = x1.max(p[0]);
-            y0 = y0.min(p[1]);
-            y1 = y1.max(p[1]);
-        }
-    }
-    let half = ((x1 - x0).max(y1 - y0) * 0.54).max(0.5) as f64;
-    let (cx, cy) = (((x0 + x1) / 2.0) as f64, ((y0 + y1) / 2.0) as f64);
+    let observed: Vec<[f32; 2]> = (0..n)
+        .flat_map(|i| window.track(i)[..window.t_obs].iter().copied())
+        .collect();
+    let (cx, cy, half) = equal_axes(&observed);
     let xy = |p: &[f32; 2]| (p[0] as f64, p[1] as f64);
 
     let root = BitMapBackend::new(path, (1560, 520)).into_drawing_area();

@@ -43,43 +43,36 @@ enum Command {
     /// Drive the robot across simulated crowds with a social-force controller that reacts to
     /// current positions, to constant-velocity forecasts, and to SGM's forecasts; print the
     /// table of the paper's physical experiment.
-    Navigate {
-        /// A run or model directory of a model trained on simulated data (sgm-train --config
-        /// configs/sim.toml writes runs/sim). Without it only the first two rows are run.
-        #[arg(long)]
-        checkpoint: Option<PathBuf>,
-        /// Trials per controller (the same crowds for each).
-        #[arg(long, default_value_t = 100)]
-        trials: usize,
-        /// Seed of the crowds (salted: never the same crowds as `generate --seed`).
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Backend of the model.
-        #[arg(long, default_value = "ndarray")]
-        device: String,
-        /// Draw one trial (every controller side by side) to this PNG.
-        #[arg(long)]
-        plot: Option<PathBuf>,
-        /// Which trial --plot draws.
-        #[arg(long, default_value_t = 0)]
-        plot_trial: usize,
-        /// Print a markdown table.
-        #[arg(long)]
-        markdown: bool,
-        /// Write every trial's metrics and the summaries as JSON here.
-        #[arg(long)]
-        json: Option<PathBuf>,
-    },
+    Navigate(NavigateArgs),
 }
 
+/// `sgm-sim navigate` options.
+#[derive(Debug, clap::Args)]
 struct NavigateArgs {
+    /// A run or model directory of a model trained on simulated data (sgm-train --config
+    /// configs/sim.toml writes runs/sim). Without it only the first two rows are run.
+    #[arg(long)]
     checkpoint: Option<PathBuf>,
+    /// Trials per controller (the same crowds for each).
+    #[arg(long, default_value_t = 100)]
     trials: usize,
+    /// Seed of the crowds (salted: never the same crowds as `generate --seed`).
+    #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Backend of the model.
+    #[arg(long, default_value = "ndarray")]
     device: String,
+    /// Draw one trial (every controller side by side) to this PNG.
+    #[arg(long)]
     plot: Option<PathBuf>,
+    /// Which trial --plot draws.
+    #[arg(long, default_value_t = 0)]
     plot_trial: usize,
+    /// Print a markdown table.
+    #[arg(long)]
     markdown: bool,
+    /// Write every trial's metrics and the summaries as JSON here.
+    #[arg(long)]
     json: Option<PathBuf>,
 }
 
@@ -208,25 +201,7 @@ fn main() -> Result<()> {
                 started.elapsed().as_secs_f64()
             );
         }
-        Command::Navigate {
-            checkpoint,
-            trials,
-            seed,
-            device,
-            plot,
-            plot_trial,
-            markdown,
-            json,
-        } => navigate(NavigateArgs {
-            checkpoint,
-            trials,
-            seed,
-            device,
-            plot,
-            plot_trial,
-            markdown,
-            json,
-        })?,
+        Command::Navigate(args) => navigate(args)?,
     }
     Ok(())
 }
