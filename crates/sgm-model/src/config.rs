@@ -110,7 +110,7 @@ pub struct SgmConfig {
     #[config(default = true)]
     pub triplet: bool,
     /// Scan evaluation inside every Mamba block.
-    #[config(default = "ScanKind::Sequential")]
+    #[config(default = "ScanKind::Fused")]
     pub scan: ScanKind,
     /// Edge-weight constants.
     #[config(default = "InteractionGraphConfig::new()")]

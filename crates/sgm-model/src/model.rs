@@ -253,6 +253,7 @@ mod tests {
     use super::*;
     use crate::config::SgmConfig;
     use crate::loss::{LossConfig, total_loss};
+    use crate::mamba::ScanKind;
     use crate::mamba::scan::tests::device;
     use burn::module::{ModuleVisitor, Param};
     use burn::tensor::{Distribution, Tolerance};
@@ -539,6 +540,65 @@ mod tests {
         );
         let input = SgmInput::new(full.clone().narrow(2, 0, 4), mask.clone());
         (input, full.narrow(2, 4, 3), mask)
+    }
+
+    /// Collects every parameter's gradient, in visiting order.
+    struct GradCollect<'a> {
+        grads: &'a burn::tensor::Gradients,
+        values: Vec<TensorData>,
+    }
+
+    impl ModuleVisitor for GradCollect<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if let Some(g) = param.grad(self.grads) {
+                self.values.push(g.into_data());
+            }
+        }
+    }
+
+    /// A padded batch through the whole model (global scan, Cycle Mamba triplet, community
+    /// chunks) with the fused scan and with the reference: same outputs, same gradients.
+    #[test]
+    fn fused_scan_equals_the_reference_scan_on_a_padded_batch() {
+        let device = device().autodiff();
+        // One draw of weights and batch (the seeded RNG is shared with concurrent tests) and no
+        // ordering noise; the scan kind is not part of a record, so loading keeps each model's own.
+        device.seed(76);
+        let weights = tiny().with_perm_noise(0.0).init(&device).into_record();
+        let (input, target, mask) = batch(&device);
+        let run = |scan: ScanKind| {
+            let model = tiny()
+                .with_perm_noise(0.0)
+                .with_scan(scan)
+                .init(&device)
+                .load_record(weights.clone());
+            let out = model.forward(input.clone());
+            let values = [
+                out.trajectories.clone().into_data(),
+                out.logits.clone().into_data(),
+            ];
+            let loss = total_loss(
+                out.trajectories,
+                out.logits,
+                out.community_loss,
+                target.clone(),
+                mask.clone(),
+                &LossConfig::new(),
+            );
+            let grads = loss.total.backward();
+            let mut collect = GradCollect {
+                grads: &grads,
+                values: values.to_vec(),
+            };
+            model.visit(&mut collect);
+            collect.values
+        };
+        let (fused, reference) = (run(ScanKind::Fused), run(ScanKind::Sequential));
+        assert_eq!(fused.len(), reference.len());
+        assert!(fused.len() > 50, "{} tensors compared", fused.len());
+        for (f, r) in fused.iter().zip(&reference) {
+            f.assert_approx_eq::<f32>(r, Tolerance::rel_abs(1e-4, 1e-5));
+        }
     }
 
     #[test]

@@ -72,7 +72,7 @@ pub struct ModelSection {
     pub global_scan: Option<bool>,
     pub community: Option<bool>,
     pub triplet: Option<bool>,
-    /// `prefix` or `sequential`.
+    /// `fused` (default), `sequential` or `prefix`.
     pub scan: Option<String>,
     /// `scan` (the paper) or `attention` (the latency baseline).
     pub global_interaction: Option<String>,
@@ -128,9 +128,10 @@ impl ModelSection {
             c.scan = match s.as_str() {
                 "prefix" => ScanKind::Prefix,
                 "sequential" => ScanKind::Sequential,
-                other => {
-                    bail!("model.scan: expected \"prefix\" or \"sequential\", found {other:?}")
-                }
+                "fused" => ScanKind::Fused,
+                other => bail!(
+                    "model.scan: expected \"fused\", \"sequential\" or \"prefix\", found {other:?}"
+                ),
             };
         }
         if let Some(g) = &self.global_interaction {

@@ -26,6 +26,7 @@ use burn::prelude::*;
 use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{DType, Distribution};
 
+use super::fused::{fused_scan_available, selective_scan_fused};
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
 /// How the selective scan is evaluated (same result, different cost).
@@ -33,8 +34,12 @@ use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 pub enum ScanKind {
     /// Parallel prefix over time: ⌈log₂ l⌉ whole-tensor steps (fewer launches; for GPUs).
     Prefix,
-    /// One step at a time, the reference recurrence (default: fastest on CPU backends).
+    /// One step at a time, the reference recurrence.
     Sequential,
+    /// One fused op with a hand-written backward (`crate::mamba::fused`), the default: on
+    /// backends with a route (NdArray, Flex, autodiff over them; see
+    /// [`fused_scan_available`]); elsewhere (wgpu) the same as `Sequential`.
+    Fused,
 }
 
 /// Configuration of a [`MambaBlock`]; defaults are `mamba_simple.py`'s.
@@ -73,7 +78,7 @@ pub struct MambaConfig {
     #[config(default = false)]
     pub bias: bool,
     /// Scan evaluation.
-    #[config(default = "ScanKind::Sequential")]
+    #[config(default = "ScanKind::Fused")]
     pub scan: ScanKind,
 }
 
@@ -276,6 +281,10 @@ impl MambaBlock {
         let out = match self.scan {
             ScanKind::Prefix => selective_scan(input),
             ScanKind::Sequential => selective_scan_naive(input),
+            ScanKind::Fused if fused_scan_available(&input.x_bli.device()) => {
+                selective_scan_fused(input)
+            }
+            ScanKind::Fused => selective_scan_naive(input),
         };
         let y_bli = out.y_bli.cast(proj) * silu(z_bli);
         let state = MambaState {
@@ -534,7 +543,7 @@ mod tests {
         block.out_proj.weight = linear("out_proj.weight");
         let x = Tensor::<3>::from_data(tensor(&golden.x), &device);
         let expected = tensor(&golden.y);
-        for scan in [ScanKind::Prefix, ScanKind::Sequential] {
+        for scan in [ScanKind::Prefix, ScanKind::Sequential, ScanKind::Fused] {
             block.scan = scan;
             block
                 .forward(x.clone())

@@ -168,4 +168,41 @@ mod tests {
             .into_scalar::<f32>();
         assert!(d > 1e-4, "first output ignored the last input ({d})");
     }
+
+    /// The cycle layout `[flip(x), x]` through the fused scan: values and every parameter's
+    /// gradient equal the reference scan's.
+    #[test]
+    fn fused_scan_equals_the_reference_on_the_cycle_layout() {
+        use crate::mamba::ScanKind;
+        let device = device().autodiff();
+        // One draw of weights and input (the seeded RNG is shared with concurrent tests).
+        device.seed(5);
+        let base = config().init(&device);
+        let x0 = Tensor::<3>::random([3, 5, 8], Distribution::Normal(0.0, 1.0), &device);
+        let run = |scan: ScanKind| {
+            let mut cycle = base.clone();
+            for layer in &mut cycle.layers {
+                layer.mixer.scan = scan;
+            }
+            let x = x0.clone().require_grad();
+            let y = cycle.forward(x.clone());
+            let grads = y.clone().powi_scalar(2).sum().backward();
+            let mut flat = vec![y.into_data(), x.grad(&grads).unwrap().into_data()];
+            for layer in &cycle.layers {
+                let m = &layer.mixer;
+                flat.push(m.a_log.grad(&grads).unwrap().into_data());
+                flat.push(m.d.grad(&grads).unwrap().into_data());
+                flat.push(m.x_proj.weight.grad(&grads).unwrap().into_data());
+                flat.push(m.dt_proj.weight.grad(&grads).unwrap().into_data());
+                flat.push(m.in_proj.weight.grad(&grads).unwrap().into_data());
+                flat.push(layer.theta.grad(&grads).unwrap().into_data());
+            }
+            flat
+        };
+        let (fused, reference) = (run(ScanKind::Fused), run(ScanKind::Sequential));
+        assert_eq!(fused.len(), 14);
+        for (f, r) in fused.iter().zip(&reference) {
+            f.assert_approx_eq::<f32>(r, Tolerance::rel_abs(1e-4, 1e-5));
+        }
+    }
 }

@@ -170,7 +170,7 @@ pub(crate) mod tests {
         device
     }
 
-    fn random_input(
+    pub(crate) fn random_input(
         b: usize,
         l: usize,
         i: usize,

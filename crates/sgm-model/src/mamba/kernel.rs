@@ -1,0 +1,588 @@
+//! Host kernels of the fused selective scan (paper Eqs. 1-2; Gu & Dao 2023 Alg. 2): the forward
+//! recurrence and its hand-written reverse-time backward, on plain `f32` slices.
+//!
+//! ```text
+//! forward, per batch row and channel c, state h ∈ ℝⁿ kept in cache:
+//!   e_t = exp(Δ_t a_c)                 h_t = e_t ⊙ h_{t−1} + Δ_t x_t B_t
+//!   y_t = ⟨h_t, C_t⟩ + D_c x_t
+//! backward, t = l−1 … 0, g = ∂L/∂h_t (starts at ∂L/∂h_{l−1}, the final-state gradient):
+//!   g += ∂y_t C_t                      ∂C_t += ∂y_t h_t          ∂D_c += ∂y_t x_t
+//!   q = g ⊙ e_t ⊙ h_{t−1}  (= ∂L/∂(Δ_t a_c))
+//!   ∂Δ_t = ⟨q, a_c⟩ + x_t ⟨g, B_t⟩     ∂a_c += Δ_t q
+//!   ∂x_t = ∂y_t D_c + Δ_t ⟨g, B_t⟩     ∂B_t += Δ_t x_t g
+//!   g ← g ⊙ e_t                        (∂L/∂h_{t−1}; after t = 0 it is ∂L/∂h₀)
+//! ```
+//!
+//! One pass over Δ, x, B, C per batch row, every channel's state in a `[i, n]` buffer that stays
+//! in cache; batch rows run in parallel (rayon). The backward recomputes the forward states of
+//! its row first (`[l+1, i, n]`, a few hundred kB) rather than keeping them from the forward,
+//! so a training step holds no `[b, l, i, n]` tensor at all. `exp` is a branch-free polynomial
+//! ([`exp_fast`], relative error < 2·10⁻⁷) so that the state loops vectorise.
+//!
+//! Dimension legend: b batch, l length, i channels (d_inner), n state size.
+
+use rayon::prelude::*;
+
+/// Sizes of one scan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ScanDims {
+    /// Batch rows b.
+    pub b: usize,
+    /// Length l.
+    pub l: usize,
+    /// Channels i.
+    pub i: usize,
+    /// State size n.
+    pub n: usize,
+}
+
+impl ScanDims {
+    /// Floating-point operations of one forward: per state element `exp` (counted as 1), the
+    /// decay product, the drive product and the readout product-sum.
+    pub fn forward_flops(&self) -> u64 {
+        (self.b * self.l * self.i * self.n) as u64 * 7
+    }
+}
+
+/// The inputs of a scan as row-major slices; lengths must match [`ScanDims`].
+#[derive(Debug, Clone, Copy)]
+pub struct ScanSlices<'a> {
+    /// `x` `[b, l, i]`.
+    pub x: &'a [f32],
+    /// Δ `[b, l, i]`.
+    pub delta: &'a [f32],
+    /// A `[i, n]`.
+    pub a: &'a [f32],
+    /// B `[b, l, n]`.
+    pub b: &'a [f32],
+    /// C `[b, l, n]`.
+    pub c: &'a [f32],
+    /// D `[i]`.
+    pub d: &'a [f32],
+    /// h₀ `[b, i, n]`.
+    pub h0: &'a [f32],
+}
+
+impl ScanSlices<'_> {
+    fn check(&self, s: ScanDims) {
+        let ScanDims { b, l, i, n } = s;
+        for (name, len, want) in [
+            ("x", self.x.len(), b * l * i),
+            ("delta", self.delta.len(), b * l * i),
+            ("a", self.a.len(), i * n),
+            ("b", self.b.len(), b * l * n),
+            ("c", self.c.len(), b * l * n),
+            ("d", self.d.len(), i),
+            ("h0", self.h0.len(), b * i * n),
+        ] {
+            assert_eq!(
+                len, want,
+                "fused scan: `{name}` has {len} elements, {s:?} needs {want}"
+            );
+        }
+    }
+}
+
+/// Gradients of every scan input, laid out as [`ScanSlices`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScanGrads {
+    /// ∂x `[b, l, i]`.
+    pub x: Vec<f32>,
+    /// ∂Δ `[b, l, i]`.
+    pub delta: Vec<f32>,
+    /// ∂A `[i, n]`.
+    pub a: Vec<f32>,
+    /// ∂B `[b, l, n]`.
+    pub b: Vec<f32>,
+    /// ∂C `[b, l, n]`.
+    pub c: Vec<f32>,
+    /// ∂D `[i]`.
+    pub d: Vec<f32>,
+    /// ∂h₀ `[b, i, n]`.
+    pub h0: Vec<f32>,
+}
+
+/// `eˣ` without branches or table lookups, so that loops over it vectorise: `x = k ln 2 + r`
+/// with `|r| ≤ ln 2 / 2`, a degree-7 Taylor polynomial for `eʳ` (truncation < 2·10⁻⁸
+/// relative) and `2ᵏ` assembled in the exponent bits. Inputs are clamped to [−87, 88], so the
+/// result never is a subnormal or infinite (`e⁻⁸⁷ ≈ 1.6·10⁻³⁸`, where the reference gives ≤ that).
+pub fn exp_fast(x: f32) -> f32 {
+    exp_poly::<false>(x)
+}
+
+/// `a·b + c`, fused (one rounding, one instruction) where the caller is compiled for FMA.
+#[inline(always)]
+fn madd<const FMA: bool>(a: f32, b: f32, c: f32) -> f32 {
+    if FMA { a.mul_add(b, c) } else { a * b + c }
+}
+
+/// [`exp_fast`]'s body; `FMA` only where the code is compiled with the `fma` target feature
+/// (elsewhere `mul_add` would be a libm call).
+#[inline(always)]
+fn exp_poly<const FMA: bool>(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so that k·LN2_HI is exact for |k| < 2⁹.
+    const LN2_HI: f32 = 0.693_145_75;
+    const LN2_LO: f32 = 1.428_606_8e-6;
+    // 1.5·2²³: adding it rounds to an integer and leaves that integer in the low mantissa bits.
+    const SHIFTER: f32 = 12_582_912.0;
+    let x = x.clamp(-87.0, 88.0);
+    let shifted = madd::<FMA>(x, LOG2E, SHIFTER);
+    let k = shifted - SHIFTER;
+    let r = madd::<FMA>(k, -LN2_LO, madd::<FMA>(k, -LN2_HI, x));
+    let mut p: f32 = 1.0 / 5040.0;
+    for coef in [
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = madd::<FMA>(p, r, coef);
+    }
+    // shifted's bits are SHIFTER's plus k (two's complement in the low mantissa bits).
+    let k_bits = shifted.to_bits().wrapping_sub(SHIFTER.to_bits());
+    let scale = f32::from_bits(k_bits.wrapping_add(127) << 23);
+    p * scale
+}
+
+/// `⟨a, b⟩` with eight independent partial sums, so that it vectorises (a single running sum
+/// is a serial dependency the compiler may not reorder).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca
+        .remainder()
+        .iter()
+        .zip(cb.remainder())
+        .map(|(x, y)| x * y)
+        .sum();
+    let mut acc = [0.0f32; 8];
+    for (x, y) in ca.zip(cb) {
+        for k in 0..8 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// Forward scan: writes `y` `[b, l, i]` and the last states `h_last` `[b, i, n]`.
+pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: &mut [f32]) {
+    inp.check(s);
+    let ScanDims { b: _, l, i, n } = s;
+    assert_eq!(y.len(), s.b * l * i, "fused scan: y");
+    assert_eq!(h_last.len(), s.b * i * n, "fused scan: h_last");
+    h_last.copy_from_slice(inp.h0);
+    y.par_chunks_mut(l * i)
+        .zip(h_last.par_chunks_mut(i * n))
+        .enumerate()
+        .for_each(|(row, (y, h))| forward_row(s, &inp, row, h, y, None));
+}
+
+/// States and decays of one row for the backward: `[l+1, i, n]` and `[l, i, n]`.
+type RowStates<'a> = Option<(&'a mut [f32], &'a mut [f32])>;
+
+/// One batch row of the forward, compiled for AVX2 + FMA when the CPU has them (the portable
+/// build targets x86-64 v1, where the state loops get 4-wide SSE and no FMA).
+fn forward_row(
+    s: ScanDims,
+    inp: &ScanSlices<'_>,
+    row: usize,
+    h: &mut [f32],
+    y: &mut [f32],
+    states: RowStates<'_>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(
+            s: ScanDims,
+            inp: &ScanSlices<'_>,
+            row: usize,
+            h: &mut [f32],
+            y: &mut [f32],
+            states: RowStates<'_>,
+        ) {
+            forward_row_impl::<true>(s, inp, row, h, y, states)
+        }
+        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+        #[allow(unsafe_code)]
+        return unsafe { avx2(s, inp, row, h, y, states) };
+    }
+    forward_row_impl::<false>(s, inp, row, h, y, states)
+}
+
+/// One batch row: `h` holds h₀ on entry and h_{l−1} on exit; when `states` is given it receives
+/// `[h₀, h₁, …, h_{l−1}]` `[l+1, i, n]` and the decays `[l, i, n]` for the backward.
+#[inline(always)]
+fn forward_row_impl<const FMA: bool>(
+    s: ScanDims,
+    inp: &ScanSlices<'_>,
+    row: usize,
+    h: &mut [f32],
+    y: &mut [f32],
+    mut states: RowStates<'_>,
+) {
+    let ScanDims { b: _, l, i, n } = s;
+    if let Some((hs, _)) = states.as_mut() {
+        hs[..i * n].copy_from_slice(h);
+    }
+    for t in 0..l {
+        let at = (row * l + t) * i;
+        let x_t = &inp.x[at..at + i];
+        let dt_t = &inp.delta[at..at + i];
+        let bn = (row * l + t) * n;
+        let b_t = &inp.b[bn..bn + n];
+        let c_t = &inp.c[bn..bn + n];
+        let y_t = &mut y[t * i..(t + 1) * i];
+        for c in 0..i {
+            let (dt, xv) = (dt_t[c], x_t[c]);
+            let drive = dt * xv;
+            let a_c = &inp.a[c * n..(c + 1) * n];
+            let h_c = &mut h[c * n..(c + 1) * n];
+            for ((h, &a), &b) in h_c.iter_mut().zip(a_c).zip(b_t) {
+                *h = madd::<FMA>(exp_poly::<FMA>(dt * a), *h, drive * b);
+            }
+            if let Some((hs, es)) = states.as_mut() {
+                // The backward's decays, recomputed here rather than kept from the loop above
+                // so that loop stays one pass.
+                let e_c = &mut es[(t * i + c) * n..(t * i + c + 1) * n];
+                for (e, &a) in e_c.iter_mut().zip(a_c) {
+                    *e = exp_poly::<FMA>(dt * a);
+                }
+                hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n].copy_from_slice(h_c);
+            }
+            let acc = dot(h_c, c_t);
+            y_t[c] = inp.d[c] * xv + acc;
+        }
+    }
+}
+
+/// Backward scan: the gradients of every input given `dy` `[b, l, i]` and `dh_last` `[b, i, n]`
+/// (the gradient of the final state output; zeros when it is unused).
+pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f32]) -> ScanGrads {
+    inp.check(s);
+    let ScanDims { b, l, i, n } = s;
+    assert_eq!(dy.len(), b * l * i, "fused scan: dy");
+    assert_eq!(dh_last.len(), b * i * n, "fused scan: dh_last");
+    let rows: Vec<RowGrads> = (0..b)
+        .into_par_iter()
+        .map(|row| backward_row(s, &inp, row, dy, dh_last))
+        .collect();
+    let mut grads = ScanGrads {
+        x: Vec::with_capacity(b * l * i),
+        delta: Vec::with_capacity(b * l * i),
+        a: vec![0.0; i * n],
+        b: Vec::with_capacity(b * l * n),
+        c: Vec::with_capacity(b * l * n),
+        d: vec![0.0; i],
+        h0: Vec::with_capacity(b * i * n),
+    };
+    for r in rows {
+        grads.x.extend_from_slice(&r.x);
+        grads.delta.extend_from_slice(&r.delta);
+        grads.b.extend_from_slice(&r.b);
+        grads.c.extend_from_slice(&r.c);
+        grads.h0.extend_from_slice(&r.h0);
+        for (acc, v) in grads.a.iter_mut().zip(&r.a) {
+            *acc += v;
+        }
+        for (acc, v) in grads.d.iter_mut().zip(&r.d) {
+            *acc += v;
+        }
+    }
+    grads
+}
+
+/// One batch row's gradients (A and D partial: summed over rows by the caller).
+struct RowGrads {
+    x: Vec<f32>,
+    delta: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+    c: Vec<f32>,
+    d: Vec<f32>,
+    h0: Vec<f32>,
+}
+
+/// One batch row of the backward, dispatched like [`forward_row`].
+fn backward_row(
+    s: ScanDims,
+    inp: &ScanSlices<'_>,
+    row: usize,
+    dy: &[f32],
+    dh_last: &[f32],
+) -> RowGrads {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(
+            s: ScanDims,
+            inp: &ScanSlices<'_>,
+            row: usize,
+            dy: &[f32],
+            dh_last: &[f32],
+        ) -> RowGrads {
+            backward_row_impl::<true>(s, inp, row, dy, dh_last)
+        }
+        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+        #[allow(unsafe_code)]
+        return unsafe { avx2(s, inp, row, dy, dh_last) };
+    }
+    backward_row_impl::<false>(s, inp, row, dy, dh_last)
+}
+
+#[inline(always)]
+fn backward_row_impl<const FMA: bool>(
+    s: ScanDims,
+    inp: &ScanSlices<'_>,
+    row: usize,
+    dy: &[f32],
+    dh_last: &[f32],
+) -> RowGrads {
+    let ScanDims { b: _, l, i, n } = s;
+    // Recompute this row's states h₀ … h_{l−1} and decays.
+    let mut hs = vec![0.0; (l + 1) * i * n];
+    let mut es = vec![0.0; l * i * n];
+    let mut h = inp.h0[row * i * n..(row + 1) * i * n].to_vec();
+    let mut y = vec![0.0; l * i];
+    forward_row_impl::<FMA>(s, inp, row, &mut h, &mut y, Some((&mut hs, &mut es)));
+
+    let mut g = dh_last[row * i * n..(row + 1) * i * n].to_vec();
+    let mut q = vec![0.0; n];
+    let mut out = RowGrads {
+        x: vec![0.0; l * i],
+        delta: vec![0.0; l * i],
+        a: vec![0.0; i * n],
+        b: vec![0.0; l * n],
+        c: vec![0.0; l * n],
+        d: vec![0.0; i],
+        h0: Vec::new(),
+    };
+    for t in (0..l).rev() {
+        let at = (row * l + t) * i;
+        let bn = (row * l + t) * n;
+        let b_t = &inp.b[bn..bn + n];
+        let c_t = &inp.c[bn..bn + n];
+        let db_t = &mut out.b[t * n..(t + 1) * n];
+        let dc_t = &mut out.c[t * n..(t + 1) * n];
+        for c in 0..i {
+            let (xv, dt, dyv) = (inp.x[at + c], inp.delta[at + c], dy[at + c]);
+            let a_c = &inp.a[c * n..(c + 1) * n];
+            let e_c = &es[(t * i + c) * n..(t * i + c + 1) * n];
+            let h_t = &hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n];
+            let h_prev = &hs[(t * i + c) * n..(t * i + c + 1) * n];
+            let g_c = &mut g[c * n..(c + 1) * n];
+            let da_c = &mut out.a[c * n..(c + 1) * n];
+            out.d[c] += dyv * xv;
+            let dtx = dt * xv;
+            // g ← ∂L/∂h_t; then q = g ⊙ e_t ⊙ h_{t−1} and the per-state accumulations, each a
+            // separate loop over n so that it vectorises.
+            for (g, &cc) in g_c.iter_mut().zip(c_t) {
+                *g += dyv * cc;
+            }
+            for (dc, &ht) in dc_t.iter_mut().zip(h_t) {
+                *dc += dyv * ht;
+            }
+            for (((qv, &g), &e), &hp) in q.iter_mut().zip(g_c.iter()).zip(e_c).zip(h_prev) {
+                *qv = g * e * hp;
+            }
+            for (da, &qv) in da_c.iter_mut().zip(q.iter()) {
+                *da += dt * qv;
+            }
+            for (db, &g) in db_t.iter_mut().zip(g_c.iter()) {
+                *db += dtx * g;
+            }
+            let qa = dot(&q, a_c);
+            let gb = dot(g_c, b_t);
+            for (g, &e) in g_c.iter_mut().zip(e_c) {
+                *g *= e;
+            }
+            out.delta[t * i + c] = xv * gb + qa;
+            out.x[t * i + c] = dyv * inp.d[c] + dt * gb;
+        }
+    }
+    out.h0 = g;
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A literal f64 recurrence, independent of the kernels above.
+    fn reference(s: ScanDims, inp: &ScanSlices<'_>) -> (Vec<f64>, Vec<f64>) {
+        let ScanDims { b, l, i, n } = s;
+        let mut y = vec![0.0; b * l * i];
+        let mut h: Vec<f64> = inp.h0.iter().map(|&v| v as f64).collect();
+        for r in 0..b {
+            for t in 0..l {
+                for c in 0..i {
+                    let at = (r * l + t) * i + c;
+                    let (dt, xv) = (inp.delta[at] as f64, inp.x[at] as f64);
+                    let mut acc = 0.0;
+                    for k in 0..n {
+                        let hk = &mut h[(r * i + c) * n + k];
+                        let bn = (r * l + t) * n + k;
+                        *hk =
+                            (dt * inp.a[c * n + k] as f64).exp() * *hk + dt * xv * inp.b[bn] as f64;
+                        acc += *hk * inp.c[bn] as f64;
+                    }
+                    y[at] = acc + inp.d[c] as f64 * xv;
+                }
+            }
+        }
+        (y, h)
+    }
+
+    /// Deterministic pseudo-random values in [lo, hi) (a small LCG: no RNG dependency).
+    fn values(len: usize, seed: u64, lo: f32, hi: f32) -> Vec<f32> {
+        let mut state = seed.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1);
+        (0..len)
+            .map(|_| {
+                state = state
+                    .wrapping_mul(6_364_136_223_846_793_005)
+                    .wrapping_add(1_442_695_040_888_963_407);
+                lo + (hi - lo) * ((state >> 40) as f32 / (1u64 << 24) as f32)
+            })
+            .collect()
+    }
+
+    struct Owned {
+        x: Vec<f32>,
+        delta: Vec<f32>,
+        a: Vec<f32>,
+        b: Vec<f32>,
+        c: Vec<f32>,
+        d: Vec<f32>,
+        h0: Vec<f32>,
+    }
+
+    impl Owned {
+        fn new(s: ScanDims) -> Self {
+            let ScanDims { b, l, i, n } = s;
+            Self {
+                x: values(b * l * i, 1, -1.0, 1.0),
+                delta: values(b * l * i, 2, 0.001, 0.5),
+                a: values(i * n, 3, -4.0, -0.1),
+                b: values(b * l * n, 4, -1.0, 1.0),
+                c: values(b * l * n, 5, -1.0, 1.0),
+                d: values(i, 6, -1.0, 1.0),
+                h0: values(b * i * n, 7, -1.0, 1.0),
+            }
+        }
+
+        fn slices(&self) -> ScanSlices<'_> {
+            ScanSlices {
+                x: &self.x,
+                delta: &self.delta,
+                a: &self.a,
+                b: &self.b,
+                c: &self.c,
+                d: &self.d,
+                h0: &self.h0,
+            }
+        }
+    }
+
+    #[test]
+    fn exp_fast_matches_std() {
+        let mut worst = 0.0f64;
+        for k in 0..=200_000 {
+            let x = -87.0 + 175.0 * k as f32 / 200_000.0;
+            let (got, want) = (exp_fast(x) as f64, (x as f64).exp());
+            worst = worst.max(((got - want) / want).abs());
+        }
+        assert!(worst < 2e-7, "worst relative error {worst:e}");
+        assert_eq!(exp_fast(0.0), 1.0);
+        assert_eq!(exp_fast(-1000.0), exp_fast(-87.0));
+        assert!(exp_fast(-87.0) > 0.0 && exp_fast(88.0).is_finite());
+    }
+
+    #[test]
+    fn forward_matches_an_f64_recurrence() {
+        for s in [
+            ScanDims {
+                b: 1,
+                l: 1,
+                i: 1,
+                n: 1,
+            },
+            ScanDims {
+                b: 3,
+                l: 7,
+                i: 5,
+                n: 3,
+            },
+            ScanDims {
+                b: 2,
+                l: 16,
+                i: 33,
+                n: 16,
+            },
+        ] {
+            let own = Owned::new(s);
+            let mut y = vec![0.0; s.b * s.l * s.i];
+            let mut h = vec![0.0; s.b * s.i * s.n];
+            scan_forward(s, own.slices(), &mut y, &mut h);
+            let (y_ref, h_ref) = reference(s, &own.slices());
+            for (got, want) in y.iter().zip(&y_ref).chain(h.iter().zip(&h_ref)) {
+                assert!(
+                    (*got as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()),
+                    "{s:?}: {got} vs {want}"
+                );
+            }
+        }
+    }
+
+    /// Every gradient against central differences of the f64 recurrence, for the loss
+    /// `Σ w_y ⊙ y + Σ w_h ⊙ h_last` with fixed random weights.
+    #[test]
+    fn backward_matches_finite_differences() {
+        let s = ScanDims {
+            b: 2,
+            l: 5,
+            i: 3,
+            n: 4,
+        };
+        let own = Owned::new(s);
+        let w_y = values(s.b * s.l * s.i, 8, -1.0, 1.0);
+        let w_h = values(s.b * s.i * s.n, 9, -1.0, 1.0);
+        let grads = scan_backward(s, own.slices(), &w_y, &w_h);
+        let loss = |o: &Owned| {
+            let (y, h) = reference(s, &o.slices());
+            let dot =
+                |v: &[f64], w: &[f32]| v.iter().zip(w).map(|(a, b)| a * *b as f64).sum::<f64>();
+            dot(&y, &w_y) + dot(&h, &w_h)
+        };
+        type Field = fn(&mut Owned) -> &mut Vec<f32>;
+        let fields: [(&str, Field, &[f32]); 7] = [
+            ("x", |o| &mut o.x, &grads.x),
+            ("delta", |o| &mut o.delta, &grads.delta),
+            ("a", |o| &mut o.a, &grads.a),
+            ("b", |o| &mut o.b, &grads.b),
+            ("c", |o| &mut o.c, &grads.c),
+            ("d", |o| &mut o.d, &grads.d),
+            ("h0", |o| &mut o.h0, &grads.h0),
+        ];
+        for (name, field, grad) in fields {
+            let mut probe = Owned::new(s);
+            for (k, &analytic) in grad.iter().enumerate() {
+                let eps = 1e-3f32;
+                let base = field(&mut probe)[k];
+                field(&mut probe)[k] = base + eps;
+                let up = loss(&probe);
+                field(&mut probe)[k] = base - eps;
+                let down = loss(&probe);
+                field(&mut probe)[k] = base;
+                let numeric = (up - down) / (2.0 * eps as f64);
+                assert!(
+                    (analytic as f64 - numeric).abs() <= 2e-3 * (1.0 + numeric.abs()),
+                    "∂{name}[{k}]: {analytic} vs {numeric}"
+                );
+            }
+        }
+    }
+}
