@@ -148,6 +148,29 @@ impl SgmConfig {
             .with_scan(self.scan)
     }
 
+    /// Analytic floating-point operations of the Mamba mixers in one forward over a batch of one
+    /// scene with `n_agents` agents ([`MambaConfig::forward_flops`] per call): each triplet
+    /// branch's Cycle Mamba layers (temporal over the 2T cycle, egocentric and goal-centric over
+    /// 2(T + 1)) and the global scan over the agents at each step (`eval_orderings` times at
+    /// eval). These are the bulk of the model's arithmetic; the embedding, graph, community
+    /// encoder, gate, attention baseline and decoder are not counted.
+    pub fn mixer_flops(&self, n_agents: usize) -> u64 {
+        let m = self.mamba();
+        let t = self.t_obs;
+        let triplet = if self.triplet {
+            self.triplet_layers as u64
+                * (m.forward_flops(n_agents, 2 * t) + 2 * m.forward_flops(n_agents, 2 * (t + 1)))
+        } else {
+            0
+        };
+        let global = if self.global_scan && self.global_interaction == GlobalInteraction::Scan {
+            self.eval_orderings.max(1) as u64 * m.forward_flops(t, n_agents)
+        } else {
+            0
+        };
+        triplet + global
+    }
+
     /// Checks sizes; the message names the offending field.
     pub fn validate(&self) -> Result<(), String> {
         let positive = [
@@ -274,5 +297,19 @@ mod tests {
         assert_eq!(back.d_model, 64);
         assert!(!back.community && !back.triplet && !back.global_scan);
         assert_eq!(back.ego, EgoMode::MostCentral);
+    }
+
+    #[test]
+    fn mixer_flops_count_every_mixer_call() {
+        let cfg = SgmConfig::paper();
+        let m = cfg.mamba();
+        let (n, t) = (50, cfg.t_obs);
+        // Two layers × (temporal over 2T + two branches over 2(T + 1)) + the global scan.
+        let want = 2 * (m.forward_flops(n, 2 * t) + 2 * m.forward_flops(n, 2 * (t + 1)))
+            + m.forward_flops(t, n);
+        assert_eq!(cfg.mixer_flops(n), want);
+        assert_eq!(cfg.clone().minimal().mixer_flops(n), 0);
+        let attention = cfg.with_global_interaction(GlobalInteraction::Attention);
+        assert_eq!(attention.mixer_flops(n), want - m.forward_flops(t, n));
     }
 }

@@ -9,8 +9,13 @@
 //!
 //! Batch 1, K 20, T_obs 8, T_pred 12, eval mode (no autodiff), random straight walkers; each
 //! timing includes reading the trajectories back to the host (so GPU work is finished). One
-//! untimed warm-up call per (preset, N). Prints median and p95 per N, the log-log slope between
-//! N = 50 and the largest N, and a matmul rate measured in the same run.
+//! untimed warm-up call per (preset, N). Prints median and p95 per N, the analytic FLOPs of the
+//! Mamba mixers in that forward (`SgmConfig::mixer_flops`, the bulk of the arithmetic) and the
+//! rate they imply, the log-log slope between N = 50 and the largest N, and a matmul rate
+//! measured in the same run. Then training throughput: full steps (forward, loss, backward,
+//! global-norm clip, AdamW) of `configs/quick/eth.toml`'s model and optimiser (cpu preset, 32
+//! scenes per batch) on synthetic scenes of `--train-agents` walkers, in agent-windows per
+//! second (one agent-window = one agent's observed-plus-future window in a batch).
 
 use std::time::Instant;
 
@@ -18,7 +23,9 @@ use anyhow::Result;
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use clap::Parser;
+use sgm_data::SceneBatch;
 use sgm_model::{GlobalInteraction, Sgm, SgmConfig, SgmInput};
+use sgm_train::{LossScale, StepConfig, TrainFile, train_step};
 
 #[derive(Debug, Parser)]
 struct Args {
@@ -38,6 +45,12 @@ struct Args {
     /// Presets: paper, cpu, attention (the paper preset with attention over the agents).
     #[arg(long, value_delimiter = ',', default_value = "paper,cpu,attention")]
     presets: Vec<String>,
+    /// Agents per synthetic training scene (ETH/UCY training windows hold about 8).
+    #[arg(long, default_value_t = 8)]
+    train_agents: usize,
+    /// Timed training steps (after one untimed); 0 skips the training rows.
+    #[arg(long, default_value_t = 5)]
+    train_steps: usize,
     /// Passed by `cargo bench`.
     #[arg(long, hide = true)]
     bench: bool,
@@ -74,6 +87,69 @@ fn time_forward(model: &Sgm, n: usize, t: usize, device: &Device) -> Result<f64>
     Ok(start.elapsed().as_secs_f64() * 1000.0)
 }
 
+/// A training batch of `scenes` synthetic scenes with `n` straight walkers each (observed and
+/// future steps), on `device`.
+fn synthetic_batch(
+    scenes: usize,
+    n: usize,
+    t_obs: usize,
+    t_pred: usize,
+    device: &Device,
+) -> SceneBatch {
+    let t = t_obs + t_pred;
+    let positions = Tensor::cat((0..scenes).map(|_| walkers(n, t, device)).collect(), 0);
+    SceneBatch {
+        positions,
+        mask: Tensor::<2>::ones([scenes, n], device).equal_elem(1.0),
+        ego: Tensor::<1, Int>::full([scenes], -1, device),
+        groups: Tensor::<2, Int>::full([scenes, n], -1, device),
+        dt: Tensor::<1>::full([scenes], 0.4, device),
+        coord_scale: vec![1.0; scenes],
+        num_agents: vec![n; scenes],
+        t_obs,
+        t_pred,
+    }
+}
+
+/// Training throughput of the quick eth config: (agent-windows per second, ms per step).
+fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize)> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/quick/eth.toml");
+    let file = TrainFile::load(std::path::Path::new(path))?;
+    // The ETH/UCY protocol's windows: 8 observed and 12 predicted steps of 0.4 s.
+    let (t_obs, t_pred) = (8, 12);
+    let cfg = file.model.resolve(t_obs, t_pred, 0.4)?;
+    let device = device.clone().autodiff();
+    let mut model = cfg.init(&device);
+    let mut optim = sgm_train::train_loop::optimizer(&file.train)?;
+    let step_cfg = StepConfig {
+        loss: file.train.loss(),
+        lr: file.train.lr,
+        clip_norm: file.train.clip_norm,
+        precision: file.train.precision,
+    };
+    let scenes = file.train.batch_size;
+    let batch = synthetic_batch(scenes, args.train_agents, t_obs, t_pred, &device);
+    let mut scale = LossScale::default();
+    let mut step = |model: Sgm| -> Result<Sgm> {
+        let (model, _) = train_step(model, &mut optim, &batch, &step_cfg, &mut scale)
+            .map_err(|e| anyhow::anyhow!("training step: {e}"))?;
+        Ok(model)
+    };
+    model = step(model)?; // warm-up
+    let start = Instant::now();
+    for _ in 0..args.train_steps {
+        model = step(model)?;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    drop(model);
+    let windows = (scenes * args.train_agents * args.train_steps) as f64;
+    Ok((
+        windows / secs,
+        secs * 1000.0 / args.train_steps as f64,
+        scenes,
+    ))
+}
+
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     let pos = q * (sorted.len() - 1) as f64;
     let (lo, hi) = (pos.floor() as usize, pos.ceil() as usize);
@@ -105,8 +181,8 @@ fn main() -> Result<()> {
         args.repeats,
         matmul_rate(&device)?
     );
-    println!("| preset | params | N | median ms | p95 ms |");
-    println!("|---|---|---|---|---|");
+    println!("| preset | params | N | median ms | p95 ms | mixer GFLOP | mixer GFLOP/s |");
+    println!("|---|---|---|---|---|---|---|");
     let mut slopes = Vec::new();
     for name in &args.presets {
         let cfg = preset(name)?;
@@ -120,7 +196,11 @@ fn main() -> Result<()> {
                 .collect::<Result<_>>()?;
             ms.sort_by(f64::total_cmp);
             let (median, p95) = (quantile(&ms, 0.5), quantile(&ms, 0.95));
-            println!("| {name} | {params} | {n} | {median:.2} | {p95:.2} |");
+            let gflop = cfg.mixer_flops(n) as f64 / 1e9;
+            println!(
+                "| {name} | {params} | {n} | {median:.2} | {p95:.2} | {gflop:.3} | {:.1} |",
+                gflop / (median / 1000.0)
+            );
             medians.push((n, median));
         }
         let from = medians.iter().find(|(n, _)| *n == 50);
@@ -136,6 +216,13 @@ fn main() -> Result<()> {
     }
     if !slopes.is_empty() {
         println!("\nlog-log slope of the median: {}", slopes.join("; "));
+    }
+    if args.train_steps > 0 {
+        let (rate, ms, scenes) = train_throughput(&args, &device)?;
+        println!(
+            "\ntraining, configs/quick/eth.toml (cpu preset), {scenes} scenes x {} agents per batch, {} timed steps: {ms:.0} ms per step, {rate:.0} agent-windows/s",
+            args.train_agents, args.train_steps
+        );
     }
     Ok(())
 }

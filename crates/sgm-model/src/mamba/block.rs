@@ -93,6 +93,32 @@ impl MambaConfig {
         self.dt_rank.unwrap_or(self.d_model.div_ceil(16)).max(1)
     }
 
+    /// Analytic floating-point operations of one [`MambaBlock::forward`] over `b` sequences of
+    /// length `l` (a multiply-add is 2): the four projections, the depthwise conv, the scan
+    /// (7 per state element: Δ·a, exp, decay, drive, add, readout multiply-add; see
+    /// [`ScanDims::forward_flops`](super::kernel::ScanDims::forward_flops)) and the gate. Biases,
+    /// softplus and SiLU are not counted.
+    pub fn forward_flops(&self, b: usize, l: usize) -> u64 {
+        let (d, i, n, r, k) = (
+            self.d_model as u64,
+            self.d_inner() as u64,
+            self.d_state as u64,
+            self.dt_rank() as u64,
+            self.d_conv as u64,
+        );
+        let tokens = (b * l) as u64;
+        let projections = 2 * tokens * (d * 2 * i + i * (r + 2 * n) + r * i + i * d);
+        let conv = 2 * tokens * i * k;
+        let scan = super::kernel::ScanDims {
+            b,
+            l,
+            i: i as usize,
+            n: n as usize,
+        }
+        .forward_flops();
+        projections + conv + scan + tokens * i
+    }
+
     /// Builds the mixer with the reference initialisation.
     pub fn init(&self, device: &Device) -> MambaBlock {
         let (d, i, n, r, k) = (
@@ -402,6 +428,16 @@ mod tests {
             "{dt:?}"
         );
         assert_eq!(block.conv1d.weight.dims(), [64, 1, 4]);
+    }
+
+    #[test]
+    fn forward_flops_by_hand() {
+        // d 4, i 8, n 2, r ⌈4/16⌉ = 1, k 4; one token:
+        // projections 2·(4·16 + 8·5 + 1·8 + 8·4) = 288, conv 2·8·4 = 64, scan 7·8·2 = 112,
+        // gate 8.
+        let cfg = MambaConfig::new(4).with_d_state(2);
+        assert_eq!(cfg.forward_flops(1, 1), 288 + 64 + 112 + 8);
+        assert_eq!(cfg.forward_flops(3, 5), 15 * cfg.forward_flops(1, 1));
     }
 
     #[test]
