@@ -148,6 +148,12 @@ impl SgmConfig {
             .with_scan(self.scan)
     }
 
+    /// Whether the model mixes agents at every step with `g` (`global_scan` on and
+    /// `global_interaction` set to `g`).
+    pub fn mixes_agents_by(&self, g: GlobalInteraction) -> bool {
+        self.global_scan && self.global_interaction == g
+    }
+
     /// Analytic floating-point operations of the Mamba mixers in one forward over a batch of one
     /// scene with `n_agents` agents ([`MambaConfig::forward_flops`] per call): each triplet
     /// branch's Cycle Mamba layers (temporal over the 2T cycle, egocentric and goal-centric over
@@ -163,7 +169,7 @@ impl SgmConfig {
         } else {
             0
         };
-        let global = if self.global_scan && self.global_interaction == GlobalInteraction::Scan {
+        let global = if self.mixes_agents_by(GlobalInteraction::Scan) {
             self.eval_orderings.max(1) as u64 * m.forward_flops(t, n_agents)
         } else {
             0
@@ -252,15 +258,14 @@ impl SgmConfig {
                     .init(device)
             }),
             gate: self.triplet.then(|| SocialGateConfig::new(d).init(device)),
-            global_scan: (self.global_scan && self.global_interaction == GlobalInteraction::Scan)
+            global_scan: self
+                .mixes_agents_by(GlobalInteraction::Scan)
                 .then(|| GlobalInteractionScanConfig::new(mamba.clone()).init(device)),
-            global_attention: (self.global_scan
-                && self.global_interaction == GlobalInteraction::Attention)
-                .then(|| {
-                    AgentAttentionConfig::new(d)
-                        .with_heads(self.attention_heads)
-                        .init(device)
-                }),
+            global_attention: self.mixes_agents_by(GlobalInteraction::Attention).then(|| {
+                AgentAttentionConfig::new(d)
+                    .with_heads(self.attention_heads)
+                    .init(device)
+            }),
             decoder: MultimodalDecoderConfig::new(d)
                 .with_d_hidden(self.decoder_hidden)
                 .with_modes(self.modes)

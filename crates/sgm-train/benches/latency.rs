@@ -111,13 +111,17 @@ fn synthetic_batch(
     }
 }
 
-/// Training throughput of the quick eth config: (agent-windows per second, ms per step).
+/// Training throughput of the quick eth config: (agent-windows per second, ms per step, scenes
+/// per batch).
 fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize)> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/quick/eth.toml");
     let file = TrainFile::load(std::path::Path::new(path))?;
-    // The ETH/UCY protocol's windows: 8 observed and 12 predicted steps of 0.4 s.
-    let (t_obs, t_pred) = (8, 12);
-    let cfg = file.model.resolve(t_obs, t_pred, 0.4)?;
+    let sgm_data::dataset::DatasetConfig::EthUcy(data) = &file.data else {
+        anyhow::bail!("{path}: expected an eth_ucy config");
+    };
+    let spec = data.window_spec();
+    let (t_obs, t_pred) = (spec.t_obs, spec.t_pred);
+    let cfg = file.model.resolve(t_obs, t_pred, data.dt as f64)?;
     let device = device.clone().autodiff();
     let mut model = cfg.init(&device);
     let mut optim = sgm_train::train_loop::optimizer(&file.train)?;

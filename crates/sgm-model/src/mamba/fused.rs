@@ -62,7 +62,7 @@ pub trait SelectiveScanOps: Backend {
         d: FloatTensor<Self>,
         h0: FloatTensor<Self>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        host_forward::<Self>([x, delta, a, b, c, d, h0], read_f32::<Self>)
+        host_forward::<Self>([x, delta, a, b, c, d, h0])
     }
 
     /// Gradients of the seven inputs of [`selective_scan_fused`](Self::selective_scan_fused)
@@ -88,60 +88,12 @@ pub trait SelectiveScanOps: Backend {
         FloatTensor<Self>,
         FloatTensor<Self>,
     ) {
-        host_backward::<Self>([x, delta, a, b, c, d, h0], dy, dh, read_f32::<Self>)
+        host_backward::<Self>([x, delta, a, b, c, d, h0], dy, dh)
     }
 }
 
 #[cfg(feature = "ndarray")]
-impl SelectiveScanOps for burn::backend::NdArray {
-    fn selective_scan_fused(
-        x: FloatTensor<Self>,
-        delta: FloatTensor<Self>,
-        a: FloatTensor<Self>,
-        b: FloatTensor<Self>,
-        c: FloatTensor<Self>,
-        d: FloatTensor<Self>,
-        h0: FloatTensor<Self>,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        host_forward::<Self>([x, delta, a, b, c, d, h0], read_ndarray)
-    }
-
-    fn selective_scan_fused_backward(
-        x: FloatTensor<Self>,
-        delta: FloatTensor<Self>,
-        a: FloatTensor<Self>,
-        b: FloatTensor<Self>,
-        c: FloatTensor<Self>,
-        d: FloatTensor<Self>,
-        h0: FloatTensor<Self>,
-        dy: FloatTensor<Self>,
-        dh: FloatTensor<Self>,
-    ) -> ScanGradTensors<Self> {
-        host_backward::<Self>([x, delta, a, b, c, d, h0], dy, dh, read_ndarray)
-    }
-}
-
-/// NdArray's own read of an f32 tensor: a slice copy, or one strided copy for a view (narrowed
-/// B and C, the transposed conv output). Its generic `into_data` walks views element by
-/// element, which cost more than the scan itself.
-#[cfg(feature = "ndarray")]
-fn read_ndarray(tensor: FloatTensor<burn::backend::NdArray>) -> Vec<f32> {
-    use burn::backend::ndarray::NdArrayTensor;
-    match &tensor {
-        NdArrayTensor::F32(storage) => {
-            let view = storage.view();
-            match view.as_slice() {
-                Some(values) => values.to_vec(),
-                None => view
-                    .as_standard_layout()
-                    .as_slice()
-                    .expect("a standard-layout array is a slice")
-                    .to_vec(),
-            }
-        }
-        _ => read_f32::<burn::backend::NdArray>(tensor),
-    }
-}
+impl SelectiveScanOps for burn::backend::NdArray {}
 
 #[cfg(feature = "flex")]
 impl SelectiveScanOps for burn::backend::Flex {}
@@ -157,11 +109,8 @@ pub type ScanGradTensors<B> = (
     FloatTensor<B>,
 );
 
-fn host_forward<B: Backend>(
-    inputs: [FloatTensor<B>; 7],
-    read: fn(FloatTensor<B>) -> Vec<f32>,
-) -> (FloatTensor<B>, FloatTensor<B>) {
-    let host = HostScan::<B>::read(inputs, read);
+fn host_forward<B: Backend>(inputs: [FloatTensor<B>; 7]) -> (FloatTensor<B>, FloatTensor<B>) {
+    let host = HostScan::<B>::read(inputs);
     let ScanDims { b, l, i, n } = host.dims;
     let mut y = vec![0.0; b * l * i];
     let mut h = vec![0.0; b * i * n];
@@ -173,11 +122,15 @@ fn host_backward<B: Backend>(
     inputs: [FloatTensor<B>; 7],
     dy: FloatTensor<B>,
     dh: FloatTensor<B>,
-    read: fn(FloatTensor<B>) -> Vec<f32>,
 ) -> ScanGradTensors<B> {
-    let host = HostScan::<B>::read(inputs, read);
+    let host = HostScan::<B>::read(inputs);
     let ScanDims { b, l, i, n } = host.dims;
-    let g = scan_backward(host.dims, host.slices(), &read(dy), &read(dh));
+    let g = scan_backward(
+        host.dims,
+        host.slices(),
+        &read_f32::<B>(dy),
+        &read_f32::<B>(dh),
+    );
     (
         host.write(g.x, [b, l, i]),
         host.write(g.delta, [b, l, i]),
@@ -198,14 +151,14 @@ struct HostScan<B: Backend> {
 }
 
 impl<B: Backend> HostScan<B> {
-    fn read(inputs: [FloatTensor<B>; 7], read: fn(FloatTensor<B>) -> Vec<f32>) -> Self {
+    fn read(inputs: [FloatTensor<B>; 7]) -> Self {
         let [b, l, i] = dims3(&inputs[0].shape());
         let n = inputs[2].shape()[1];
         let device = inputs[0].device();
         let dtype = inputs[0].dtype();
         Self {
             dims: ScanDims { b, l, i, n },
-            data: inputs.map(read),
+            data: inputs.map(read_f32::<B>),
             device,
             dtype,
         }
@@ -244,8 +197,25 @@ fn dims3(shape: &Shape) -> [usize; 3] {
     [shape[0], shape[1], shape[2]]
 }
 
-/// A CPU tensor's values as `f32` (its read future is ready at once).
+/// A CPU tensor's values as `f32` (its read future is ready at once). An NdArray f32 tensor is
+/// read from its array (a slice copy, or one strided copy for a view such as the narrowed B and
+/// C or the transposed conv output): NdArray's generic `into_data` walks views element by
+/// element, which cost more than the scan itself.
 fn read_f32<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
+    #[cfg(feature = "ndarray")]
+    if let Some(burn::backend::ndarray::NdArrayTensor::F32(storage)) =
+        (&tensor as &dyn std::any::Any).downcast_ref()
+    {
+        let view = storage.view();
+        return match view.as_slice() {
+            Some(values) => values.to_vec(),
+            None => view
+                .as_standard_layout()
+                .as_slice()
+                .expect("a standard-layout array is a slice")
+                .to_vec(),
+        };
+    }
     let data = try_read_sync(B::float_into_data(tensor))
         .expect("fused scan: a CPU tensor reads synchronously")
         .expect("fused scan: reading a CPU tensor");
@@ -356,13 +326,7 @@ pub fn fused_scan_available(device: &Device) -> bool {
 /// # Panics
 /// On a device without a route (see [`fused_scan_available`]).
 pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
-    let [b, l, i] = input.x_bli.dims();
-    let n = input.a_in.dims()[1];
-    assert_shape!(input.delta_bli, [b, l, i]);
-    assert_shape!(input.a_in, [i, n]);
-    assert_shape!(input.b_bln, [b, l, n]);
-    assert_shape!(input.c_bln, [b, l, n]);
-    assert_shape!(input.d_i, [i]);
+    let [b, _, i, n] = input.dims();
     let device = input.x_bli.device();
     assert!(
         fused_scan_available(&device),
@@ -371,7 +335,6 @@ pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
     let h0 = input
         .h0_bin
         .unwrap_or_else(|| Tensor::zeros([b, i, n], (&device, input.x_bli.dtype())));
-    assert_shape!(h0, [b, i, n]);
     let (y, h) = <Dispatch as SelectiveScanOps>::selective_scan_fused(
         input.x_bli.into_dispatch(),
         input.delta_bli.into_dispatch(),

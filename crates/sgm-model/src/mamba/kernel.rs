@@ -181,6 +181,12 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: &mu
         .for_each(|(row, (y, h))| forward_row(s, &inp, row, h, y, None));
 }
 
+/// Whether this CPU runs the kernels' AVX2 + FMA builds (std caches the detection).
+#[cfg(target_arch = "x86_64")]
+fn avx2_fma() -> bool {
+    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+}
+
 /// States and decays of one row for the backward: `[l+1, i, n]` and `[l, i, n]`.
 type RowStates<'a> = Option<(&'a mut [f32], &'a mut [f32])>;
 
@@ -195,7 +201,7 @@ fn forward_row(
     states: RowStates<'_>,
 ) {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]
         fn avx2(
             s: ScanDims,
@@ -242,17 +248,21 @@ fn forward_row_impl<const FMA: bool>(
             let drive = dt * xv;
             let a_c = &inp.a[c * n..(c + 1) * n];
             let h_c = &mut h[c * n..(c + 1) * n];
-            for ((h, &a), &b) in h_c.iter_mut().zip(a_c).zip(b_t) {
-                *h = madd::<FMA>(exp_poly::<FMA>(dt * a), *h, drive * b);
-            }
-            if let Some((hs, es)) = states.as_mut() {
-                // The backward's decays, recomputed here rather than kept from the loop above
-                // so that loop stays one pass.
-                let e_c = &mut es[(t * i + c) * n..(t * i + c + 1) * n];
-                for (e, &a) in e_c.iter_mut().zip(a_c) {
-                    *e = exp_poly::<FMA>(dt * a);
+            match states.as_mut() {
+                None => {
+                    for ((h, &a), &b) in h_c.iter_mut().zip(a_c).zip(b_t) {
+                        *h = madd::<FMA>(exp_poly::<FMA>(dt * a), *h, drive * b);
+                    }
                 }
-                hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n].copy_from_slice(h_c);
+                Some((hs, es)) => {
+                    // The same update, keeping each decay and the new state for the backward.
+                    let e_c = &mut es[(t * i + c) * n..(t * i + c + 1) * n];
+                    for (((h, e), &a), &b) in h_c.iter_mut().zip(e_c).zip(a_c).zip(b_t) {
+                        *e = exp_poly::<FMA>(dt * a);
+                        *h = madd::<FMA>(*e, *h, drive * b);
+                    }
+                    hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n].copy_from_slice(h_c);
+                }
             }
             let acc = dot(h_c, c_t);
             y_t[c] = inp.d[c] * xv + acc;
@@ -267,7 +277,8 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
     let ScanDims { b, l, i, n } = s;
     assert_eq!(dy.len(), b * l * i, "fused scan: dy");
     assert_eq!(dh_last.len(), b * i * n, "fused scan: dh_last");
-    let rows: Vec<RowGrads> = (0..b)
+    // Each row's gradients, laid out as ScanGrads for one row; its A and D are partial sums.
+    let rows: Vec<ScanGrads> = (0..b)
         .into_par_iter()
         .map(|row| backward_row(s, &inp, row, dy, dh_last))
         .collect();
@@ -296,17 +307,6 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
     grads
 }
 
-/// One batch row's gradients (A and D partial: summed over rows by the caller).
-struct RowGrads {
-    x: Vec<f32>,
-    delta: Vec<f32>,
-    a: Vec<f32>,
-    b: Vec<f32>,
-    c: Vec<f32>,
-    d: Vec<f32>,
-    h0: Vec<f32>,
-}
-
 /// One batch row of the backward, dispatched like [`forward_row`].
 fn backward_row(
     s: ScanDims,
@@ -314,9 +314,9 @@ fn backward_row(
     row: usize,
     dy: &[f32],
     dh_last: &[f32],
-) -> RowGrads {
+) -> ScanGrads {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+    if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]
         fn avx2(
             s: ScanDims,
@@ -324,7 +324,7 @@ fn backward_row(
             row: usize,
             dy: &[f32],
             dh_last: &[f32],
-        ) -> RowGrads {
+        ) -> ScanGrads {
             backward_row_impl::<true>(s, inp, row, dy, dh_last)
         }
         // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
@@ -341,7 +341,7 @@ fn backward_row_impl<const FMA: bool>(
     row: usize,
     dy: &[f32],
     dh_last: &[f32],
-) -> RowGrads {
+) -> ScanGrads {
     let ScanDims { b: _, l, i, n } = s;
     // Recompute this row's states h₀ … h_{l−1} and decays.
     let mut hs = vec![0.0; (l + 1) * i * n];
@@ -352,7 +352,7 @@ fn backward_row_impl<const FMA: bool>(
 
     let mut g = dh_last[row * i * n..(row + 1) * i * n].to_vec();
     let mut q = vec![0.0; n];
-    let mut out = RowGrads {
+    let mut out = ScanGrads {
         x: vec![0.0; l * i],
         delta: vec![0.0; l * i],
         a: vec![0.0; i * n],

@@ -39,8 +39,8 @@ pub struct ScanInput {
 }
 
 impl ScanInput {
-    /// Discretised decay `Ā` and input `B̄x`, both `[b, l, i, n]`.
-    fn discretize(&self) -> (Tensor<4>, Tensor<4>) {
+    /// `[b, l, i, n]`, after checking every input's shape against them.
+    pub fn dims(&self) -> [usize; 4] {
         let [b, l, i] = self.x_bli.dims();
         let n = self.a_in.dims()[1];
         assert_shape!(self.delta_bli, [b, l, i]);
@@ -48,6 +48,15 @@ impl ScanInput {
         assert_shape!(self.b_bln, [b, l, n]);
         assert_shape!(self.c_bln, [b, l, n]);
         assert_shape!(self.d_i, [i]);
+        if let Some(h0) = &self.h0_bin {
+            assert_shape!(h0, [b, i, n]);
+        }
+        [b, l, i, n]
+    }
+
+    /// Discretised decay `Ā` and input `B̄x`, both `[b, l, i, n]`.
+    fn discretize(&self) -> (Tensor<4>, Tensor<4>) {
+        let [_, _, i, n] = self.dims();
         let delta = self.delta_bli.clone().unsqueeze_dim::<4>(3); // [b, l, i, 1]
         let a_bar = (delta.clone() * self.a_in.clone().reshape([1, 1, i, n])).exp();
         let bx = delta
@@ -80,8 +89,7 @@ pub struct ScanOutput {
 /// # Shapes
 /// See [`ScanInput`]; returns `y` `[b, l, i]` and the last state `[b, i, n]`.
 pub fn selective_scan(input: ScanInput) -> ScanOutput {
-    let [b, l, i] = input.x_bli.dims();
-    let n = input.a_in.dims()[1];
+    let [b, l, i, n] = input.dims();
     let device = input.x_bli.device();
     let (mut a, mut u) = input.discretize();
     if let Some(h0) = input.h0_bin.clone() {
@@ -130,11 +138,7 @@ pub fn selective_scan(input: ScanInput) -> ScanOutput {
 /// # Shapes
 /// See [`ScanInput`]; returns `y` `[b, l, i]` and the last state `[b, i, n]`.
 pub fn selective_scan_naive(input: ScanInput) -> ScanOutput {
-    let [b, l, i] = input.x_bli.dims();
-    let n = input.a_in.dims()[1];
-    assert_shape!(input.delta_bli, [b, l, i]);
-    assert_shape!(input.b_bln, [b, l, n]);
-    assert_shape!(input.c_bln, [b, l, n]);
+    let [b, l, i, n] = input.dims();
     let a_1in = input.a_in.clone().reshape([1, i, n]);
     let d_1i = input.d_i.clone().reshape([1, i]);
     let mut h = input
