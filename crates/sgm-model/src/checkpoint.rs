@@ -117,7 +117,9 @@ fn overlay(defaults: &mut serde_json::Value, file: serde_json::Value) {
 }
 
 /// Reads the config of a model directory. Keys added to [`SgmConfig`] after the checkpoint was
-/// written take their documented defaults (so older checkpoints keep loading).
+/// written take their documented defaults (so older checkpoints keep loading), except the
+/// switches of DECISIONS 13 (frames, motion prior, edge token), which take the paper's reading
+/// that every checkpoint written before them was trained with.
 pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> {
     let path = dir.as_ref().join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
@@ -129,7 +131,7 @@ pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> 
         message: e.to_string(),
     };
     let file: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
-    let mut merged = serde_json::to_value(SgmConfig::new()).map_err(bad)?;
+    let mut merged = serde_json::to_value(SgmConfig::new().paper_reading()).map_err(bad)?;
     overlay(&mut merged, file);
     let config: SgmConfig = serde_json::from_value(merged).map_err(bad)?;
     config

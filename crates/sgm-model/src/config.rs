@@ -18,7 +18,7 @@ use crate::graph::InteractionGraphConfig;
 use crate::mamba::{MambaConfig, ScanKind};
 use crate::model::Sgm;
 use crate::prioritize::NodePrioritizerConfig;
-use crate::triplet::SocialTripletConfig;
+use crate::triplet::{EdgeToken, SocialTripletConfig};
 
 /// Which agent the model's frame is centred on (DECISIONS 1).
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -115,6 +115,32 @@ pub struct SgmConfig {
     /// Edge-weight constants.
     #[config(default = "InteractionGraphConfig::new()")]
     pub graph: InteractionGraphConfig,
+    /// Positions (model units) are divided by this before the embedding, so that inputs are
+    /// O(1) like the velocities; 1: the paper's raw meters.
+    #[config(default = 4.0)]
+    pub position_scale: f64,
+    /// Axes of the robot-centric frame along the ego's heading (off: the world's axes, the
+    /// paper). Its origin is the ego's last position either way (Sec. III-A).
+    #[config(default = true)]
+    pub ego_heading: bool,
+    /// Each agent's own motion in its own heading frame as 4 more embedding features per step
+    /// and as a shallow skip into the decoder (off: `[p̄, v]` only, the paper).
+    #[config(default = true)]
+    pub agent_features: bool,
+    /// Decode each agent's future in its own heading frame (off: origin at its last position,
+    /// the world's axes, which is what the paper's cumsum onto p^T amounts to).
+    #[config(default = true)]
+    pub decoder_heading: bool,
+    /// Modes as constant velocity + fitted anchor + learned residual (off: the paper's cumsum
+    /// of predicted deltas). The anchors are fitted by the trainer on the training split.
+    #[config(default = true)]
+    pub motion_prior: bool,
+    /// How w_ej enters the ego and goal tokens (`Scaled` is the paper's w_ej·z).
+    #[config(default = "EdgeToken::Feature")]
+    pub edge_token: EdgeToken,
+    /// A last step shorter than this (model units) does not define a heading (crate::frame).
+    #[config(default = 0.01)]
+    pub heading_min_step: f64,
 }
 
 impl SgmConfig {
@@ -130,6 +156,35 @@ impl SgmConfig {
             .with_d_embed(32)
             .with_triplet_layers(1)
             .with_decoder_hidden(64)
+    }
+
+    /// The literal reading of the paper's frames and decoder (DECISIONS 1, 6, 8): raw meters in
+    /// world axes, `[p̄, v]` only, cumsum of deltas, the scaled edge token. Every switch of
+    /// DECISIONS 13 off; the rest of the config is kept.
+    pub fn paper_reading(self) -> Self {
+        self.with_position_scale(1.0)
+            .with_ego_heading(false)
+            .with_agent_features(false)
+            .with_decoder_heading(false)
+            .with_motion_prior(false)
+            .with_edge_token(EdgeToken::Scaled)
+    }
+
+    /// The residuals the anchors are fitted to (`local_i(Y_i) − CV_i` of every real agent, in
+    /// the frame this model decodes in), from full windows `[B, N, T_obs + T', 2]`.
+    pub fn future_residuals(&self, positions: Tensor<4>, mask: Tensor<2, Bool>) -> Vec<f32> {
+        crate::anchors::future_residuals(
+            positions,
+            mask,
+            self.t_obs,
+            self.heading_min_step,
+            self.decoder_heading,
+        )
+    }
+
+    /// Features per agent and step the embedding reads.
+    pub fn d_input(&self) -> usize {
+        if self.agent_features { 8 } else { 4 }
     }
 
     /// The ablation "minimal": graph + embedding + decoder only.
@@ -223,6 +278,18 @@ impl SgmConfig {
                 self.community_orthogonality
             ));
         }
+        if !(self.position_scale.is_finite() && self.position_scale > 0.0) {
+            return Err(format!(
+                "model.position_scale must be a positive number, got {}",
+                self.position_scale
+            ));
+        }
+        if !(self.heading_min_step.is_finite() && self.heading_min_step >= 0.0) {
+            return Err(format!(
+                "model.heading_min_step must be ≥ 0, got {}",
+                self.heading_min_step
+            ));
+        }
         if !(self.perm_noise.is_finite() && self.perm_noise >= 0.0) {
             return Err(format!(
                 "model.perm_noise must be ≥ 0, got {}",
@@ -241,7 +308,9 @@ impl SgmConfig {
         let mamba = self.mamba();
         Sgm {
             graph: self.graph.init(),
-            embed: EmbeddingConfig::new(self.d_embed, d).init(device),
+            embed: EmbeddingConfig::new(self.d_embed, d)
+                .with_d_input(self.d_input())
+                .init(device),
             community: self.community.then(|| {
                 CommunityEncoderConfig::new(d)
                     .with_max_communities(self.max_communities)
@@ -255,6 +324,7 @@ impl SgmConfig {
                 SocialTripletConfig::new(mamba.clone())
                     .with_layers(self.triplet_layers)
                     .with_goal_steps(self.goal_steps)
+                    .with_edge_token(self.edge_token)
                     .init(device)
             }),
             gate: self.triplet.then(|| SocialGateConfig::new(d).init(device)),
@@ -271,8 +341,19 @@ impl SgmConfig {
                 .with_modes(self.modes)
                 .with_t_pred(self.t_pred)
                 .with_communities(self.community.then_some(self.max_communities))
+                .with_motion_prior(self.motion_prior)
+                .with_d_motion(if self.agent_features {
+                    4 * self.t_obs
+                } else {
+                    0
+                })
                 .init(device),
             dt: self.dt,
+            position_scale: self.position_scale,
+            ego_heading: self.ego_heading,
+            agent_features: self.agent_features,
+            decoder_heading: self.decoder_heading,
+            heading_min_step: self.heading_min_step,
             ego_mode: self.ego,
             eval_orderings: self.eval_orderings,
         }

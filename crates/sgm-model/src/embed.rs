@@ -1,7 +1,14 @@
 //! Node features (paper Sec. III-C, last paragraph, and Sec. III-D): the 3-layer MLP on
 //! `[p̄, v] ∈ R⁴` giving `Z⁽⁰⁾` (d_e), then the input projection d_e → d giving `Z⁽¹⁾`.
 //!
-//! Positions are relative to the ego's last observed position (DECISIONS 1), velocities in m/s.
+//! ```text
+//! x_i(t) = [p̄_i(t)/s, v̄_i(t)]                                      paper (d_input 4)
+//!        | [p̄_i(t)/s, v̄_i(t), R_i(p_i(t) − p_i^T)/s, R_i v_i(t)]    + own motion (d_input 8)
+//! ```
+//!
+//! p̄, v̄ are in the robot-centric frame (DECISIONS 1 and 13: origin the ego's last observed
+//! position, axes the world's or the ego's heading), s the model's `position_scale` (so that
+//! inputs are O(1)), velocities in m/s; R_i is agent i's own heading frame (crate::frame).
 //! The projection is applied before node prioritization: the order of agents does not change a
 //! per-agent linear map, so this equals the paper's "after sorting".
 //!
@@ -15,6 +22,9 @@ use crate::mlp::{Mlp, MlpConfig};
 /// Configuration of the [`Embedding`].
 #[derive(Config, Debug)]
 pub struct EmbeddingConfig {
+    /// Input features per agent and step: 4 (`[p̄, v]`, the paper) or more.
+    #[config(default = 4)]
+    pub d_input: usize,
     /// Embedding width d_e.
     pub d_embed: usize,
     /// Model width d.
@@ -27,7 +37,7 @@ pub struct EmbeddingConfig {
 /// `[p̄, v]` → d_e → d.
 #[derive(Module, Debug)]
 pub struct Embedding {
-    /// The 3-layer MLP 4 → d_e.
+    /// The 3-layer MLP d_input → d_e.
     pub mlp: Mlp,
     /// Input projection d_e → d.
     pub proj: Linear,
@@ -37,7 +47,7 @@ impl EmbeddingConfig {
     /// Builds the embedding.
     pub fn init(&self, device: &Device) -> Embedding {
         Embedding {
-            mlp: MlpConfig::new(4, self.d_embed, self.d_embed)
+            mlp: MlpConfig::new(self.d_input, self.d_embed, self.d_embed)
                 .with_layers(self.layers)
                 .init(device),
             proj: LinearConfig::new(self.d_embed, self.d_model).init(device),
@@ -47,11 +57,11 @@ impl EmbeddingConfig {
 
 impl Embedding {
     /// # Shapes
-    /// - `rel_positions`, `velocities`: `[B, N, T, 2]`
+    /// - `features`: `[B, N, T, d_input]`
     /// - output: `[B, N, T, d]`
-    pub fn forward(&self, rel_positions: Tensor<4>, velocities: Tensor<4>) -> Tensor<4> {
-        let [b, n, t, _] = rel_positions.dims();
-        let x = Tensor::cat(vec![rel_positions, velocities], 3); // [b, n, t, 4]
+    pub fn forward(&self, features: Tensor<4>) -> Tensor<4> {
+        let [b, n, t, _] = features.dims();
+        let x = features;
         let z0 = self.mlp.forward(x); // [b, n, t, d_e]
         let z1 = self.proj.forward(z0);
         assert_shape!(z1, [b, n, t, _]);
@@ -69,10 +79,12 @@ mod tests {
         let device = device();
         let e = EmbeddingConfig::new(16, 32).init(&device);
         assert_eq!(e.mlp.linears.len(), 3);
-        let z = e.forward(
-            Tensor::zeros([2, 3, 8, 2], &device),
-            Tensor::ones([2, 3, 8, 2], &device),
-        );
+        let z = e.forward(Tensor::ones([2, 3, 8, 4], &device));
         assert_eq!(z.dims(), [2, 3, 8, 32]);
+        let e = EmbeddingConfig::new(16, 32).with_d_input(8).init(&device);
+        assert_eq!(
+            e.forward(Tensor::ones([1, 2, 3, 8], &device)).dims(),
+            [1, 2, 3, 32]
+        );
     }
 }

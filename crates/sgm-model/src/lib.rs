@@ -8,8 +8,14 @@
 //!   ─► social triplet (temporal / egocentric / goalcentric Cycle Mamba) ─► social gate
 //!   ─► global interaction scan (Mamba along agents, prioritized order, restored;
 //!       or, as a latency baseline, attention over the agents: `attention`)
-//!   ─► multimodal decoder (K heads, cumsum anchoring, π conditioned on S)
+//!   ─► multimodal decoder (K heads: constant velocity + fitted anchor + residual in each
+//!       agent's heading frame, or the paper's cumsum; π conditioned on S)
 //! ```
+//!
+//! Frames (crate::frame, DECISIONS 13): the interaction modules read the robot-centric input
+//! of Sec. III-A (origin the ego's last position, axes along its heading, positions scaled to
+//! O(1)) plus each agent's own motion in its own heading frame; the decoder predicts in each
+//! agent's frame and maps back exactly. `SgmConfig::paper_reading` switches all of it off.
 //!
 //! How ambiguous parts of the paper are read is fixed in the project's `DECISIONS` (mirrored
 //! in this crate's README); every module's doc cites the section and equation it implements.
@@ -18,12 +24,14 @@
 //! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,
 //! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
 
+pub mod anchors;
 pub mod attention;
 pub mod checkpoint;
 pub mod community;
 pub mod config;
 pub mod decoder;
 pub mod embed;
+pub mod frame;
 pub mod gate;
 pub mod global_scan;
 pub mod graph;
@@ -35,16 +43,18 @@ pub mod precision;
 pub mod prioritize;
 pub mod triplet;
 
+pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans};
 pub use attention::{AgentAttention, AgentAttentionConfig};
 pub use checkpoint::{CheckpointError, load_model, save_model};
 pub use community::{CommunityEncoder, CommunityEncoderConfig, CommunityOutput};
 pub use config::{EgoMode, GlobalInteraction, SgmConfig};
-pub use decoder::{DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
+pub use decoder::{DecoderBase, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
 pub use embed::{Embedding, EmbeddingConfig};
+pub use frame::AgentFrames;
 pub use gate::{SocialGate, SocialGateConfig};
 pub use global_scan::{GlobalInteractionScan, GlobalInteractionScanConfig};
 pub use graph::{InteractionGraph, InteractionGraphConfig};
-pub use loss::{LossConfig, LossTerms, best_of_k, total_loss};
+pub use loss::{LossConfig, LossTerms, ProbTarget, best_of_k, total_loss};
 pub use mamba::{
     CycleMamba, CycleMambaConfig, CycleMambaLayer, MambaBlock, MambaConfig, MambaLayer, MambaState,
     ScanKind,
@@ -52,4 +62,4 @@ pub use mamba::{
 pub use mlp::{Mlp, MlpConfig};
 pub use model::{Sgm, SgmInput, SgmOutput};
 pub use prioritize::{NodePrioritizer, NodePrioritizerConfig, Ordering};
-pub use triplet::{SocialTriplet, SocialTripletConfig, TripletOutput};
+pub use triplet::{EdgeToken, SocialTriplet, SocialTripletConfig, TripletOutput};

@@ -3,16 +3,32 @@
 //! ```text
 //! ADE_k = mean_t |Ŷ_t^(k) − Y_t|,  FDE_k = |Ŷ_T'^(k) − Y_T'|      per agent
 //! k* = argmin_k λ_ADE·ADE_k + λ_FDE·FDE_k                        (no gradient through k*)
-//! L_reg = λ_ADE·ADE_k* + λ_FDE·FDE_k*,   L_prob = −log π_k*       means over real agents
+//! L_reg = λ_ADE·ADE_k* + λ_FDE·FDE_k*                            means over real agents
+//! L_prob = −log π_k*                                             hard target (the paper)
+//!        | −Σ_k q_k log π_k,  q = softmax(−score/τ) (no gradient)  soft target (HiVT-style)
 //! L = L_reg + λ_prob·L_prob + λ_comm·L_comm                      λ_prob 0.1, λ_comm 0.05
 //! ```
+//!
+//! The hard target flips between near-tied modes and tells the classifier nothing about the
+//! runner-up; the soft target spreads the probability over every mode by how close it came
+//! (τ in the score's unit, model units ≈ m), so π is trained as a calibrated distribution and
+//! its arg-max (the mode a robot takes) is the mode most often close (DECISIONS 13).
 //!
 //! Padded agents contribute nothing: every mean is over the mask.
 //!
 //! Dimension legend: B scenes, N agents, K modes, T' predicted steps.
 
 use burn::prelude::*;
-use burn::tensor::activation::log_softmax;
+use burn::tensor::activation::{log_softmax, softmax};
+
+/// The target of the mode classifier.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum ProbTarget {
+    /// One-hot on k* (the paper).
+    Hard,
+    /// softmax(−score/τ) over the K modes.
+    Soft,
+}
 
 /// Loss weights; defaults are the paper's.
 #[derive(Config, Debug)]
@@ -29,6 +45,12 @@ pub struct LossConfig {
     /// λ_comm.
     #[config(default = 0.05)]
     pub lambda_comm: f64,
+    /// Classifier target.
+    #[config(default = "ProbTarget::Hard")]
+    pub prob_target: ProbTarget,
+    /// τ of the soft target (model units, ≈ m).
+    #[config(default = 0.5)]
+    pub prob_temperature: f64,
 }
 
 /// The loss and its terms, each `[1]`.
@@ -85,11 +107,15 @@ pub fn best_of_k(
     let fde = err.narrow(3, t - 1, 1).reshape([b, n, k]);
     let score = ade * config.lambda_ade + fde * config.lambda_fde; // [b, n, k]
     let best = score.clone().detach().argmin(2); // [b, n, 1]
+    let log_pi = log_softmax(logits, 2);
+    let nll = match config.prob_target {
+        ProbTarget::Hard => log_pi.gather(2, best.clone()).reshape([b, n]).neg(),
+        ProbTarget::Soft => {
+            let q = softmax(score.clone().detach() / (-config.prob_temperature), 2);
+            (q * log_pi).sum_dim(2).reshape([b, n]).neg()
+        }
+    };
     let reg = score.gather(2, best.clone()).reshape([b, n]);
-    let nll = log_softmax(logits, 2)
-        .gather(2, best.clone())
-        .reshape([b, n])
-        .neg();
     let mask = mask.float();
     (
         masked_mean(reg, mask.clone()),
@@ -187,5 +213,44 @@ mod tests {
         );
         // ADE = FDE = 5, L_prob = 0 (one mode), L_comm = −0.5: L = 10 − 0.025.
         assert!((terms.total.into_scalar::<f32>() - 9.975).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_soft_target_weighs_every_mode_by_its_error() {
+        let device = device();
+        // One agent, K = 2, T' = 1, target (0, 0): mode 0 misses by 1 (score ADE + FDE = 2),
+        // mode 1 by 2 (score 4). τ = 1: q = softmax(−2, −4) = (0.8808, 0.1192).
+        let traj = Tensor::<5>::from_data(
+            TensorData::new(vec![1.0f32, 0.0, 0.0, 2.0], [1, 1, 2, 1, 2]),
+            &device,
+        );
+        let target = Tensor::<4>::zeros([1, 1, 1, 2], &device);
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true], [1, 1]), &device);
+        let logits = Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 1.0], [1, 1, 2]), &device);
+        let cfg = LossConfig::new()
+            .with_prob_target(ProbTarget::Soft)
+            .with_prob_temperature(1.0);
+        let (reg, prob, best) = best_of_k(
+            traj.clone(),
+            logits.clone(),
+            target.clone(),
+            mask.clone(),
+            &cfg,
+        );
+        let (q0, q1) = (1.0 / (1.0 + (-2f32).exp()), 1.0 / (1.0 + 2f32.exp()));
+        let log_z = (1.0f32 + 1f32.exp()).ln();
+        let want = -(q0 * (0.0 - log_z) + q1 * (1.0 - log_z));
+        assert!((prob.into_scalar::<f32>() - want).abs() < 1e-5);
+        assert!((reg.into_scalar::<f32>() - 2.0).abs() < 1e-5);
+        assert_eq!(
+            best.into_data()
+                .convert::<i64>()
+                .try_to_vec::<i64>()
+                .unwrap(),
+            vec![0]
+        );
+        // The hard target is −log π_0.
+        let (_, hard, _) = best_of_k(traj, logits, target, mask, &LossConfig::new());
+        assert!((hard.into_scalar::<f32>() - log_z).abs() < 1e-5);
     }
 }

@@ -3,15 +3,20 @@
 //! ```text
 //! positions [B,N,T,2] (world × coord_scale), mask [B,N], ego? [B], dt? [B]
 //!  → velocities (finite differences / dt) → graph W [B,T,N,N], degree H [B,T,N]
-//!  → ego (given robot, else most central) → re-centre on the ego's last position
-//!  → embed [p̄, v] → Z [B,N,T,d] → community (Z', S, H^comm, L_comm)
+//!  → ego (given robot, else most central) → robot-centric frame: origin the ego's last
+//!    position, axes along its heading (`ego_heading`), positions / `position_scale`
+//!  → embed [p̄, v̄ (, own motion in own heading frame)] → Z [B,N,T,d]
+//!  → community (Z', S, H^comm, L_comm)
 //!  → scores H + H^comm → order per step (noise in training; chunked by community)
 //!  → triplet (T, E, G) → gate → global scan along agents (order restored)
-//!  → decoder on the last step → K trajectories (+ ego origin) and mode logits
+//!  → decoder on the last step, in each agent's frame (CV + anchor + residual, with a skip
+//!    from the agent's own motion) → mapped back exactly → K trajectories and mode logits
 //! ```
 //!
-//! The model owns its frame: outputs are in the caller's frame, so it is translation invariant
-//! by construction. Padded agents get no edges, sort after every real agent in the global
+//! The model owns its frames: outputs are in the caller's frame. It is translation invariant by
+//! construction, and with the default frames (DECISIONS 13) rotation-equivariant too: the graph
+//! reads distances and angles only, and every other input and output goes through a heading
+//! frame (agents that did not move at all fall back to the world's axes, crate::frame). Padded agents get no edges, sort after every real agent in the global
 //! scan, and are zeroed in the outputs; a scene's outputs do not depend on what it is batched
 //! with.
 //!
@@ -21,11 +26,13 @@
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
+use crate::anchors::local_constant_velocity;
 use crate::attention::AgentAttention;
 use crate::community::{CommunityEncoder, CommunityOutput};
 use crate::config::EgoMode;
-use crate::decoder::MultimodalDecoder;
+use crate::decoder::{DecoderBase, MultimodalDecoder};
 use crate::embed::Embedding;
+use crate::frame::AgentFrames;
 use crate::gate::SocialGate;
 use crate::global_scan::GlobalInteractionScan;
 use crate::graph::{InteractionGraph, velocities};
@@ -60,6 +67,16 @@ pub struct Sgm {
     pub ego_mode: EgoMode,
     /// Noisy orderings averaged at evaluation.
     pub eval_orderings: usize,
+    /// Positions are divided by this before the embedding.
+    pub position_scale: f64,
+    /// Robot-centric axes along the ego's heading.
+    pub ego_heading: bool,
+    /// Own-motion features and the decoder's skip.
+    pub agent_features: bool,
+    /// Decoding in each agent's heading frame.
+    pub decoder_heading: bool,
+    /// Shortest step that defines a heading (model units).
+    pub heading_min_step: f64,
 }
 
 /// What the model reads.
@@ -112,6 +129,13 @@ impl SgmOutput {
 }
 
 impl Sgm {
+    /// Installs anchors fitted on the training split (see [`crate::anchors`] and
+    /// [`SgmConfig::future_residuals`](crate::SgmConfig::future_residuals)); `false` when the
+    /// model has no motion prior.
+    pub fn set_anchors(&mut self, anchors: &crate::anchors::Anchors) -> bool {
+        self.decoder.set_anchors(anchors)
+    }
+
     /// Predicts every agent's K futures.
     ///
     /// # Shapes
@@ -137,14 +161,28 @@ impl Sgm {
             .forward(positions.clone(), vel.clone(), mask.clone());
         let ego = self.resolve_ego(ego, graph.last_degree(), mask.clone());
 
-        // DECISIONS 1: the model's frame is centred on the ego's last observed position.
-        let origin = positions
-            .clone()
-            .narrow(2, t - 1, 1)
-            .gather(1, ego.clone().reshape([b, 1, 1, 1]).expand([b, 1, 1, 2])); // [b,1,1,2]
-        let rel = (positions - origin.clone()) * mask4;
+        // DECISIONS 1 and 13: the robot-centric frame (origin the ego's last observed position,
+        // axes the world's or the ego's heading) for the interaction modules, each agent's own
+        // heading frame for its own motion and its forecast.
+        let frames = AgentFrames::new(positions.clone(), self.heading_min_step);
+        let ego_frame = frames.select(ego.clone());
+        let ego_frame = if self.ego_heading {
+            ego_frame
+        } else {
+            ego_frame.axis_aligned()
+        };
+        let scale = 1.0 / self.position_scale;
+        let rel = ego_frame.to_local(positions.clone()) * mask4.clone() * scale;
+        let mut features = vec![rel, ego_frame.rotate_in(vel.clone())];
+        let own_motion = self.agent_features.then(|| {
+            let p = frames.to_local(positions.clone()) * scale;
+            Tensor::cat(vec![p, frames.rotate_in(vel.clone())], 3) * mask4.clone() // [b, n, t, 4]
+        });
+        if let Some(m) = &own_motion {
+            features.push(m.clone());
+        }
 
-        let mut z = self.embed.forward(rel.clone(), vel); // [b, n, t, d]
+        let mut z = self.embed.forward(Tensor::cat(features, 3)); // [b, n, t, d]
         let [_, _, _, d] = z.dims();
         let community: Option<CommunityOutput> = self
             .community
@@ -189,13 +227,27 @@ impl Sgm {
         };
 
         let z_last = z_global.narrow(2, t - 1, 1).reshape([b, n, d]);
-        let last_position = rel.narrow(2, t - 1, 1).reshape([b, n, 2]);
         let conditioning = community
             .as_ref()
             .map(|c| (c.assignments.clone(), c.prototype_context.clone()));
-        let decoded = self.decoder.forward(z_last, last_position, conditioning);
+        let decoder_frames = if self.decoder_heading {
+            frames
+        } else {
+            frames.axis_aligned()
+        };
+        let base = if self.decoder.anchors.is_some() {
+            DecoderBase::Prior(local_constant_velocity(
+                &decoder_frames,
+                positions,
+                self.decoder.t_pred,
+            ))
+        } else {
+            DecoderBase::Cumsum(Tensor::zeros([b, n, 2], &device))
+        };
+        let motion = own_motion.map(|m| m.reshape([b, n, t * 4]));
+        let decoded = self.decoder.forward(z_last, base, conditioning, motion);
         let mask5 = mask_f.clone().reshape([b, n, 1, 1, 1]);
-        let trajectories = (decoded.trajectories + origin.reshape([b, 1, 1, 1, 2])) * mask5;
+        let trajectories = decoder_frames.to_world(decoded.trajectories) * mask5;
         let logits = decoded.logits * mask_f.reshape([b, n, 1]);
         SgmOutput {
             trajectories,
@@ -367,7 +419,7 @@ mod tests {
     fn translation_invariant() {
         let device = device();
         device.seed(71);
-        let model = tiny().init(&device);
+        let model = tiny().paper_reading().init(&device);
         let x = walkers(2, 4, 4, 2, &device);
         let shift =
             Tensor::<4>::from_data(TensorData::new(vec![7.5f32, -3.25], [1, 1, 1, 2]), &device);
@@ -385,8 +437,11 @@ mod tests {
     fn padding_invariant() {
         // Scene A (3 agents) alone, then batched after scene B (5 agents): A is padded to 5.
         let device = device();
-        device.seed(72);
-        let model = tiny().init(&device);
+        let ad = device.clone().autodiff();
+        ad.seed(72);
+        // Moved off its initialisation, where the motion prior's zero layers would make every
+        // output a function of the agent's own track alone.
+        let model = trained(tiny().init(&ad), 2, &ad).valid();
         let a = walkers(1, 3, 4, 3, &device);
         let bscene = walkers(1, 5, 4, 4, &device);
         let alone = model.forward(SgmInput::new(a.clone(), all_real(1, 3, &device)));
@@ -424,8 +479,9 @@ mod tests {
     #[test]
     fn permutation_equivariant_at_eval() {
         let device = device();
-        device.seed(73);
-        let model = tiny().init(&device);
+        let ad = device.clone().autodiff();
+        ad.seed(73);
+        let model = trained(tiny().init(&ad), 2, &ad).valid();
         let x = walkers(1, 5, 4, 5, &device);
         let perm = [3i64, 0, 4, 1, 2];
         let index = Tensor::<1, Int>::from_data(TensorData::new(perm.to_vec(), [5]), &device);
@@ -515,6 +571,9 @@ mod tests {
             self.path.pop();
         }
         fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            if !param.is_require_grad() {
+                return; // the frozen anchors
+            }
             self.checked += 1;
             let ok = param
                 .grad(self.grads)
@@ -601,35 +660,151 @@ mod tests {
         }
     }
 
+    /// `model` after `steps` AdamW steps on [`batch`] (the motion prior's zero-initialised
+    /// layers block some gradients until the first step moves them).
+    fn trained(mut model: Sgm, steps: usize, device: &Device) -> Sgm {
+        use burn::optim::{AdamWConfig, GradientsParams};
+        let mut optim = AdamWConfig::new().init();
+        let (input, target, mask) = batch(device);
+        for _ in 0..steps {
+            let out = model.forward(input.clone());
+            let loss = total_loss(
+                out.trajectories,
+                out.logits,
+                out.community_loss,
+                target.clone(),
+                mask.clone(),
+                &LossConfig::new(),
+            );
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            model = optim.step(1e-2, model, grads);
+        }
+        model
+    }
+
     #[test]
     fn every_parameter_gets_a_finite_gradient() {
         let device = device().autodiff();
-        device.seed(76);
-        let model = tiny().init(&device);
-        let (input, target, mask) = batch(&device);
-        let out = model.forward(input);
-        let loss = total_loss(
-            out.trajectories,
-            out.logits,
-            out.community_loss,
-            target,
-            mask,
-            &LossConfig::new(),
-        );
-        let grads = loss.total.backward();
-        let mut check = GradCheck {
-            grads: &grads,
-            path: Vec::new(),
-            missing: Vec::new(),
-            checked: 0,
+        for cfg in [tiny(), tiny().paper_reading()] {
+            device.seed(76);
+            let model = trained(cfg.init(&device), 1, &device);
+            let (input, target, mask) = batch(&device);
+            let out = model.forward(input);
+            let loss = total_loss(
+                out.trajectories,
+                out.logits,
+                out.community_loss,
+                target,
+                mask,
+                &LossConfig::new(),
+            );
+            let grads = loss.total.backward();
+            let mut check = GradCheck {
+                grads: &grads,
+                path: Vec::new(),
+                missing: Vec::new(),
+                checked: 0,
+            };
+            model.visit(&mut check);
+            assert!(check.checked > 50, "visited {} parameters", check.checked);
+            assert!(
+                check.missing.is_empty(),
+                "no finite non-zero gradient: {:?}",
+                check.missing
+            );
+        }
+    }
+
+    /// Rotates the last axis of `x` by `angle` and shifts it by `shift`.
+    fn moved<const D: usize>(x: Tensor<D>, angle: f32, shift: [f32; 2]) -> Tensor<D> {
+        let device = x.device();
+        let mut shape = [1usize; D];
+        shape[D - 1] = 2;
+        let (sin, cos) = angle.sin_cos();
+        let c = Tensor::<D>::full(shape.map(|_| 1), cos, &device);
+        let s = Tensor::<D>::full(shape.map(|_| 1), sin, &device);
+        let shift = Tensor::<D>::from_data(TensorData::new(shift.to_vec(), shape), &device);
+        crate::frame::rotate(x, c, s) + shift
+    }
+
+    #[test]
+    fn a_rotated_and_translated_scene_gets_the_rotated_and_translated_forecast() {
+        // The default frames make the model rotation-equivariant (DECISIONS 13); a model moved
+        // off its initialisation, so that every part of it contributes.
+        let ad = device().autodiff();
+        ad.seed(78);
+        let model = trained(tiny().with_perm_noise(0.0).init(&ad), 3, &ad).valid();
+        let device = device();
+        let x = walkers(2, 5, 4, 9, &device);
+        let mask = all_real(2, 5, &device);
+        let a = model.forward(SgmInput::new(x.clone(), mask.clone()));
+        for (angle, shift) in [
+            (0.0f32, [7.5f32, -3.25]),
+            (1.1, [0.0, 0.0]),
+            (-2.4, [-4.0, 6.0]),
+        ] {
+            let b = model.forward(SgmInput::new(moved(x.clone(), angle, shift), mask.clone()));
+            let want = moved(a.trajectories.clone(), angle, shift);
+            want.into_data().assert_approx_eq::<f32>(
+                &b.trajectories.into_data(),
+                Tolerance::rel_abs(1e-5, 1e-5),
+            );
+            assert_close(a.logits.clone(), b.logits, 1e-5);
+        }
+        // The paper's reading (world axes) is translation-invariant only.
+        let paper = tiny().paper_reading().init(&device);
+        let a = paper.forward(SgmInput::new(x.clone(), mask.clone()));
+        let b = paper.forward(SgmInput::new(moved(x, 1.1, [0.0, 0.0]), mask));
+        let gap = (moved(a.trajectories, 1.1, [0.0, 0.0]) - b.trajectories)
+            .abs()
+            .max()
+            .into_scalar::<f32>();
+        assert!(gap > 1e-3, "{gap}");
+    }
+
+    #[test]
+    fn an_untrained_model_forecasts_constant_velocity_plus_its_anchors() {
+        let device = device();
+        device.seed(79);
+        let cfg = tiny();
+        let mut model = cfg.init(&device);
+        let (k, tp) = (cfg.modes, cfg.t_pred);
+        let anchors = crate::anchors::Anchors {
+            modes: k,
+            t_pred: tp,
+            offsets: (0..k * tp * 2).map(|v| (v as f32 * 0.37).sin()).collect(),
+            weights: vec![0.5, 0.25, 0.25],
         };
-        model.visit(&mut check);
-        assert!(check.checked > 50, "visited {} parameters", check.checked);
-        assert!(
-            check.missing.is_empty(),
-            "no finite non-zero gradient: {:?}",
-            check.missing
-        );
+        assert!(model.set_anchors(&anchors));
+        let x = walkers(1, 3, 4, 10, &device);
+        let out = model.forward(SgmInput::new(x.clone(), all_real(1, 3, &device)));
+        let probs: Vec<f32> = out.probabilities().into_data().try_to_vec().unwrap();
+        let traj: Vec<f32> = out.trajectories.into_data().try_to_vec().unwrap();
+        let obs: Vec<f32> = x.into_data().try_to_vec().unwrap();
+        for i in 0..3 {
+            let p = |t: usize| [obs[(i * 4 + t) * 2], obs[(i * 4 + t) * 2 + 1]];
+            let (last, prev) = (p(3), p(2));
+            let d = [last[0] - prev[0], last[1] - prev[1]];
+            let len = (d[0] * d[0] + d[1] * d[1]).sqrt();
+            let (c, s) = (d[0] / len, d[1] / len);
+            for m in 0..k {
+                for t in 0..tp {
+                    let a = &anchors.offsets[(m * tp + t) * 2..];
+                    // World = R_iᵀ (CV + a) + p^T, CV = ((t + 1)|d|, 0) in the agent's frame.
+                    let (lx, ly) = ((t + 1) as f32 * len + a[0], a[1]);
+                    let want = [last[0] + c * lx - s * ly, last[1] + s * lx + c * ly];
+                    let at = ((i * k + m) * tp + t) * 2;
+                    for j in 0..2 {
+                        assert!(
+                            (traj[at + j] - want[j]).abs() < 1e-5,
+                            "{:?} {want:?}",
+                            &traj[at..at + 2]
+                        );
+                    }
+                }
+                assert!((probs[i * k + m] - anchors.weights[m]).abs() < 1e-6);
+            }
+        }
     }
 
     #[test]

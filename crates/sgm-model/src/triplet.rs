@@ -8,16 +8,31 @@
 //!              Z^G_j  = CycleMamba^(L)([w_ej·z_goal ; Z_j])[1..]
 //! ```
 //!
+//! With `edge_token = Feature` (the default, DECISIONS 13) the token is
+//! `w_ej·z + φ(log(1 + w_ej))`, φ a learned affine map 1 → d: the first layer's RMSNorm removes
+//! any positive scale of `w_ej·z`, so with the paper's `w_ej·z` (`Scaled`) only whether w_ej is
+//! zero reaches the scan; the added term carries the weight itself.
+//!
 //! e is the ego agent, w_ej its last-step edge weight to j with w_ee := 1 (DECISIONS 2). With
 //! fewer than g observed steps the ego's first step is repeated in front. Each branch runs per
 //! agent, so the agent order does not matter here.
 //!
 //! Dimension legend: B scenes, N agents, T observed steps, d model, g goal steps.
 
+use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 
 use crate::mamba::{CycleMamba, CycleMambaConfig, MambaConfig};
 use crate::mlp::{Mlp, MlpConfig};
+
+/// How the edge weight w_ej enters the ego and goal tokens of agent j's sequence.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum EdgeToken {
+    /// The paper's `w_ej·z` (the scale is lost in the scan's RMSNorm for w_ej > 0).
+    Scaled,
+    /// `w_ej·z + φ(log(1 + w_ej))` with a learned φ: the weight survives the norm.
+    Feature,
+}
 
 /// Configuration of the [`SocialTriplet`].
 #[derive(Config, Debug)]
@@ -30,6 +45,9 @@ pub struct SocialTripletConfig {
     /// Ego steps the goal token reads (paper: k = 3).
     #[config(default = 3)]
     pub goal_steps: usize,
+    /// How w_ej enters the tokens.
+    #[config(default = "EdgeToken::Feature")]
+    pub edge_token: EdgeToken,
 }
 
 /// The three branches.
@@ -45,6 +63,8 @@ pub struct SocialTriplet {
     pub ego_token: Mlp,
     /// Goal token f_goal: g·d → d.
     pub goal_token: Mlp,
+    /// φ: log(1 + w) → d, added to the tokens (`EdgeToken::Feature`).
+    pub edge: Option<Linear>,
     /// g.
     pub goal_steps: usize,
 }
@@ -75,6 +95,8 @@ impl SocialTripletConfig {
             goalcentric: branch(),
             ego_token: MlpConfig::new(d, d, d).init(device),
             goal_token: MlpConfig::new(self.goal_steps * d, d, d).init(device),
+            edge: (self.edge_token == EdgeToken::Feature)
+                .then(|| LinearConfig::new(1, d).init(device)),
             goal_steps: self.goal_steps,
         }
     }
@@ -116,8 +138,14 @@ impl SocialTriplet {
         let z_goal = self.goal_token.forward(recent.reshape([b, g * d]));
 
         let w = ego_weights.reshape([b, n, 1, 1]);
+        // φ(log(1 + w)) for real agents; padded agents (w = 0 and masked later) get it too,
+        // which their rows never pass on: each agent's branch runs on its own sequence.
+        let edge = self.edge.as_ref().map(|phi| phi.forward(w.clone().log1p())); // [b, n, 1, d]
         let with_token = |token: Tensor<2>, branch: &CycleMamba| {
-            let token = token.reshape([b, 1, 1, d]) * w.clone(); // [b, n, 1, d]
+            let mut token = token.reshape([b, 1, 1, d]) * w.clone(); // [b, n, 1, d]
+            if let Some(e) = &edge {
+                token = token + e.clone();
+            }
             let seq = Tensor::cat(vec![token, z.clone()], 2); // [b, n, t+1, d]
             branch
                 .forward(flat(seq))
@@ -142,7 +170,9 @@ mod tests {
     fn shapes_and_ego_token_reaches_every_agent() {
         let device = device();
         device.seed(31);
-        let cfg = SocialTripletConfig::new(MambaConfig::new(8).with_d_state(4)).with_layers(1);
+        let cfg = SocialTripletConfig::new(MambaConfig::new(8).with_d_state(4))
+            .with_layers(1)
+            .with_edge_token(EdgeToken::Scaled);
         let triplet = cfg.init(&device);
         let z = Tensor::<4>::random([1, 3, 2, 8], Distribution::Normal(0.0, 1.0), &device);
         let ego = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64], [1]), &device);
@@ -167,5 +197,38 @@ mod tests {
         assert!(delta(&out.egocentric, &out2.egocentric, 1) > 1e-5);
         assert_eq!(delta(&out.egocentric, &out2.egocentric, 2), 0.0);
         assert_eq!(delta(&out.temporal, &out2.temporal, 1), 0.0);
+    }
+
+    #[test]
+    fn the_edge_weight_itself_reaches_the_scan_with_the_feature_token() {
+        let device = device();
+        device.seed(32);
+        let z = Tensor::<4>::random([1, 3, 4, 8], Distribution::Normal(0.0, 1.0), &device);
+        let ego = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64], [1]), &device);
+        let weights =
+            |w: f32| Tensor::<2>::from_data(TensorData::new(vec![1.0f32, w, 0.3], [1, 3]), &device);
+        let change = |kind: EdgeToken| {
+            let triplet = SocialTripletConfig::new(MambaConfig::new(8).with_d_state(4))
+                .with_layers(1)
+                .with_edge_token(kind)
+                .init(&device);
+            let a = triplet.forward(z.clone(), ego.clone(), weights(0.5));
+            let b = triplet.forward(z.clone(), ego.clone(), weights(2.0));
+            let diff = |x: Tensor<4>, y: Tensor<4>| {
+                (x.narrow(1, 1, 1) - y.narrow(1, 1, 1))
+                    .abs()
+                    .max()
+                    .into_scalar::<f32>()
+            };
+            (
+                diff(a.egocentric, b.egocentric),
+                diff(a.goalcentric, b.goalcentric),
+            )
+        };
+        // The paper's w·z: scaling w (0.5 → 2) is undone by the first RMSNorm.
+        let (e, g) = change(EdgeToken::Scaled);
+        assert!(e < 1e-4 && g < 1e-4, "{e} {g}");
+        let (e, g) = change(EdgeToken::Feature);
+        assert!(e > 1e-3 && g > 1e-3, "{e} {g}");
     }
 }

@@ -93,3 +93,81 @@ fn a_config_written_before_a_key_existed_loads_with_its_default() {
     assert_eq!(back.graph.top_k, SgmConfig::new().graph.top_k);
     assert_eq!(back.max_communities, 5, "keys present are kept");
 }
+
+#[test]
+fn a_checkpoint_written_before_the_new_frames_loads_as_the_papers_reading() {
+    // Checkpoints trained before DECISIONS 13 lack its keys: they must come back as the model
+    // they were (raw meters, cumsum decoder, scaled edge token), and their weights must load.
+    let device = device();
+    device.seed(93);
+    let cfg = config().paper_reading();
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &cfg.init(&device)).unwrap();
+    let path = dir.path().join("model_config.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for key in [
+        "position_scale",
+        "ego_heading",
+        "agent_features",
+        "decoder_heading",
+        "motion_prior",
+        "edge_token",
+        "heading_min_step",
+    ] {
+        json.as_object_mut()
+            .unwrap()
+            .remove(key)
+            .unwrap_or_else(|| panic!("{key} is written"));
+    }
+    std::fs::write(&path, serde_json::to_string(&json).unwrap()).unwrap();
+    let (back, model) = load_model(dir.path(), &device).unwrap();
+    assert!(!back.motion_prior && !back.agent_features && !back.ego_heading);
+    assert_eq!(back.position_scale, 1.0);
+    assert!(model.decoder.anchors.is_none());
+}
+
+#[test]
+fn fitted_anchors_and_their_shares_travel_with_the_checkpoint() {
+    let device = device();
+    device.seed(94);
+    let cfg = config();
+    let mut model = cfg.init(&device);
+    let (k, tp) = (cfg.modes, cfg.t_pred);
+    let anchors = sgm_model::Anchors {
+        modes: k,
+        t_pred: tp,
+        offsets: (0..k * tp * 2).map(|v| v as f32 * 0.01).collect(),
+        weights: vec![0.4, 0.3, 0.2, 0.1],
+    };
+    assert!(model.set_anchors(&anchors));
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &model).unwrap();
+    let (_, back) = load_model(dir.path(), &device).unwrap();
+    let got: Vec<f32> = back
+        .decoder
+        .anchors
+        .as_ref()
+        .unwrap()
+        .val()
+        .into_data()
+        .try_to_vec()
+        .unwrap();
+    assert_eq!(got, anchors.offsets);
+    let bias: Vec<f32> = back
+        .decoder
+        .prob
+        .linears
+        .last()
+        .unwrap()
+        .bias
+        .as_ref()
+        .unwrap()
+        .val()
+        .into_data()
+        .try_to_vec()
+        .unwrap();
+    for (b, w) in bias.iter().zip(&anchors.weights) {
+        assert!((b - w.ln()).abs() < 1e-6);
+    }
+}

@@ -100,8 +100,9 @@ fn non_finite_loss_stops_with_a_clear_message() {
     let data = tempfile::tempdir().unwrap();
     let _serial = serial();
     let cfg = config(data.path(), "epochs = 1");
-    // Coordinates so large their squares overflow f32.
-    write_tracks(&data.path().join("train.csv"), 40, 0.0, 3e19);
+    // Coordinates so large that the errors' squares overflow f32 (at 3e19 the model, which
+    // predicts in each agent's own frame, still had finite errors of ~1e19).
+    write_tracks(&data.path().join("train.csv"), 40, 0.0, 1e36);
     let out = tempfile::tempdir().unwrap();
     let err = train(options(&cfg, data.path(), out.path()))
         .unwrap_err()
