@@ -1,26 +1,35 @@
 #!/usr/bin/env bash
-# The paper's two ablation tables on the simulated crowd (Sec. IV-A): module ablation (full,
-# w/o global scan, w/o community, w/o triplet, minimal) and number of modes (K = 1, 5, 20).
+# The ablation tables on the simulated crowd: the paper's module ablation (full, w/o global
+# scan, w/o community, w/o triplet, minimal) and number of modes (K = 1, 5, 20) (Sec. IV-A);
+# and the accuracy ablation of DECISIONS 13 (each default switched off alone, and the paper's
+# literal reading).
 #
 #   scripts/ablation.sh                  # train the seven configs/ablation/*.toml, then print
+#   scripts/ablation.sh accuracy         # the nine configs/ablation_accuracy/*.toml
 #   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
 #
-# Runs go to runs/ablation/<name>; an interrupted run resumes from its last checkpoint when the
+# Runs go to runs/ablation/<name> (runs/ablation_accuracy/<name>); an interrupted run resumes from its last checkpoint when the
 # script is run again, and a finished one is not retrained. The simulated data is generated into
 # $SGM_DATA_DIR/sim (default datasets/sim) on first use. The tables score each run's best
 # checkpoint on the simulated test split with all of its modes (sgm-eval --ablation).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
+set_name="${1:-modules}"
+case "$set_name" in
+    modules) configs=configs/ablation; runs=runs/ablation ;;
+    accuracy) configs=configs/ablation_accuracy; runs=runs/ablation_accuracy ;;
+    *) echo "usage: $0 [modules|accuracy]" >&2; exit 2 ;;
+esac
 device="${DEVICE:-ndarray}"
 features=()
 if [[ "$device" != "ndarray" ]]; then features=(--features "sgm-train/$device,sgm-eval/$device"); fi
 
 cargo build --release --locked -p sgm-train -p sgm-eval "${features[@]}"
 total=$(date +%s)
-for config in configs/ablation/*.toml; do
+for config in "$configs"/*.toml; do
     name=$(basename "$config" .toml)
-    out="runs/ablation/$name"
+    out="$runs/$name"
     resume=()
     if [[ -f "$out/last/state.json" ]]; then resume=(--resume); fi
     echo "== $name ($config, $device)"
@@ -29,4 +38,4 @@ for config in configs/ablation/*.toml; do
     echo "== $name took $(( $(date +%s) - start )) s"
 done
 echo "== training took $(( $(date +%s) - total )) s"
-./target/release/sgm-eval --ablation runs/ablation --device "$device" --markdown
+./target/release/sgm-eval --ablation "$runs" --device "$device" --markdown

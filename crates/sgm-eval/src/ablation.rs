@@ -8,6 +8,10 @@
 //!   scan, community, triplet), most modules first; with community recovery (ARI / NMI of
 //!   argmax S against the true groups) where the data has groups and the model has S.
 //! - "Number of modes": the runs with all three modules on, one row per K, ascending.
+//! - "Accuracy ablation" (DECISIONS 13): the runs with all three modules on and the largest K,
+//!   one row per run with the switches of the frames, the decoder's motion prior, the edge
+//!   token and the probability target, full first, then by how many are off
+//!   (`configs/ablation_accuracy/*.toml`, `scripts/ablation.sh accuracy`).
 
 use std::path::{Path, PathBuf};
 
@@ -35,9 +39,27 @@ pub struct AblationRun {
     pub train_seconds: Option<f64>,
     /// Its test report (one scene).
     pub report: Report,
+    /// `train.prob_target` of its config.toml (`hard` where the key is absent: runs written
+    /// before it trained with the paper's target).
+    pub prob_target: String,
 }
 
 impl AblationRun {
+    /// The DECISIONS 13 switches: ego heading, own-motion features, agent-frame decoding,
+    /// motion prior, edge-weight feature, scaled positions, soft probability target.
+    fn accuracy_switches(&self) -> [bool; 7] {
+        let c = &self.config;
+        [
+            c.ego_heading,
+            c.agent_features,
+            c.decoder_heading,
+            c.motion_prior,
+            c.edge_token == sgm_model::EdgeToken::Feature,
+            c.position_scale != 1.0,
+            self.prob_target == "soft",
+        ]
+    }
+
     fn modules(&self) -> [bool; 3] {
         [
             self.config.global_scan,
@@ -74,6 +96,24 @@ fn train_seconds(dir: &Path) -> Result<Option<f64>> {
         total += v;
     }
     Ok(Some(total))
+}
+
+/// `train.prob_target` of a run's config.toml.
+fn prob_target(dir: &Path) -> Result<String> {
+    let path = dir.join("config.toml");
+    if !path.exists() {
+        return Ok("hard".into());
+    }
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let value: toml::Value =
+        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    Ok(value
+        .get("train")
+        .and_then(|t| t.get("prob_target"))
+        .and_then(|v| v.as_str())
+        .unwrap_or("hard")
+        .to_string())
 }
 
 /// Scores every run directory under `root` (in name order).
@@ -121,6 +161,7 @@ pub fn score_runs(
                     .map(|n| n.to_string_lossy().into_owned())
                     .unwrap_or_default(),
                 train_seconds: train_seconds(&dir)?,
+                prob_target: prob_target(&dir)?,
                 dir,
                 config,
                 params,
@@ -136,6 +177,8 @@ pub struct AblationTables {
     pub modules: (Vec<String>, Vec<Vec<String>>),
     /// Number of modes.
     pub modes: (Vec<String>, Vec<Vec<String>>),
+    /// Accuracy ablation (DECISIONS 13).
+    pub accuracy: (Vec<String>, Vec<Vec<String>>),
 }
 
 fn tick(on: bool) -> String {
@@ -229,7 +272,45 @@ impl AblationTables {
                 })
                 .collect(),
         );
-        Self { modules, modes }
+        let mut accuracy_rows: Vec<&AblationRun> = runs
+            .iter()
+            .filter(|r| r.modules() == [true; 3] && r.config.modes == max_k)
+            .collect();
+        accuracy_rows.sort_by_key(|r| r.accuracy_switches().iter().filter(|&&b| !b).count());
+        let accuracy = (
+            [
+                "run".to_string(),
+                "ego heading".into(),
+                "own motion".into(),
+                "agent frame".into(),
+                "CV + anchors".into(),
+                "edge feature".into(),
+                "scaled".into(),
+                "soft π".into(),
+                format!("minADE_{max_k} ({unit})"),
+                format!("minFDE_{max_k} ({unit})"),
+                format!("ADE ({unit})"),
+                format!("FDE ({unit})"),
+                "train s".into(),
+            ]
+            .to_vec(),
+            accuracy_rows
+                .iter()
+                .map(|r| {
+                    let m = &r.report.scenes[0].metrics;
+                    let mut row = vec![r.name.clone()];
+                    row.extend(r.accuracy_switches().map(tick));
+                    row.extend([fmt(m.min_ade), fmt(m.min_fde), fmt(m.ade), fmt(m.fde)]);
+                    row.push(seconds(r.train_seconds));
+                    row
+                })
+                .collect(),
+        );
+        Self {
+            modules,
+            modes,
+            accuracy,
+        }
     }
 
     /// Both tables as markdown (or aligned text), with their titles.
@@ -249,11 +330,13 @@ impl AblationTables {
             }
         };
         format!(
-            "{}{}\n{}{}",
+            "{}{}\n{}{}\n{}{}",
             title("Module ablation (test split; ADE/FDE over the best of K modes)"),
             table(&self.modules),
             title("Number of modes (all modules on)"),
-            table(&self.modes)
+            table(&self.modes),
+            title("Accuracy ablation (DECISIONS 13; ADE/FDE: the most probable mode)"),
+            table(&self.accuracy)
         )
     }
 }
@@ -271,6 +354,7 @@ mod tests {
             config: cfg,
             params: 10,
             train_seconds: Some(12.4),
+            prob_target: "soft".into(),
             report: Report {
                 method: name.into(),
                 unit: "m".into(),
@@ -318,5 +402,27 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| e_k1 | 1 | 0.900 | 1.800 |"), "{md}");
+    }
+
+    #[test]
+    fn the_accuracy_table_ticks_each_switch_full_first() {
+        let c = SgmConfig::cpu;
+        let mut hard = run("b_hard", c(), 0.3);
+        hard.prob_target = "hard".into();
+        let runs = vec![
+            run("a_paper", c().paper_reading(), 0.5),
+            hard,
+            run("c_full", c(), 0.2),
+            run("d_no_prior", c().with_motion_prior(false), 0.4),
+            run("e_minimal", c().minimal(), 0.9),
+        ];
+        let t = AblationTables::new(&runs);
+        let names: Vec<&str> = t.accuracy.1.iter().map(|r| r[0].as_str()).collect();
+        assert_eq!(names, ["c_full", "b_hard", "d_no_prior", "a_paper"]);
+        assert_eq!(&t.accuracy.1[0][1..8], ["✓"; 7]);
+        assert_eq!(&t.accuracy.1[1][1..8], ["✓", "✓", "✓", "✓", "✓", "✓", "✗"]);
+        assert_eq!(&t.accuracy.1[2][4], "✗");
+        assert_eq!(&t.accuracy.1[3][1..7], ["✗"; 6]);
+        assert!(t.render(false).contains("Accuracy ablation"));
     }
 }

@@ -4,10 +4,12 @@
 //! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
 //! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
 //! every prediction ([`export`]), PNG figures ([`plot`]), run-directory loading ([`run`]), and
-//! community-recovery scores against true groups ([`community`]), and the ablation tables
-//! ([`ablation`]).
+//! community-recovery scores against true groups ([`community`]), the ablation tables
+//! ([`ablation`]), and the anchors of the motion prior with their CV + anchors baseline
+//! ([`anchors`]).
 
 pub mod ablation;
+pub mod anchors;
 pub mod baselines;
 pub mod community;
 pub mod device;

@@ -6,6 +6,7 @@
 //! sgm-eval --dataset sdd                      # runs/sdd
 //! sgm-eval --dataset sim                      # runs/sim on the simulated test split
 //! sgm-eval --scene all --baseline cvm-s       # no checkpoint
+//! sgm-eval --scene all --baseline cv-anchors  # anchors fitted on each scene's train split
 //! sgm-eval --checkpoint runs/x --json r.json --export-predictions p.csv
 //! sgm-eval --ablation runs/ablation --markdown  # the two ablation tables (scripts/ablation.sh)
 //! ```
@@ -28,6 +29,9 @@ enum Baseline {
     Cvm,
     /// Constant velocity with headings rotated by N(0, 25°), K samples.
     CvmS,
+    /// Constant velocity + K anchors fitted on the train split (k-means in each agent's
+    /// heading frame), weighted by their cluster shares: the model at its initialisation.
+    CvAnchors,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -57,8 +61,9 @@ struct Args {
     /// Data directory (default: $SGM_DATA_DIR, else datasets/).
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// Where runs live: the model of scene S is <runs>/S.
-    #[arg(long, default_value = "runs")]
+    /// Where runs live: the model of scene S is <runs>/S (where runs/S does not exist, the
+    /// shipped checkpoint models/S).
+    #[arg(long, default_value = DEFAULT_RUNS)]
     runs: PathBuf,
     /// A run or model directory to evaluate instead of <runs>/<scene>.
     #[arg(long)]
@@ -131,17 +136,31 @@ fn default_dataset(args: &Args, scene: &str) -> Result<DatasetConfig> {
     })
 }
 
-fn forecaster(args: &Args, scene: &str) -> Result<(Box<dyn Forecaster>, DatasetConfig)> {
+fn forecaster(
+    args: &Args,
+    scene: &str,
+    data: &Path,
+) -> Result<(Box<dyn Forecaster>, DatasetConfig)> {
     if let Some(b) = args.baseline {
+        let dataset = default_dataset(args, scene)?;
         let f: Box<dyn Forecaster> = match b {
             Baseline::Cvm => Box::new(ConstantVelocity::new()),
             Baseline::CvmS => Box::new(ConstantVelocity::sampled(args.k, 25.0, args.seed)),
+            Baseline::CvAnchors => {
+                let train = load_windows(&dataset, data, Split::Train)?;
+                Box::new(sgm_eval::anchors::cv_anchors(
+                    &train,
+                    args.k,
+                    sgm_eval::anchors::SEED,
+                    &device(&args.device)?,
+                )?)
+            }
         };
-        return Ok((f, default_dataset(args, scene)?));
+        return Ok((f, dataset));
     }
     let dir = match &args.checkpoint {
         Some(c) => c.clone(),
-        None => args.runs.join(scene),
+        None => run_or_shipped(&args.runs, scene),
     };
     let run = RunDir::open(&dir)?;
     let dataset = match run.dataset()? {
@@ -164,6 +183,27 @@ fn forecaster(args: &Args, scene: &str) -> Result<(Box<dyn Forecaster>, DatasetC
     }
     Ok((Box::new(TopK { inner, k: args.k }), dataset))
 }
+
+/// `<runs>/<scene>`, or the checkpoint shipped in `models/<scene>` when there is no such run
+/// and `--runs` was left at its default (a fresh clone scores the pretrained models).
+fn run_or_shipped(runs: &Path, scene: &str) -> PathBuf {
+    let run = runs.join(scene);
+    let shipped = Path::new(SHIPPED).join(scene);
+    if !run.exists() && runs == Path::new(DEFAULT_RUNS) && shipped.is_dir() {
+        eprintln!(
+            "{}: no such run; scoring the shipped checkpoint {}",
+            run.display(),
+            shipped.display()
+        );
+        return shipped;
+    }
+    run
+}
+
+/// The default `--runs`.
+const DEFAULT_RUNS: &str = "runs";
+/// Where the repository's pretrained checkpoints live.
+const SHIPPED: &str = "models";
 
 fn load_windows(dataset: &DatasetConfig, dir: &Path, split: Split) -> Result<Vec<Window>> {
     Ok(dataset
@@ -202,7 +242,7 @@ fn main() -> Result<()> {
     let mut unit = "m".to_string();
     let mut k_used = args.k;
     for scene in scenes(&args)? {
-        let (mut f, dataset) = forecaster(&args, &scene)?;
+        let (mut f, dataset) = forecaster(&args, &scene, &data)?;
         method = f.name();
         unit = dataset.unit().suffix().to_string();
         let windows = load_windows(&dataset, &data, split)?;

@@ -20,7 +20,9 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sgm_data::DatasetConfig;
-use sgm_model::{EgoMode, GlobalInteraction, LossConfig, ScanKind, SgmConfig};
+use sgm_model::{
+    EdgeToken, EgoMode, GlobalInteraction, LossConfig, ProbTarget, ScanKind, SgmConfig,
+};
 
 /// A whole config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,6 +81,16 @@ pub struct ModelSection {
     pub attention_heads: Option<usize>,
     /// Ablation "minimal": graph + embedding + decoder only.
     pub minimal: Option<bool>,
+    /// Every switch of DECISIONS 13 off (`SgmConfig::paper_reading`), before the keys below.
+    pub paper_reading: Option<bool>,
+    pub position_scale: Option<f64>,
+    pub ego_heading: Option<bool>,
+    pub agent_features: Option<bool>,
+    pub decoder_heading: Option<bool>,
+    pub motion_prior: Option<bool>,
+    /// `feature` (default) or `scaled` (the paper's w·z).
+    pub edge_token: Option<String>,
+    pub heading_min_step: Option<f64>,
 }
 
 impl ModelSection {
@@ -91,6 +103,9 @@ impl ModelSection {
         c.t_obs = t_obs;
         c.t_pred = t_pred;
         c.dt = dt;
+        if self.paper_reading == Some(true) {
+            c = c.paper_reading();
+        }
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
         }
@@ -113,8 +128,23 @@ impl ModelSection {
             eval_orderings,
             global_scan,
             community,
-            triplet
+            triplet,
+            position_scale,
+            ego_heading,
+            agent_features,
+            decoder_heading,
+            motion_prior,
+            heading_min_step
         );
+        if let Some(e) = &self.edge_token {
+            c.edge_token = match e.as_str() {
+                "feature" => EdgeToken::Feature,
+                "scaled" => EdgeToken::Scaled,
+                other => {
+                    bail!("model.edge_token: expected \"feature\" or \"scaled\", found {other:?}")
+                }
+            };
+        }
         if let Some(e) = &self.ego {
             c.ego = match e.as_str() {
                 "robot" => EgoMode::Robot,
@@ -185,6 +215,18 @@ pub struct TrainConfig {
     pub lambda_prob: f64,
     #[allow(missing_docs)]
     pub lambda_comm: f64,
+    /// Target of the mode classifier: `soft` (softmax of −error/τ, default) or `hard` (the
+    /// paper's one-hot on the best mode).
+    pub prob_target: ProbTargetName,
+    /// τ of the soft target, in model units (≈ m) of λ_ADE·ADE + λ_FDE·FDE.
+    pub prob_temperature: f64,
+    /// Checkpoint selection on val: `best/` is the epoch with the lowest
+    /// (minADE + minFDE)/2 + w·(ADE + FDE)/2, w this weight on the most probable mode
+    /// (0: minADE/minFDE only).
+    pub select_top1_weight: f64,
+    /// Training windows per epoch, a fresh seeded draw each epoch (0: all of them). Short
+    /// epochs validate more often, so `best/` is picked among more checkpoints.
+    pub epoch_windows: usize,
     /// Batch scenes of similar agent counts (less padding, several times faster on CPU); off:
     /// uniformly random batches. Not in the paper, which does not say how it batches.
     pub bucket_by_agents: bool,
@@ -220,6 +262,10 @@ impl Default for TrainConfig {
             lambda_fde: 1.0,
             lambda_prob: 0.1,
             lambda_comm: 0.05,
+            prob_target: ProbTargetName::Soft,
+            prob_temperature: 0.5,
+            select_top1_weight: 0.5,
+            epoch_windows: 0,
             bucket_by_agents: true,
             max_train_windows: 0,
             max_val_windows: 0,
@@ -253,6 +299,7 @@ impl TrainConfig {
             ("lambda_fde", self.lambda_fde),
             ("lambda_prob", self.lambda_prob),
             ("lambda_comm", self.lambda_comm),
+            ("select_top1_weight", self.select_top1_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
                 bail!("train.{name} must be ≥ 0, found {v}");
@@ -263,6 +310,12 @@ impl TrainConfig {
                 "train.min_lr ({}) is above train.lr ({})",
                 self.min_lr,
                 self.lr
+            );
+        }
+        if !(self.prob_temperature.is_finite() && self.prob_temperature > 0.0) {
+            bail!(
+                "train.prob_temperature must be a positive number, found {}",
+                self.prob_temperature
             );
         }
         if self.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
@@ -278,7 +331,28 @@ impl TrainConfig {
             .with_lambda_fde(self.lambda_fde)
             .with_lambda_prob(self.lambda_prob)
             .with_lambda_comm(self.lambda_comm)
+            .with_prob_target(match self.prob_target {
+                ProbTargetName::Soft => ProbTarget::Soft,
+                ProbTargetName::Hard => ProbTarget::Hard,
+            })
+            .with_prob_temperature(self.prob_temperature)
     }
+
+    /// The checkpoint-selection score of val metrics (lower is better).
+    pub fn selection_score(&self, val: &sgm_eval::Metrics) -> f64 {
+        (val.min_ade + val.min_fde) / 2.0 + self.select_top1_weight * (val.ade + val.fde) / 2.0
+    }
+}
+
+/// `train.prob_target` as spelled in a config file.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProbTargetName {
+    /// softmax(−error/τ) (DECISIONS 13).
+    #[default]
+    Soft,
+    /// One-hot on the best mode (the paper).
+    Hard,
 }
 
 impl TrainFile {

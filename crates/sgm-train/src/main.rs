@@ -71,7 +71,7 @@ fn main() -> Result<()> {
     })?;
     match summary.best {
         Some((ade, epoch)) => println!(
-            "done: {} epochs in {:.1}s ({} in all); best val minADE {:.3} at epoch {} (last: minADE {:.3}, minFDE {:.3}); run in {}",
+            "done: {} epochs in {:.1}s ({} in all); best val score {:.3} at epoch {} (last: minADE {:.3}, minFDE {:.3}, ADE {:.3}); run in {}",
             summary.epochs_run,
             summary.seconds,
             summary.epochs_done,
@@ -79,6 +79,7 @@ fn main() -> Result<()> {
             epoch,
             summary.last_val.min_ade,
             summary.last_val.min_fde,
+            summary.last_val.ade,
             summary.run_dir.display()
         ),
         None => println!(

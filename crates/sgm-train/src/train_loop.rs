@@ -1,10 +1,13 @@
 //! The training loop (paper Sec. III-H-3; DECISIONS 8-9).
 //!
 //! ```text
-//! for epoch: shuffle (seed, epoch) → batches of `batch_size` scenes → rotate (seed, epoch, i)
-//!   → forward (permutation noise seeded by (seed, step)) → L = L_reg + 0.1 L_prob + 0.05 L_comm
-//!   → finite? → backward → global-norm clip 0.75 → AdamW step at lr(step)
-//! then validate (minADE/minFDE, K modes) → metrics.csv → last/ (+ best/ when val improves)
+//! fresh run: init (seed) → fit the decoder's anchors on the training windows (motion prior)
+//! for epoch: shuffle (seed, epoch) [→ the first `epoch_windows`] → batches of `batch_size`
+//!   scenes → rotate (seed, epoch, i) → forward (permutation noise seeded by (seed, step))
+//!   → L = L_reg + λ_prob L_prob + λ_comm L_comm → finite? → backward → global-norm clip
+//!   → AdamW step at lr(step)
+//! then validate (minADE/minFDE and the most probable mode's ADE/FDE, K modes) → metrics.csv
+//!   → last/ (+ best/ when the selection score improves: `TrainConfig::selection_score`)
 //! ```
 //!
 //! Every random choice is a pure function of the seed and the epoch or step, and `last/` holds
@@ -55,7 +58,7 @@ pub struct TrainSummary {
     pub epochs_done: usize,
     /// Epochs this invocation trained (0 when it resumed a finished run).
     pub epochs_run: usize,
-    /// Best val minADE and its epoch (1-based).
+    /// Best val selection score ([`TrainConfig::selection_score`](crate::config::TrainConfig::selection_score)) and its epoch (1-based).
     pub best: Option<(f64, usize)>,
     /// Val metrics of the last epoch.
     pub last_val: Metrics,
@@ -95,8 +98,10 @@ fn epoch_batches(
     bucket: bool,
     seed: u64,
     epoch: usize,
+    per_epoch: usize,
 ) -> Vec<Vec<usize>> {
-    let order = shuffled(windows.len(), seed, epoch);
+    let mut order = shuffled(windows.len(), seed, epoch);
+    order.truncate(epoch_size(windows.len(), per_epoch));
     if !bucket {
         return order.chunks(batch).map(<[usize]>::to_vec).collect();
     }
@@ -110,6 +115,11 @@ fn epoch_batches(
     perm.into_iter()
         .map(|i| std::mem::take(&mut batches[i]))
         .collect()
+}
+
+/// Windows an epoch draws from `n` with `train.epoch_windows` = `per_epoch` (0: all).
+fn epoch_size(n: usize, per_epoch: usize) -> usize {
+    if per_epoch == 0 { n } else { per_epoch.min(n) }
 }
 
 /// Evenly spaced subset of at most `max` windows (all when `max` is 0).
@@ -231,7 +241,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         .resolve(first.t_obs, first.t_pred, first.dt as f64)?;
 
     let ad = device.clone().autodiff();
-    let steps_per_epoch = train_windows.len().div_ceil(tc.batch_size);
+    let steps_per_epoch = epoch_size(train_windows.len(), tc.epoch_windows).div_ceil(tc.batch_size);
     let schedule = WarmupCosine {
         lr: tc.lr,
         min_lr: tc.min_lr,
@@ -261,7 +271,17 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     } else {
         write_atomic(&paths.config(), file.to_toml()?.as_bytes())?;
         ad.seed(tc.seed);
-        let model = model_cfg.init(&ad);
+        let mut model = model_cfg.init(&ad);
+        if model_cfg.motion_prior {
+            let anchors = sgm_eval::anchors::fit_on_windows(
+                &model_cfg,
+                &train_windows,
+                sgm_eval::anchors::SEED,
+                &device,
+            )
+            .context("fitting the decoder's anchors on the training split")?;
+            model.set_anchors(&anchors);
+        }
         let state = TrainState {
             epochs_done: 0,
             step: 0,
@@ -298,6 +318,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             tc.bucket_by_agents,
             tc.seed,
             epoch,
+            tc.epoch_windows,
         );
         let mut sums = [0.0f64; 4];
         let (mut norm_sum, mut norm_max, mut clipped, mut skipped) =
@@ -391,9 +412,10 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             seconds
         ));
         state.epochs_done = epoch + 1;
-        let improved = state.best.is_none_or(|(b, _)| val.min_ade < b);
+        let score = tc.selection_score(&val);
+        let improved = state.best.is_none_or(|(b, _)| score < b);
         if improved {
-            state.best = Some((val.min_ade, epoch + 1));
+            state.best = Some((score, epoch + 1));
             save_best(&paths, &model_cfg, &valid)?;
         }
         save_last(&paths, &model_cfg, &valid, &optim, &state)?;
@@ -405,13 +427,14 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         csv.push('\n');
         write_atomic(&paths.metrics(), csv.as_bytes())?;
         progress.end_epoch(&format!(
-            "epoch {}/{}: loss {:.4} (reg {:.4}) | val minADE {:.3} minFDE {:.3} | lr {:.2e} | |g| {:.2} | {:.1}s{}",
+            "epoch {}/{}: loss {:.4} (reg {:.4}) | val minADE {:.3} minFDE {:.3} ADE {:.3} | lr {:.2e} | |g| {:.2} | {:.1}s{}",
             epoch + 1,
             tc.epochs,
             sums[0] / n,
             sums[1] / n,
             val.min_ade,
             val.min_fde,
+            val.ade,
             lr,
             norm_sum / n_norm,
             seconds,
@@ -441,4 +464,33 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         run_dir: paths.root.clone(),
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_epochs_draw_a_fresh_subset_each_epoch() {
+        let windows: Vec<Window> = Vec::new();
+        assert!(epoch_batches(&windows, 4, false, 1, 0, 3).is_empty());
+        assert_eq!(epoch_size(10, 0), 10);
+        assert_eq!(epoch_size(10, 4), 4);
+        assert_eq!(epoch_size(3, 4), 3);
+        // Without bucketing the batches are the shuffled order, cut: `per_epoch` indices, all
+        // distinct, a different draw in the next epoch, and every window within a few epochs.
+        let n = 40;
+        let draw = |epoch: usize| -> Vec<usize> {
+            let mut order = shuffled(n, 7, epoch);
+            order.truncate(epoch_size(n, 8));
+            order
+        };
+        let (a, b) = (draw(0), draw(1));
+        assert_eq!(a.len(), 8);
+        assert_ne!(a, b);
+        let mut seen: Vec<usize> = (0..30).flat_map(draw).collect();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen.len(), n);
+    }
 }

@@ -24,6 +24,50 @@ fn configs_sim_toml_is_the_offline_default() {
 }
 
 #[test]
+fn the_accuracy_ablation_switches_one_default_off_per_config() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablation_accuracy");
+    let full = TrainFile::load(&dir.join("full.toml")).unwrap();
+    // The full run is exactly the offline default's job.
+    let sim = TrainFile::load(&dir.join("../sim.toml")).unwrap();
+    assert_eq!(full.data, sim.data);
+    assert_eq!(full.model, sim.model);
+    let mut sim_train = sim.train.clone();
+    sim_train.evaluate_test = false;
+    assert_eq!(full.train, sim_train);
+    let switches = |f: &TrainFile| {
+        let m = f.model.resolve(10, 20, 0.1).unwrap();
+        [
+            m.ego_heading,
+            m.agent_features,
+            m.decoder_heading,
+            m.motion_prior,
+            m.edge_token == sgm_model::EdgeToken::Feature,
+            m.position_scale != 1.0,
+            f.train.prob_target == sgm_train::config::ProbTargetName::Soft,
+        ]
+    };
+    assert_eq!(switches(&full), [true; 7]);
+    let mut names = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let f = TrainFile::load(&path).unwrap();
+        assert_eq!(f.data, full.data, "{}", path.display());
+        let mut train = f.train.clone();
+        train.prob_target = full.train.prob_target;
+        assert_eq!(train, full.train, "{}", path.display());
+        let off = switches(&f).iter().filter(|&&on| !on).count();
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        match name.as_str() {
+            "full" => assert_eq!(off, 0),
+            "paper_reading" => assert_eq!(off, 7),
+            _ => assert_eq!(off, 1, "{name}"),
+        }
+        names.push(name);
+    }
+    assert_eq!(names.len(), 9, "{names:?}");
+}
+
+#[test]
 fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablation");
     let full = TrainFile::load(&dir.join("full.toml")).unwrap();
