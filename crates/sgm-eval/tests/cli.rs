@@ -175,3 +175,42 @@ fn ablation_tables_from_a_directory_of_runs() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("no finished runs"), "{err}");
 }
+
+#[test]
+fn without_a_run_the_shipped_checkpoint_in_models_is_scored_and_named() {
+    // A fresh clone has models/<scene> and no runs/: `sgm-eval --scene S` scores models/S and
+    // says so; once runs/S exists, that run is scored instead.
+    let dir = tempfile::tempdir().unwrap();
+    let shipped = dir.path().join("models/sim");
+    std::fs::create_dir_all(&shipped).unwrap();
+    toy_run(&shipped);
+    // The toy run's tracks live next to its config; the data directory is the run itself.
+    let data = shipped.to_str().unwrap().to_string();
+    let run = |cwd: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_sgm-eval"))
+            .args(["--dataset", "sim", "--data-dir", &data])
+            .current_dir(cwd)
+            .output()
+            .unwrap()
+    };
+    let out = run(dir.path());
+    let (stdout, stderr) = (
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr),
+    );
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("runs/sim: no such run; scoring the shipped checkpoint models/sim"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("SGM (models/sim)"), "{stdout}");
+    // A run of the user's own takes precedence.
+    let own = dir.path().join("runs/sim");
+    std::fs::create_dir_all(&own).unwrap();
+    toy_run(&own);
+    let out = run(dir.path());
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success());
+    assert!(stdout.contains("SGM (runs/sim)"), "{stdout}");
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("shipped"));
+}
