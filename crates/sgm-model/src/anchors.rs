@@ -96,7 +96,16 @@ pub fn future_residuals(
         .convert::<f32>()
         .try_to_vec::<f32>()
         .expect("f32 residuals");
-    let mask: Vec<bool> = mask.into_data().try_to_vec().expect("bool mask");
+    // As floats: backends store bools differently (wgpu as u32).
+    let mask: Vec<bool> = mask
+        .float()
+        .into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("f32 mask")
+        .into_iter()
+        .map(|m| m > 0.5)
+        .collect();
     let row = t_pred * 2;
     (0..b * n)
         .filter(|&i| mask[i])

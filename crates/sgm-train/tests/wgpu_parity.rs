@@ -99,7 +99,8 @@ fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
     let cpu = ndarray();
     let Some(gpu) = wgpu() else { return };
     cpu.seed(11);
-    let reference = cfg.init(&cpu.clone().autodiff());
+    let ad = cpu.clone().autodiff();
+    let reference = common::off_init(cfg.init(&ad), &ad);
     let dir = tempfile::tempdir().unwrap();
     save_model(dir.path(), &cfg, &reference.valid()).unwrap();
     let (_, on_gpu) = load_model(dir.path(), &gpu.clone().autodiff()).unwrap();
@@ -280,11 +281,13 @@ fn a_mixed_precision_run_on_wgpu_validates_and_saves_f32_checkpoints() {
     assert!(rows[0].contains("skipped_steps"), "{rows:?}");
     assert_eq!(rows.len(), 3);
     // The checkpoint is plain f32: it loads and predicts on ndarray.
-    let (_, model) = load_model(out.path().join("best"), &ndarray()).unwrap();
+    let (saved, model) = load_model(out.path().join("best"), &ndarray()).unwrap();
     let batch = SceneBatch::from_windows(&windows()[..1], &ndarray()).unwrap();
+    // The toy run observes 4 steps (its motion skip reads T_obs steps): the last 4 of the 8.
+    let observed = batch.observed().narrow(2, 8 - saved.t_obs, saved.t_obs);
     let y = flat(
         model
-            .forward(SgmInput::new(batch.observed(), batch.mask.clone()))
+            .forward(SgmInput::new(observed, batch.mask.clone()))
             .trajectories,
     );
     assert!(y.iter().all(|v| v.is_finite()));

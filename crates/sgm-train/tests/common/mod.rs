@@ -104,6 +104,41 @@ pub fn model_config() -> SgmConfig {
         .with_perm_noise(0.0)
 }
 
+/// `model` moved off its initialisation: the motion prior's zero-initialised layers (the mode
+/// heads' and MLP_prob's last layers) drawn at random and random anchors, so that every
+/// parameter upstream gets a gradient (at the exact initialisation only those layers do).
+pub fn off_init(mut model: sgm_model::Sgm, device: &Device) -> sgm_model::Sgm {
+    use burn::tensor::Distribution;
+    let random = |shape: [usize; 3]| {
+        Param::from_tensor(Tensor::<3>::random(
+            shape,
+            Distribution::Uniform(-0.1, 0.1),
+            device,
+        ))
+    };
+    let d = &mut model.decoder;
+    d.head_w2 = random(d.head_w2.dims());
+    d.head_b2 = random(d.head_b2.dims());
+    let last = d.prob.linears.last_mut().unwrap();
+    let [i, o] = last.weight.dims();
+    last.weight = Param::from_tensor(Tensor::<2>::random(
+        [i, o],
+        Distribution::Uniform(-0.1, 0.1),
+        device,
+    ));
+    let (k, tp) = (d.modes(), d.t_pred);
+    let anchors = sgm_model::Anchors {
+        modes: k,
+        t_pred: tp,
+        offsets: (0..k * tp * 2)
+            .map(|v| (v as f32 * 0.7).sin() * 0.3)
+            .collect(),
+        weights: vec![1.0 / k as f32; k],
+    };
+    model.set_anchors(&anchors);
+    model
+}
+
 /// Two scenes of 5 and 3 walkers on gently curving paths (the second is padded in a batch).
 pub fn windows() -> Vec<Window> {
     (0..2)
