@@ -164,12 +164,11 @@ pub fn kmeans(
     for _ in 0..iters {
         let mut changed = false;
         for (i, a) in assign.iter_mut().enumerate() {
+            // Each distance once (a comparator over two indices would compute each twice).
             let best = (0..k)
-                .min_by(|&x, &y| {
-                    dist2(row(i), &centres[x * dim..(x + 1) * dim])
-                        .total_cmp(&dist2(row(i), &centres[y * dim..(y + 1) * dim]))
-                })
-                .unwrap_or(0);
+                .map(|c| (c, dist2(row(i), &centres[c * dim..(c + 1) * dim])))
+                .min_by(|x, y| x.1.total_cmp(&y.1))
+                .map_or(0, |(c, _)| c);
             changed |= best != *a;
             *a = best;
         }
