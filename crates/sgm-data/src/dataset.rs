@@ -92,6 +92,8 @@ pub struct SplitData {
     pub frames: usize,
     /// Data rows read.
     pub rows: usize,
+    /// Files (of `files`) that hold no data row.
+    pub empty_files: Vec<PathBuf>,
     /// The windows, file by file in order of start frame.
     pub windows: Vec<Window>,
 }
@@ -105,12 +107,16 @@ impl SplitData {
             files: Vec::new(),
             frames: 0,
             rows: 0,
+            empty_files: Vec::new(),
             windows: Vec::new(),
         }
     }
 
     /// Records one file's rows and windows.
     pub fn add_file(&mut self, path: PathBuf, rows: &[Row], windows: Vec<Window>) {
+        if rows.is_empty() {
+            self.empty_files.push(path.clone());
+        }
         self.files.push(path);
         self.frames += count_frames(rows);
         self.rows += rows.len();
@@ -120,11 +126,22 @@ impl SplitData {
     /// Errors when no window came out ("a split that yields no window").
     pub fn ensure_windows(&self, spec: &WindowSpec) -> Result<()> {
         if self.windows.is_empty() {
+            let empty = match self.empty_files.as_slice() {
+                [] => String::new(),
+                files => format!(
+                    "; empty (no data row): {}",
+                    files
+                        .iter()
+                        .map(|p| p.display().to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            };
             return Err(DataError::NoWindows {
                 what: self.name.clone(),
                 detail: format!(
-                    "{} file(s), {} rows; a window needs {} consecutive frames with at least {} \
-                     agent(s) present in all of them",
+                    "{} file(s), {} rows{empty}; a window needs {} consecutive frames with at \
+                     least {} agent(s) present in all of them",
                     self.files.len(),
                     self.rows,
                     spec.seq_len(),

@@ -68,8 +68,9 @@ fn stats_json_reports_every_split() {
 #[test]
 fn stats_table_and_data_dir_from_the_environment() {
     let tree = hotel_tree();
+    // `eth_ucy`, as the configs spell the dataset, is accepted beside `eth-ucy`.
     let out = Command::new(env!("CARGO_BIN_EXE_sgm-data"))
-        .args(["stats", "--scene", "hotel"])
+        .args(["stats", "--dataset", "eth_ucy", "--scene", "hotel"])
         .env("SGM_DATA_DIR", tree.path())
         .output()
         .unwrap();

@@ -135,6 +135,27 @@ fn a_split_with_no_window_is_an_error() {
 }
 
 #[test]
+fn a_split_with_no_window_names_its_empty_files() {
+    // A truncated download leaves an empty file: the error names it, not just "0 rows".
+    let dir = tempfile::tempdir().unwrap();
+    let empty = dir.path().join("biwi_hotel.txt");
+    std::fs::write(&empty, "").unwrap();
+    let cfg = EthUcyConfig::new(EthUcyScene::Hotel);
+    let err = cfg
+        .load_files("hotel/test", vec![empty.clone()], Split::Test)
+        .unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, DataError::NoWindows { .. }), "{msg}");
+    assert!(
+        msg.contains(&format!("empty (no data row): {}", empty.display())),
+        "{msg}"
+    );
+    // A short file with rows is not called empty.
+    let msg = load(&cfg, "ethucy/too_short.txt").unwrap_err().to_string();
+    assert!(!msg.contains("empty"), "{msg}");
+}
+
+#[test]
 fn unknown_scene_and_missing_folder_are_errors() {
     let err = DatasetConfig::EthUcy(EthUcyConfig::new(EthUcyScene::Hotel))
         .load(&fixture("no_such_dir"), Split::Test)

@@ -22,6 +22,7 @@ use sgm_eval::{
     ConstantVelocity, Forecaster, ModelForecaster, Report, RunDir, SceneResult, TopK, device,
     evaluate,
 };
+use sgm_model::SgmConfig;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Baseline {
@@ -36,6 +37,8 @@ enum Baseline {
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum DatasetName {
+    /// ETH/UCY, leave-one-out (`eth_ucy` as the configs spell it also works).
+    #[value(alias = "eth_ucy")]
     EthUcy,
     Sdd,
     /// Simulated crowds (`sgm-sim generate`, `<data_dir>/sim`).
@@ -52,12 +55,13 @@ enum SplitName {
 #[derive(Debug, Parser)]
 #[command(version, about)]
 struct Args {
-    /// ETH/UCY scene (eth, hotel, univ, zara1, zara2) or `all`.
-    #[arg(long, default_value = "all")]
-    scene: String,
-    /// Dataset.
-    #[arg(long, value_enum, default_value = "eth-ucy")]
-    dataset: DatasetName,
+    /// ETH/UCY scene (eth, hotel, univ, zara1, zara2) or `all` [default: all]. With
+    /// `--checkpoint`, the run's own data unless `--scene` or `--dataset` is given.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Dataset [default: eth-ucy].
+    #[arg(long, value_enum)]
+    dataset: Option<DatasetName>,
     /// Data directory (default: $SGM_DATA_DIR, else datasets/).
     #[arg(long)]
     data_dir: Option<PathBuf>,
@@ -107,27 +111,41 @@ struct Args {
     ablation: Option<PathBuf>,
 }
 
-fn scenes(args: &Args) -> Result<Vec<String>> {
-    if args.checkpoint.is_some() {
-        // One run: its own config says which data it belongs to.
-        return Ok(vec![args.scene.clone()]);
+impl Args {
+    /// The dataset asked for, or ETH/UCY.
+    fn dataset_name(&self) -> DatasetName {
+        self.dataset.unwrap_or(DatasetName::EthUcy)
     }
-    Ok(match args.dataset {
-        DatasetName::Sdd => vec!["sdd".into()],
-        DatasetName::Sim => vec!["sim".into()],
-        DatasetName::EthUcy if args.scene == "all" => EthUcyScene::ALL
+
+    /// Whether the data was named on the command line (and so overrides a run's own).
+    fn data_given(&self) -> bool {
+        self.scene.is_some() || self.dataset.is_some()
+    }
+}
+
+/// The scenes to score: `None` is a `--checkpoint` run on its own data.
+fn scenes(args: &Args) -> Result<Vec<Option<String>>> {
+    if args.checkpoint.is_some() && !args.data_given() {
+        // One run: its own config says which data it belongs to.
+        return Ok(vec![None]);
+    }
+    let scene = args.scene.as_deref().unwrap_or("all");
+    Ok(match args.dataset_name() {
+        DatasetName::Sdd => vec![Some("sdd".into())],
+        DatasetName::Sim => vec![Some("sim".into())],
+        DatasetName::EthUcy if scene == "all" => EthUcyScene::ALL
             .iter()
-            .map(|s| s.name().to_string())
+            .map(|s| Some(s.name().to_string()))
             .collect(),
         DatasetName::EthUcy => {
-            args.scene.parse::<EthUcyScene>()?;
-            vec![args.scene.clone()]
+            scene.parse::<EthUcyScene>()?;
+            vec![Some(scene.to_string())]
         }
     })
 }
 
 fn default_dataset(args: &Args, scene: &str) -> Result<DatasetConfig> {
-    Ok(match args.dataset {
+    Ok(match args.dataset_name() {
         DatasetName::Sdd => DatasetConfig::Sdd(SddConfig::default()),
         DatasetName::Sim => DatasetConfig::Sim(SimConfig::default()),
         DatasetName::EthUcy => {
@@ -138,11 +156,11 @@ fn default_dataset(args: &Args, scene: &str) -> Result<DatasetConfig> {
 
 fn forecaster(
     args: &Args,
-    scene: &str,
+    scene: Option<&str>,
     data: &Path,
-) -> Result<(Box<dyn Forecaster>, DatasetConfig)> {
+) -> Result<(Box<dyn Forecaster>, DatasetConfig, Option<SgmConfig>)> {
     if let Some(b) = args.baseline {
-        let dataset = default_dataset(args, scene)?;
+        let dataset = default_dataset(args, scene.unwrap_or("all"))?;
         let f: Box<dyn Forecaster> = match b {
             Baseline::Cvm => Box::new(ConstantVelocity::new()),
             Baseline::CvmS => Box::new(ConstantVelocity::sampled(args.k, 25.0, args.seed)),
@@ -156,16 +174,26 @@ fn forecaster(
                 )?)
             }
         };
-        return Ok((f, dataset));
+        return Ok((f, dataset, None));
     }
     let dir = match &args.checkpoint {
         Some(c) => c.clone(),
-        None => run_or_shipped(&args.runs, scene),
+        // scenes() names a scene whenever there is no --checkpoint.
+        None => run_or_shipped(&args.runs, scene.unwrap_or("all")),
     };
     let run = RunDir::open(&dir)?;
-    let dataset = match run.dataset()? {
-        Some(d) => d,
-        None => default_dataset(args, scene)?,
+    // <runs>/<scene> and a bare --checkpoint score on the run's own [data]; --checkpoint with
+    // --scene or --dataset scores on the data named.
+    let dataset = match (scene, args.checkpoint.is_some()) {
+        (Some(scene), true) => default_dataset(args, scene)?,
+        (scene, _) => match (run.dataset()?, scene) {
+            (Some(d), _) => d,
+            (None, Some(scene)) => default_dataset(args, scene)?,
+            (None, None) => anyhow::bail!(
+                "{}: no config.toml, so the dataset is unknown: pass --dataset (and --scene)",
+                dir.display()
+            ),
+        },
     };
     let device = device(&args.device)?;
     let (cfg, model) = run.load(&device)?;
@@ -181,7 +209,7 @@ fn forecaster(
             cfg.modes, args.k
         );
     }
-    Ok((Box::new(TopK { inner, k: args.k }), dataset))
+    Ok((Box::new(TopK { inner, k: args.k }), dataset, Some(cfg)))
 }
 
 /// `<runs>/<scene>`, or the checkpoint shipped in `models/<scene>` when there is no such run
@@ -242,15 +270,19 @@ fn main() -> Result<()> {
     let mut unit = "m".to_string();
     let mut k_used = args.k;
     for scene in scenes(&args)? {
-        let (mut f, dataset) = forecaster(&args, &scene, &data)?;
+        let (mut f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
         method = f.name();
         unit = dataset.unit().suffix().to_string();
         let windows = load_windows(&dataset, &data, split)?;
-        let scene = if args.checkpoint.is_some() {
-            dataset.scene_label()
-        } else {
-            scene
-        };
+        if let Some(cfg) = &model_cfg {
+            sgm_eval::run::check_windowing(
+                cfg,
+                &method,
+                &windows,
+                &format!("{} {}", dataset.scene_label(), split.name()),
+            )?;
+        }
+        let scene = scene.unwrap_or_else(|| dataset.scene_label());
         let mut kept = std::collections::BTreeMap::new();
         let eval = evaluate(f.as_mut(), &windows, args.batch_size, |i, w, fc, _| {
             if let Some(out) = export.as_mut() {

@@ -46,6 +46,15 @@ impl RunDir {
             );
         }
         let best = dir.join("best");
+        // A crash in the middle of best/'s swap parks it as .best.old: put it back.
+        if sgm_model::checkpoint::recover(&best)
+            .with_context(|| format!("restoring {}", best.display()))?
+        {
+            eprintln!(
+                "{}: restored from .best.old (a crash interrupted its last swap)",
+                best.display()
+            );
+        }
         let model_dir = if best.join(sgm_model::checkpoint::CONFIG_FILE).exists() {
             best
         } else if dir.join(sgm_model::checkpoint::CONFIG_FILE).exists() {
@@ -106,7 +115,13 @@ pub fn score_run(
         .load(data_dir, split)
         .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?
         .windows;
-    let (_, model) = run.load(device)?;
+    let (cfg, model) = run.load(device)?;
+    check_windowing(
+        &cfg,
+        &run.model_dir.display().to_string(),
+        &windows,
+        &format!("{} {}", dataset.scene_label(), split.name()),
+    )?;
     let mut f = TopK {
         inner: ModelForecaster {
             model,
@@ -131,6 +146,28 @@ pub fn score_run(
             community: eval.community,
         }],
     })
+}
+
+/// Errors, naming both, when `windows` were cut with another T_obs, T_pred or dt than the
+/// model `name` was trained on (its forecast would be scored against the wrong horizon, or fed
+/// a history of another length).
+pub fn check_windowing(cfg: &SgmConfig, name: &str, windows: &[Window], data: &str) -> Result<()> {
+    let Some(w) = windows.first() else {
+        return Ok(());
+    };
+    let same_dt = ((w.dt as f64) - cfg.dt).abs() <= 1e-4 * cfg.dt.abs().max(1e-6);
+    if w.t_obs != cfg.t_obs || w.t_pred != cfg.t_pred || !same_dt {
+        bail!(
+            "{name} was trained on windows of T_obs {} and T_pred {} steps at dt {} s, but {data} has T_obs {} and T_pred {} at dt {} s: score it on the data of its own config.toml (leave out --scene/--dataset), or on data windowed like it",
+            cfg.t_obs,
+            cfg.t_pred,
+            cfg.dt,
+            w.t_obs,
+            w.t_pred,
+            w.dt
+        );
+    }
+    Ok(())
 }
 
 /// Keeps the `k` most probable modes of another forecaster (renormalised).

@@ -132,6 +132,8 @@ fn missing_and_mismatched_runs_are_clear_errors() {
     assert!(err.contains("not a run directory"), "{err}");
 
     let cfg = toy_run(dir.path());
+    // A hand-edited config (its manifest, which would name the edit, removed).
+    std::fs::remove_file(dir.path().join("best/SHA256SUMS")).unwrap();
     let other = cfg.with_d_model(24);
     std::fs::write(
         dir.path().join("best/model_config.json"),
@@ -213,4 +215,93 @@ fn without_a_run_the_shipped_checkpoint_in_models_is_scored_and_named() {
     assert!(out.status.success());
     assert!(stdout.contains("SGM (runs/sim)"), "{stdout}");
     assert!(!String::from_utf8_lossy(&out.stderr).contains("shipped"));
+}
+
+/// A one-scene ETH/UCY tree (`<dir>/eth_ucy/hotel/test/walk.txt`): three walkers over 20
+/// annotated frames (frame step 10, 2.5 FPS), enough for one T_obs 8 + T_pred 12 window.
+fn write_hotel_test(dir: &Path) {
+    let test = dir.join("eth_ucy/hotel/test");
+    std::fs::create_dir_all(&test).unwrap();
+    let mut s = String::new();
+    for f in 0..20 {
+        for a in 0..3 {
+            s += &format!(
+                "{}\t{}.0\t{:.3}\t{:.3}\n",
+                f * 10,
+                a + 1,
+                f as f32 * 0.5,
+                a as f32
+            );
+        }
+    }
+    std::fs::write(test.join("walk.txt"), s).unwrap();
+}
+
+#[test]
+fn an_explicit_scene_is_obeyed_and_a_windowing_mismatch_names_both() {
+    // --checkpoint with --scene scores the scene named, not the run's own data; a model trained
+    // on other windows than the scene's is a clear error naming both windowings.
+    let dir = tempfile::tempdir().unwrap();
+    write_hotel_test(dir.path());
+    let d = dir.path().to_str().unwrap();
+    let toy = dir.path().join("toy");
+    std::fs::create_dir_all(&toy).unwrap();
+    toy_run(&toy); // T_obs 4, T_pred 3, its own tracks data
+    let toy = toy.to_str().unwrap();
+    let out = sgm_eval(&["--checkpoint", toy, "--scene", "hotel", "--data-dir", d]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("trained on windows of T_obs 4 and T_pred 3")
+            && err.contains("hotel test has T_obs 8 and T_pred 12"),
+        "{err}"
+    );
+    // Without --scene the run's own data is scored, as before.
+    let out = sgm_eval(&["--checkpoint", toy, "--data-dir", toy]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("toy"));
+
+    // A model windowed like ETH/UCY, in a run that trained on other data, scores hotel when
+    // asked; `eth_ucy`, the configs' spelling of the dataset, is accepted.
+    let run = dir.path().join("eth_like");
+    std::fs::create_dir_all(&run).unwrap();
+    std::fs::write(
+        run.join("config.toml"),
+        "[data]\ndataset = \"tracks\"\nname = \"elsewhere\"\ntrain = [\"x.csv\"]\ntest = [\"x.csv\"]\nframe_step = 1\ndt = 0.4\nt_obs = 8\nt_pred = 12\n",
+    )
+    .unwrap();
+    #[allow(deprecated)]
+    let device = Device::ndarray();
+    let cfg = SgmConfig::cpu()
+        .with_d_model(16)
+        .with_d_embed(8)
+        .with_d_state(4)
+        .with_modes(4);
+    assert_eq!((cfg.t_obs, cfg.t_pred), (8, 12));
+    save_model(run.join("best"), &cfg, &cfg.init(&device)).unwrap();
+    let run = run.to_str().unwrap();
+    let out = sgm_eval(&[
+        "--checkpoint",
+        run,
+        "--dataset",
+        "eth_ucy",
+        "--scene",
+        "hotel",
+        "--data-dir",
+        d,
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("hotel") && !stdout.contains("elsewhere"),
+        "{stdout}"
+    );
 }

@@ -11,8 +11,12 @@
 //! # Ok(()) }
 //! ```
 //!
-//! Files are written to a temporary name in the same directory and renamed, so a reader never
-//! sees a half-written file.
+//! Files are written to a temporary name in the same directory, flushed to disk and renamed, so
+//! a reader never sees a half-written file. Each directory also holds `SHA256SUMS`, the SHA-256
+//! of its other files in `sha256sum` format (`sha256sum -c SHA256SUMS` checks it by hand):
+//! [`load_model`] verifies the files it reads against it and names the one that changed (a
+//! partial copy that kept the size, bit rot). A directory without it (older checkpoints, or one
+//! written by other code) loads unverified; plain Burn code can ignore the file.
 
 use std::path::{Path, PathBuf};
 
@@ -26,6 +30,8 @@ use crate::model::Sgm;
 pub const CONFIG_FILE: &str = "model_config.json";
 /// The weights file of a model directory.
 pub const WEIGHTS_FILE: &str = "model.bpk";
+/// The checksum manifest of a model directory (`sha256sum` format).
+pub const MANIFEST_FILE: &str = "SHA256SUMS";
 
 /// Why a model directory could not be written or read.
 #[derive(Debug, thiserror::Error)]
@@ -54,30 +60,168 @@ pub enum CheckpointError {
         /// The cause.
         source: RecordError,
     },
+    /// A file's bytes differ from the SHA-256 its directory's manifest recorded.
+    #[error(
+        "{path}: SHA-256 {found} differs from {expected} recorded in {MANIFEST_FILE}: the file changed after it was written (a partial or damaged copy?); copy it again or retrain"
+    )]
+    Checksum {
+        /// The file that does not match.
+        path: PathBuf,
+        /// The digest the manifest records (hex).
+        expected: String,
+        /// The digest of the file now (hex).
+        found: String,
+    },
+    /// The manifest itself cannot be read.
+    #[error("{path}:{line}: {message}")]
+    Manifest {
+        /// The manifest.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same directory, flushed to disk
+/// before it is renamed into place, so `path` holds either its old content or all of the new.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().unwrap_or(Path::new("."));
+    use std::io::Write;
+    let dir = match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
     let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
     let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path).inspect_err(|_| {
+    let result = (|| {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    result.inspect_err(|_| {
         let _ = std::fs::remove_file(&tmp);
     })
 }
 
-/// Saves `model` and its `config` into `dir` (created if missing).
+/// The hex SHA-256 of a file's bytes.
+pub fn sha256_file(path: &Path) -> Result<String, CheckpointError> {
+    use sha2::{Digest, Sha256};
+    let bytes = std::fs::read(path).map_err(io_error(path))?;
+    Ok(format!("{:x}", Sha256::digest(&bytes)))
+}
+
+/// Writes `dir/SHA256SUMS` for `files` (names inside `dir`), in `sha256sum` format.
+pub fn write_manifest(dir: &Path, files: &[&str]) -> Result<(), CheckpointError> {
+    let mut text = String::new();
+    for name in files {
+        text += &format!("{}  {name}\n", sha256_file(&dir.join(name))?);
+    }
+    let path = dir.join(MANIFEST_FILE);
+    write_atomic(&path, text.as_bytes()).map_err(io_error(&path))
+}
+
+/// Reads `dir/SHA256SUMS` as (file name, hex digest) pairs; `None` when there is none.
+pub fn read_manifest(dir: &Path) -> Result<Option<Vec<(String, String)>>, CheckpointError> {
+    let path = dir.join(MANIFEST_FILE);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+        Err(e) => return Err(io_error(&path)(e)),
+    };
+    let mut entries = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |message: &str| CheckpointError::Manifest {
+            path: path.clone(),
+            line: i + 1,
+            message: message.to_string(),
+        };
+        let (digest, name) = line
+            .split_once("  ")
+            .ok_or_else(|| bad("expected `<sha256>  <file>`"))?;
+        if digest.len() != 64 || !digest.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(bad("the digest is not 64 hex digits"));
+        }
+        if name.is_empty() || name.contains('/') || name.contains('\\') {
+            return Err(bad("the file name must name a file in this directory"));
+        }
+        entries.push((name.to_string(), digest.to_ascii_lowercase()));
+    }
+    Ok(Some(entries))
+}
+
+/// Checks `files` of `dir` against its manifest (when it has one and lists them).
+pub fn verify_files(dir: &Path, files: &[&str]) -> Result<(), CheckpointError> {
+    let Some(entries) = read_manifest(dir)? else {
+        return Ok(());
+    };
+    for name in files {
+        if let Some((_, expected)) = entries.iter().find(|(n, _)| n == name) {
+            let path = dir.join(name);
+            let found = sha256_file(&path)?;
+            if &found != expected {
+                return Err(CheckpointError::Checksum {
+                    path,
+                    expected: expected.clone(),
+                    found,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks every file the manifest of `dir` lists.
+pub fn verify_manifest(dir: &Path) -> Result<(), CheckpointError> {
+    let Some(entries) = read_manifest(dir)? else {
+        return Ok(());
+    };
+    let names: Vec<&str> = entries.iter().map(|(n, _)| n.as_str()).collect();
+    verify_files(dir, &names)
+}
+
+/// `.<name>.<tag>` beside `dir`: where a checkpoint swap stages (`staging`) the new directory
+/// and parks (`old`) the one it replaces.
+pub fn swap_sibling(dir: &Path, tag: &str) -> PathBuf {
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    };
+    let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("model");
+    parent.join(format!(".{name}.{tag}"))
+}
+
+/// Puts a checkpoint directory back after a crash between the two renames of a swap (`dir` →
+/// `.dir.old`, `.dir.staging` → `dir`): the parked directory, the one the rest of the run's
+/// files describe, returns. Returns whether it did anything.
+pub fn recover(dir: &Path) -> std::io::Result<bool> {
+    let old = swap_sibling(dir, "old");
+    if !dir.exists() && old.is_dir() {
+        std::fs::rename(&old, dir)?;
+        return Ok(true);
+    }
+    Ok(false)
+}
+
+/// Saves `model` and its `config` into `dir` (created if missing), with their `SHA256SUMS`.
 pub fn save_model(
     dir: impl AsRef<Path>,
     config: &SgmConfig,
     model: &Sgm,
 ) -> Result<(), CheckpointError> {
     let dir = dir.as_ref();
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| CheckpointError::Io { path, source }
-    };
+    let io = io_error;
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let config_path = dir.join(CONFIG_FILE);
     let json = serde_json::to_vec_pretty(config).map_err(|e| CheckpointError::Config {
@@ -95,7 +239,8 @@ pub fn save_model(
                 path: weights_path.clone(),
                 source,
             })?;
-    write_atomic(&weights_path, &bytes).map_err(io(&weights_path))
+    write_atomic(&weights_path, &bytes).map_err(io(&weights_path))?;
+    write_manifest(dir, &[CONFIG_FILE, WEIGHTS_FILE])
 }
 
 /// Lays `file` over `defaults`, key by key, so that keys a config file lacks take their
@@ -140,12 +285,16 @@ pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> 
     Ok(config)
 }
 
-/// Rebuilds the model of a directory on `device` and loads its weights.
+/// Rebuilds the model of a directory on `device` and loads its weights, after checking them
+/// against the directory's `SHA256SUMS` (when it has one), and after putting the directory back
+/// if a crash interrupted its swap ([`recover`]).
 pub fn load_model(
     dir: impl AsRef<Path>,
     device: &Device,
 ) -> Result<(SgmConfig, Sgm), CheckpointError> {
     let dir = dir.as_ref();
+    recover(dir).map_err(io_error(dir))?;
+    verify_files(dir, &[CONFIG_FILE, WEIGHTS_FILE])?;
     let config = load_config(dir)?;
     let path = dir.join(WEIGHTS_FILE);
     let record = ModuleRecord::load(&path).map_err(|source| CheckpointError::Record {

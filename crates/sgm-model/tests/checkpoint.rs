@@ -58,9 +58,11 @@ fn errors_name_the_file() {
         "{e}"
     );
 
-    // Weights of another architecture do not load silently.
+    // Weights of another architecture do not load silently (a hand-edited config, with the
+    // manifest that would catch the edit removed).
     let small = config();
     save_model(dir.path(), &small, &small.init(&device)).unwrap();
+    std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
     let other = config().with_d_model(24);
     std::fs::write(
         dir.path().join("model_config.json"),
@@ -88,6 +90,8 @@ fn a_config_written_before_a_key_existed_loads_with_its_default() {
         .expect("the key is written");
     json["graph"].as_object_mut().unwrap().remove("top_k");
     std::fs::write(&path, serde_json::to_string(&json).unwrap()).unwrap();
+    // Checkpoints from before the manifest have none.
+    std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
     let (back, _) = load_model(dir.path(), &device).unwrap();
     assert_eq!(back.community_orthogonality, 0.0);
     assert_eq!(back.graph.top_k, SgmConfig::new().graph.top_k);
@@ -121,6 +125,8 @@ fn a_checkpoint_written_before_the_new_frames_loads_as_the_papers_reading() {
             .unwrap_or_else(|| panic!("{key} is written"));
     }
     std::fs::write(&path, serde_json::to_string(&json).unwrap()).unwrap();
+    // Checkpoints from before the manifest have none.
+    std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
     let (back, model) = load_model(dir.path(), &device).unwrap();
     assert!(!back.motion_prior && !back.agent_features && !back.ego_heading);
     assert_eq!(back.position_scale, 1.0);
@@ -170,4 +176,67 @@ fn fitted_anchors_and_their_shares_travel_with_the_checkpoint() {
     for (b, w) in bias.iter().zip(&anchors.weights) {
         assert!((b - w.ln()).abs() < 1e-6);
     }
+}
+
+#[test]
+fn a_changed_byte_is_caught_by_the_manifest_and_named() {
+    // Bit rot or a partial copy that kept the size: the weights would load and predict garbage.
+    let device = device();
+    device.seed(94);
+    let cfg = config();
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &cfg.init(&device)).unwrap();
+    let manifest = std::fs::read_to_string(dir.path().join("SHA256SUMS")).unwrap();
+    let names: Vec<&str> = manifest
+        .lines()
+        .map(|l| l.split_once("  ").unwrap().1)
+        .collect();
+    assert_eq!(names, ["model_config.json", "model.bpk"]);
+    sgm_model::checkpoint::verify_manifest(dir.path()).unwrap();
+
+    let weights = dir.path().join("model.bpk");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    let at = bytes.len() - 7; // inside the tensor data, past the header
+    bytes[at] ^= 0x10;
+    std::fs::write(&weights, &bytes).unwrap();
+    let e = load_model(dir.path(), &device).unwrap_err();
+    assert!(
+        matches!(e, sgm_model::CheckpointError::Checksum { .. }),
+        "{e}"
+    );
+    let msg = e.to_string();
+    assert!(
+        msg.contains("model.bpk: SHA-256") && msg.contains("SHA256SUMS"),
+        "{msg}"
+    );
+
+    // A garbled manifest is an error naming its line, not a silent pass.
+    std::fs::write(dir.path().join("SHA256SUMS"), "abc  model.bpk\n").unwrap();
+    let msg = load_model(dir.path(), &device).unwrap_err().to_string();
+    assert!(
+        msg.contains("SHA256SUMS:1: the digest is not 64 hex digits"),
+        "{msg}"
+    );
+    // Without a manifest (an older checkpoint, or one written by other code) it loads
+    // unverified: plain Burn users never need the file.
+    std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
+    bytes[at] ^= 0x10;
+    std::fs::write(&weights, &bytes).unwrap();
+    load_model(dir.path(), &device).unwrap();
+}
+
+#[test]
+fn a_directory_parked_by_an_interrupted_swap_is_put_back() {
+    // A crash between `best` → `.best.old` and `.best.staging` → `best` leaves no `best`:
+    // loading it restores the parked directory.
+    let device = device();
+    let cfg = config();
+    let root = tempfile::tempdir().unwrap();
+    let best = root.path().join("best");
+    save_model(&best, &cfg, &cfg.init(&device)).unwrap();
+    std::fs::rename(&best, root.path().join(".best.old")).unwrap();
+    save_model(root.path().join(".best.staging"), &cfg, &cfg.init(&device)).unwrap();
+    let (back, _) = load_model(&best, &device).unwrap();
+    assert_eq!(back.modes, cfg.modes);
+    assert!(best.is_dir() && !root.path().join(".best.old").exists());
 }

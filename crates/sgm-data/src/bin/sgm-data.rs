@@ -63,7 +63,8 @@ enum Command {
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Dataset {
-    /// ETH/UCY, leave-one-out (meters).
+    /// ETH/UCY, leave-one-out (meters); `eth_ucy`, as the configs spell it, also works.
+    #[value(alias = "eth_ucy")]
     EthUcy,
     /// Stanford Drone Dataset, TrajNet split (pixels).
     Sdd,
