@@ -30,11 +30,10 @@ total=$(date +%s)
 for config in "$configs"/*.toml; do
     name=$(basename "$config" .toml)
     out="$runs/$name"
-    resume=()
-    if [[ -f "$out/last/state.json" ]]; then resume=(--resume); fi
     echo "== $name ($config, $device)"
     start=$(date +%s)
-    ./target/release/sgm-train --config "$config" --device "$device" --out "$out" --quiet "${resume[@]}"
+    # --resume continues an interrupted run and starts one that has no checkpoint yet.
+    ./target/release/sgm-train --config "$config" --device "$device" --out "$out" --quiet --resume
     echo "== $name took $(( $(date +%s) - start )) s"
 done
 echo "== training took $(( $(date +%s) - total )) s"

@@ -3,22 +3,31 @@
 //! ```text
 //! config.toml          the resolved training config ([data], [model], [train])
 //! metrics.csv          one row per finished epoch
-//! best/                model_config.json, model.bpk, model.safetensors   (lowest val minADE)
+//! best/                model_config.json, model.bpk, model.safetensors, SHA256SUMS
+//!                      (the lowest val selection score)
 //! last/                the same, plus optim.bpk (AdamW moments) and state.json (epoch, step,
-//!                      best so far): everything --resume needs
+//!                      best so far, and a stopped epoch's progress): everything --resume needs
 //! ```
 //!
-//! Every file is written to a temporary name and renamed, and a checkpoint directory is
-//! assembled beside its target then swapped in, so an interrupted run leaves the previous
-//! checkpoint whole.
+//! Every file is written to a temporary name, flushed and renamed, and a checkpoint directory
+//! is assembled beside its target (`.last.staging`) then swapped in, with `SHA256SUMS` over
+//! all its files, so an interrupted run leaves the previous checkpoint whole: a crash between
+//! the swap's two renames leaves it parked as `.last.old`, which [`recover`] puts back (the
+//! trainer on `--resume`, `sgm_model::load_model` and `sgm-eval` all do). metrics.csv is
+//! written before `last/`, so a row never goes missing: a resumed run keeps the rows its
+//! `state.json` counts and redoes the rest.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use burn::optim::ModuleOptimizer;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
-use sgm_model::checkpoint::write_atomic;
+
+use crate::fault;
+use sgm_model::checkpoint::{
+    CONFIG_FILE, WEIGHTS_FILE, swap_sibling, verify_manifest, write_atomic, write_manifest,
+};
 use sgm_model::{Sgm, SgmConfig, save_model};
 
 /// Where a run keeps its files.
@@ -35,11 +44,35 @@ pub struct TrainState {
     pub epochs_done: usize,
     /// Optimiser steps taken.
     pub step: usize,
-    /// Best val minADE so far (dataset unit) and its epoch (1-based).
+    /// Best val selection score so far (dataset unit; `train.select_top1_weight`) and its
+    /// epoch (1-based).
     pub best: Option<(f64, usize)>,
     /// Mixed precision's dynamic loss scale (unused in f32; absent in older runs).
     #[serde(default)]
     pub loss_scale: crate::step::LossScale,
+    /// The epoch after `epochs_done`, when a signal stopped the run inside it: how far it got.
+    #[serde(default)]
+    pub partial: Option<PartialEpoch>,
+}
+
+/// How far a stopped epoch got: the batches it trained (in the epoch's seeded order, so a
+/// resumed run skips exactly these) and the sums its metrics row averages.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PartialEpoch {
+    /// Batches of the epoch trained.
+    pub batches: usize,
+    /// Sums of the loss, L_reg, L_prob and L_comm over those batches.
+    pub sums: [f64; 4],
+    /// Sum of the gradient norms of the steps not skipped.
+    pub norm_sum: f64,
+    /// Largest gradient norm.
+    pub norm_max: f64,
+    /// Steps whose gradient was clipped.
+    pub clipped: usize,
+    /// Steps skipped (non-finite gradients under mixed precision).
+    pub skipped: usize,
+    /// Wall time the epoch had taken.
+    pub seconds: f64,
 }
 
 impl RunPaths {
@@ -73,22 +106,19 @@ impl RunPaths {
     }
 }
 
-/// `.<name>.<tag>` beside `dir`: where a checkpoint swap stages and parks directories.
-fn sibling(dir: &Path, tag: &str) -> PathBuf {
-    let parent = dir.parent().unwrap_or(Path::new("."));
-    let name = dir.file_name().and_then(|n| n.to_str()).unwrap_or("model");
-    parent.join(format!(".{name}.{tag}"))
-}
+/// Files of a model directory the trainer writes, in manifest order.
+const MODEL_FILES: [&str; 3] = [CONFIG_FILE, WEIGHTS_FILE, "model.safetensors"];
 
-/// Writes a model directory (config, burnpack, safetensors) at `dir` via a staging directory.
+/// Writes a model directory (config, burnpack, safetensors, then `extra`'s files, then
+/// `SHA256SUMS` over all of them) at `dir` via a staging directory.
 fn write_model_dir(
     dir: &Path,
     config: &SgmConfig,
     model: &Sgm,
-    extra: impl FnOnce(&Path) -> Result<()>,
+    extra: impl FnOnce(&Path) -> Result<Vec<&'static str>>,
 ) -> Result<()> {
-    let staging = sibling(dir, "staging");
-    let old = sibling(dir, "old");
+    let staging = swap_sibling(dir, "staging");
+    let old = swap_sibling(dir, "old");
     let _ = std::fs::remove_dir_all(&staging);
     save_model(&staging, config, model)?;
     let st = staging.join("model.safetensors");
@@ -96,29 +126,41 @@ fn write_model_dir(
     model
         .save_into(&mut store)
         .map_err(|e| anyhow::anyhow!("{}: {e:?}", st.display()))?;
-    extra(&staging)?;
+    fault::point("checkpoint");
+    let mut files = MODEL_FILES.to_vec();
+    files.extend(extra(&staging)?);
+    write_manifest(&staging, &files)?;
     // Swap: dir → old, staging → dir, drop old. A crash in between leaves `old` or `staging`
-    // whole; `recover` puts the newest back.
+    // whole; `recover` puts the parked one back.
     let _ = std::fs::remove_dir_all(&old);
     if dir.exists() {
         std::fs::rename(dir, &old).with_context(|| format!("moving {} aside", dir.display()))?;
     }
+    fault::point("swap");
     std::fs::rename(&staging, dir).with_context(|| format!("installing {}", dir.display()))?;
     let _ = std::fs::remove_dir_all(&old);
     Ok(())
 }
 
-/// If a crash happened between the two renames of a checkpoint swap, restores the directory.
-pub fn recover(dir: &Path) {
-    let old = sibling(dir, "old");
-    if !dir.exists() && old.exists() {
-        let _ = std::fs::rename(&old, dir);
+/// Puts `best/` and `last/` back if a crash interrupted their swap.
+pub fn recover(paths: &RunPaths) -> Result<()> {
+    for dir in [paths.best(), paths.last()] {
+        if sgm_model::checkpoint::recover(&dir)
+            .with_context(|| format!("restoring {}", dir.display()))?
+        {
+            eprintln!(
+                "{}: restored from {} (a crash interrupted its last swap)",
+                dir.display(),
+                swap_sibling(&dir, "old").display()
+            );
+        }
     }
+    Ok(())
 }
 
 /// Saves `best/`.
 pub fn save_best(paths: &RunPaths, config: &SgmConfig, model: &Sgm) -> Result<()> {
-    write_model_dir(&paths.best(), config, model, |_| Ok(()))
+    write_model_dir(&paths.best(), config, model, |_| Ok(Vec::new()))
 }
 
 /// Saves `last/` with the optimiser and the train state.
@@ -138,23 +180,24 @@ pub fn save_last(
             &dir.join("state.json"),
             serde_json::to_string_pretty(state)?.as_bytes(),
         )?;
-        Ok(())
+        Ok(vec!["optim.bpk", "state.json"])
     })
 }
 
-/// Reads `last/state.json`.
-pub fn load_state(paths: &RunPaths) -> Result<TrainState> {
-    recover(&paths.last());
+/// Reads `last/state.json`, after checking every file of `last/` against its manifest;
+/// `None` when the run never finished a checkpoint.
+pub fn load_state(paths: &RunPaths) -> Result<Option<TrainState>> {
+    recover(paths)?;
     let path = paths.state();
     if !path.exists() {
-        bail!(
-            "{}: no checkpoint to resume from (the run never finished an epoch)",
-            path.display()
-        );
+        return Ok(None);
     }
+    verify_manifest(&paths.last())?;
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{}: not a train state", path.display()))
+    serde_json::from_str(&text)
+        .map(Some)
+        .with_context(|| format!("{}: not a train state", path.display()))
 }
 
 /// Loads the optimiser state of `last/` into `optim`.
@@ -163,4 +206,36 @@ pub fn load_optim(paths: &RunPaths, optim: ModuleOptimizer) -> Result<ModuleOpti
     optim
         .load(&path)
         .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_train_state_reads_back_bit_for_bit() {
+        // The best selection score decides every later `best/`: after a resume it must equal
+        // the uninterrupted run's to the last bit (serde_json's `float_roundtrip`; without it
+        // 0.014198626165688481 came back as 0.01419862616568848).
+        let state = TrainState {
+            epochs_done: 1,
+            step: 5,
+            best: Some((0.014198626165688481, 1)),
+            loss_scale: crate::step::LossScale::default(),
+            partial: Some(PartialEpoch {
+                batches: 2,
+                sums: [0.1 + 0.2, 1.0 / 3.0, 2.0f64.sqrt(), -0.995_817_000_000_1],
+                norm_sum: 0.7,
+                norm_max: 0.45,
+                clipped: 1,
+                skipped: 0,
+                seconds: 1.25,
+            }),
+        };
+        let text = serde_json::to_string_pretty(&state).unwrap();
+        let back: TrainState = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, state);
+        let bits = |s: &TrainState| s.best.unwrap().0.to_bits();
+        assert_eq!(bits(&back), bits(&state));
+    }
 }

@@ -10,6 +10,7 @@
 pub mod checkpoint;
 pub mod clip;
 pub mod config;
+pub mod fault;
 pub mod progress;
 pub mod schedule;
 pub mod step;

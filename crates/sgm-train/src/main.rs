@@ -2,12 +2,16 @@
 //! [--precision f32|mixed_f16] [--epochs N] [--seed S] [--resume]`
 
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
 use clap::Parser;
 use sgm_data::Split;
 use sgm_train::train_loop::default_run_dir;
 use sgm_train::{TrainFile, TrainOptions, train};
+use signal_hook::consts::{SIGINT, SIGTERM};
+use signal_hook::flag;
 
 /// Train Social Graph Mamba from a TOML config.
 #[derive(Debug, Parser)]
@@ -34,7 +38,8 @@ struct Args {
     /// Override train.seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// Continue the run in the run directory from its last checkpoint.
+    /// Continue the run in the run directory from its last checkpoint (a run that never wrote
+    /// one starts from the beginning).
     #[arg(long)]
     resume: bool,
     /// No progress output.
@@ -61,6 +66,13 @@ fn main() -> Result<()> {
     let data_dir = sgm_data::data_dir(args.data_dir.as_deref());
     let evaluate_test = config.train.evaluate_test;
     let device_name = config.train.device.clone();
+    // SIGINT/SIGTERM: the first finishes the current step, writes last/ and stops (the error
+    // says how to resume); a second one exits at once.
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [SIGINT, SIGTERM] {
+        flag::register_conditional_shutdown(signal, 130, Arc::clone(&stop))?;
+        flag::register(signal, Arc::clone(&stop))?;
+    }
     let summary = train(TrainOptions {
         config,
         data_dir: data_dir.clone(),
@@ -68,6 +80,7 @@ fn main() -> Result<()> {
         resume: args.resume,
         quiet: args.quiet,
         stop_after_steps: None,
+        stop: Some(stop),
     })?;
     match summary.best {
         Some((ade, epoch)) => println!(

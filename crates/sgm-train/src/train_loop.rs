@@ -12,9 +12,16 @@
 //!
 //! Every random choice is a pure function of the seed and the epoch or step, and `last/` holds
 //! the model, the AdamW moments and the step count, so a run resumed from `last/` retraces the
-//! uninterrupted run exactly. The test split is never loaded here.
+//! uninterrupted run exactly. A stop request ([`TrainOptions::stop`]: SIGINT or SIGTERM in
+//! `sgm-train`) ends the current step, writes `last/` with the epoch's progress (the batches
+//! done, in their seeded order, and the metrics' running sums) and returns an error that says
+//! how to resume; the resumed run skips those batches and ends where an uninterrupted one
+//! would. `--resume` on a run that never wrote `last/` (killed in its first epoch) starts it
+//! from the beginning and says so. The test split is never loaded here.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, anyhow, bail};
@@ -28,8 +35,11 @@ use sgm_eval::{Metrics, ModelForecaster, evaluate};
 use sgm_model::checkpoint::write_atomic;
 use sgm_model::load_model;
 
-use crate::checkpoint::{RunPaths, TrainState, load_optim, load_state, save_best, save_last};
+use crate::checkpoint::{
+    PartialEpoch, RunPaths, TrainState, load_optim, load_state, save_best, save_last,
+};
 use crate::config::TrainFile;
+use crate::fault;
 use crate::progress::Progress;
 use crate::schedule::WarmupCosine;
 use crate::step::{LossScale, StepConfig, train_step};
@@ -49,6 +59,9 @@ pub struct TrainOptions {
     pub quiet: bool,
     /// Stop (as if killed) after this many optimiser steps in total: for tests of `resume`.
     pub stop_after_steps: Option<usize>,
+    /// Set (by a signal handler, another thread) to stop after the current step: `last/` is
+    /// written with the epoch's progress, and `train` returns an error saying how to resume.
+    pub stop: Option<Arc<AtomicBool>>,
 }
 
 /// How a run ended.
@@ -148,6 +161,11 @@ pub fn optimizer(cfg: &crate::config::TrainConfig) -> Result<ModuleOptimizer> {
         .with_group(no_decay, adamw(0.0).build(), None))
 }
 
+/// Whether a stop was requested ([`TrainOptions::stop`]).
+fn stop_requested(opts: &TrainOptions) -> bool {
+    opts.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
+}
+
 fn check_resumable(saved: &TrainFile, now: &TrainFile) -> Result<()> {
     if saved.data != now.data {
         bail!("--resume: [data] differs from the run's config.toml");
@@ -214,7 +232,14 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     let device = sgm_eval::device(&tc.device)?;
     tc.precision.check(&device, &tc.device)?;
     let paths = RunPaths::new(&opts.out);
-    if opts.resume {
+    let mut resume = opts.resume;
+    if resume && !paths.config().exists() {
+        eprintln!(
+            "{}: nothing to resume (no config.toml): starting the run from the beginning",
+            paths.root.display()
+        );
+        resume = false;
+    } else if resume {
         let saved = TrainFile::load(&paths.config())?;
         check_resumable(&saved, file)?;
     } else if paths.state().exists() || paths.metrics().exists() {
@@ -251,8 +276,14 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
 
     std::fs::create_dir_all(&paths.root)
         .with_context(|| format!("creating {}", paths.root.display()))?;
-    let (mut model, mut optim, mut state, mut rows) = if opts.resume {
-        let state = load_state(&paths)?;
+    let saved_state = if resume { load_state(&paths)? } else { None };
+    if resume && saved_state.is_none() {
+        eprintln!(
+            "{}: no checkpoint yet (the run stopped before its first epoch ended): starting it from the beginning",
+            paths.root.display()
+        );
+    }
+    let (mut model, mut optim, mut state, mut rows) = if let Some(state) = saved_state {
         let (saved_cfg, model) = load_model(paths.last(), &ad)?;
         anyhow::ensure!(
             serde_json::to_string(&saved_cfg)? == serde_json::to_string(&model_cfg)?,
@@ -287,6 +318,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             step: 0,
             best: None,
             loss_scale: LossScale::default(),
+            partial: None,
         };
         (model, optimizer(tc)?, state, Vec::new())
     };
@@ -320,12 +352,15 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             epoch,
             tc.epoch_windows,
         );
-        let mut sums = [0.0f64; 4];
+        // A run stopped inside this epoch resumes after the batches it trained.
+        let done = state.partial.take().unwrap_or_default();
+        let mut sums = done.sums;
         let (mut norm_sum, mut norm_max, mut clipped, mut skipped) =
-            (0.0f64, 0.0f64, 0usize, 0usize);
-        let mut batches = 0usize;
+            (done.norm_sum, done.norm_max, done.clipped, done.skipped);
+        let mut batches = done.batches;
+        let seconds_before = done.seconds;
         let mut lr = schedule.at(state.step);
-        for chunk in &batches_of_epoch {
+        for chunk in batches_of_epoch.iter().skip(done.batches) {
             let windows: Vec<Window> = chunk
                 .iter()
                 .map(|&i| {
@@ -372,8 +407,31 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             }
             batches += 1;
             progress.batch(values[0], lr);
+            fault::point("step");
             if opts.stop_after_steps == Some(state.step) {
                 bail!("stopped after {} steps (stop_after_steps)", state.step);
+            }
+            if stop_requested(&opts) && batches < batches_of_epoch.len() {
+                state.partial = Some(PartialEpoch {
+                    batches,
+                    sums,
+                    norm_sum,
+                    norm_max,
+                    clipped,
+                    skipped,
+                    seconds: seconds_before + epoch_start.elapsed().as_secs_f64(),
+                });
+                save_last(&paths, &model_cfg, &model.valid(), &optim, &state)?;
+                progress.finish();
+                bail!(
+                    "stopped on request at epoch {} step {} ({} of its {} batches); {} holds it: continue with `sgm-train --config <this config> --out {} --resume`",
+                    epoch + 1,
+                    state.step,
+                    batches,
+                    batches_of_epoch.len(),
+                    paths.last().display(),
+                    paths.root.display()
+                );
             }
         }
 
@@ -392,7 +450,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         .metrics;
         let n = batches.max(1) as f64;
         let n_norm = (batches - skipped).max(1) as f64;
-        let seconds = epoch_start.elapsed().as_secs_f64();
+        let seconds = seconds_before + epoch_start.elapsed().as_secs_f64();
         rows.push(format!(
             "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{:.6},{:.6},{},{},{:.2}",
             epoch + 1,
@@ -418,7 +476,9 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             state.best = Some((score, epoch + 1));
             save_best(&paths, &model_cfg, &valid)?;
         }
-        save_last(&paths, &model_cfg, &valid, &optim, &state)?;
+        // metrics.csv before last/: a crash between the two leaves one row more than
+        // state.json counts, which the resumed run drops and redoes (the other way round a row
+        // would be lost).
         let mut csv = String::from(METRICS_HEADER);
         for r in &rows {
             csv.push('\n');
@@ -426,6 +486,8 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         }
         csv.push('\n');
         write_atomic(&paths.metrics(), csv.as_bytes())?;
+        fault::point("epoch_end");
+        save_last(&paths, &model_cfg, &valid, &optim, &state)?;
         progress.end_epoch(&format!(
             "epoch {}/{}: loss {:.4} (reg {:.4}) | val minADE {:.3} minFDE {:.3} ADE {:.3} | lr {:.2e} | |g| {:.2} | {:.1}s{}",
             epoch + 1,
@@ -441,6 +503,16 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             if improved { " *best" } else { "" }
         ));
         last_val = Some(val);
+        if stop_requested(&opts) && epoch + 1 < tc.epochs {
+            progress.finish();
+            bail!(
+                "stopped on request after epoch {} (step {}); {} holds it: continue with `sgm-train --config <this config> --out {} --resume`",
+                epoch + 1,
+                state.step,
+                paths.last().display(),
+                paths.root.display()
+            );
+        }
     }
     progress.finish();
     let last_val = match last_val {

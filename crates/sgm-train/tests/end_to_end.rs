@@ -42,6 +42,7 @@ max_val_windows = 32
         resume: false,
         quiet: true,
         stop_after_steps: None,
+        stop: None,
     })
     .unwrap();
     assert_eq!(summary.epochs_done, 1);

@@ -82,6 +82,7 @@ pub fn options(cfg: &TrainFile, data: &Path, out: &Path) -> TrainOptions {
         resume: false,
         quiet: true,
         stop_after_steps: None,
+        stop: None,
     }
 }
 
