@@ -71,7 +71,7 @@ impl AblationRun {
 
 /// Sum of the `seconds` column of a run's metrics.csv, if it has one.
 fn train_seconds(dir: &Path) -> Result<Option<f64>> {
-    let path = dir.join("metrics.csv");
+    let path = crate::run::RunPaths::new(dir).metrics();
     if !path.exists() {
         return Ok(None);
     }
@@ -100,7 +100,7 @@ fn train_seconds(dir: &Path) -> Result<Option<f64>> {
 
 /// `train.prob_target` of a run's config.toml.
 fn prob_target(dir: &Path) -> Result<String> {
-    let path = dir.join("config.toml");
+    let path = crate::run::RunPaths::new(dir).config();
     if !path.exists() {
         return Ok("hard".into());
     }
@@ -128,7 +128,8 @@ pub fn score_runs(
     let mut dirs: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            p.join("best")
+            crate::run::RunPaths::new(p.as_path())
+                .best()
                 .join(sgm_model::checkpoint::CONFIG_FILE)
                 .exists()
         })

@@ -25,4 +25,4 @@ pub use device::{DEVICE_NAMES, device};
 pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
 pub use metrics::{AgentErrors, MetricSums, Metrics};
 pub use report::{Report, SceneResult};
-pub use run::{RunDir, TopK, score_run};
+pub use run::{RunDir, RunPaths, TopK, score_run};

@@ -21,6 +21,45 @@ use sgm_model::{Sgm, SgmConfig, load_model};
 use crate::forecast::{Forecaster, ModelForecaster, WindowForecast, evaluate};
 use crate::report::{Report, SceneResult};
 
+/// Where a run keeps its files: the one definition of the run-directory layout, used by the
+/// trainer to write it and by [`RunDir`] to read it.
+#[derive(Debug, Clone)]
+pub struct RunPaths {
+    /// The run directory.
+    pub root: PathBuf,
+}
+
+impl RunPaths {
+    /// Paths under `root`.
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+    /// `config.toml`.
+    pub fn config(&self) -> PathBuf {
+        self.root.join("config.toml")
+    }
+    /// `metrics.csv`.
+    pub fn metrics(&self) -> PathBuf {
+        self.root.join("metrics.csv")
+    }
+    /// `best/`.
+    pub fn best(&self) -> PathBuf {
+        self.root.join("best")
+    }
+    /// `last/`.
+    pub fn last(&self) -> PathBuf {
+        self.root.join("last")
+    }
+    /// `last/state.json`.
+    pub fn state(&self) -> PathBuf {
+        self.last().join("state.json")
+    }
+    /// `last/optim.bpk`.
+    pub fn optim(&self) -> PathBuf {
+        self.last().join("optim.bpk")
+    }
+}
+
 /// The `[data]` section of a run's `config.toml` (other sections are the trainer's).
 #[derive(Debug, Deserialize)]
 struct RunConfig {
@@ -45,7 +84,7 @@ impl RunDir {
                 dir.display()
             );
         }
-        let best = dir.join("best");
+        let best = RunPaths::new(dir).best();
         // A crash in the middle of best/'s swap parks it as .best.old: put it back.
         if sgm_model::checkpoint::recover(&best)
             .with_context(|| format!("restoring {}", best.display()))?
@@ -75,7 +114,7 @@ impl RunDir {
     /// The dataset the run trained on, from `config.toml` next to the model (or one level up).
     pub fn dataset(&self) -> Result<Option<DatasetConfig>> {
         for dir in [self.root.as_path(), self.model_dir.as_path()] {
-            let path = dir.join("config.toml");
+            let path = RunPaths::new(dir).config();
             if path.exists() {
                 let text = std::fs::read_to_string(&path)
                     .with_context(|| format!("reading {}", path.display()))?;

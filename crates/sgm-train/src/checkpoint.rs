@@ -17,7 +17,7 @@
 //! written before `last/`, so a row never goes missing: a resumed run keeps the rows its
 //! `state.json` counts and redoes the rest.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{Context, Result};
 use burn::optim::ModuleOptimizer;
@@ -25,17 +25,11 @@ use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
 use crate::fault;
+pub use sgm_eval::run::RunPaths;
 use sgm_model::checkpoint::{
     CONFIG_FILE, WEIGHTS_FILE, swap_sibling, verify_manifest, write_atomic, write_manifest,
 };
 use sgm_model::{Sgm, SgmConfig, save_model};
-
-/// Where a run keeps its files.
-#[derive(Debug, Clone)]
-pub struct RunPaths {
-    /// The run directory.
-    pub root: PathBuf,
-}
 
 /// Progress of a run, saved with `last/`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -73,37 +67,6 @@ pub struct PartialEpoch {
     pub skipped: usize,
     /// Wall time the epoch had taken.
     pub seconds: f64,
-}
-
-impl RunPaths {
-    /// Paths under `root`.
-    pub fn new(root: impl Into<PathBuf>) -> Self {
-        Self { root: root.into() }
-    }
-    /// `config.toml`.
-    pub fn config(&self) -> PathBuf {
-        self.root.join("config.toml")
-    }
-    /// `metrics.csv`.
-    pub fn metrics(&self) -> PathBuf {
-        self.root.join("metrics.csv")
-    }
-    /// `best/`.
-    pub fn best(&self) -> PathBuf {
-        self.root.join("best")
-    }
-    /// `last/`.
-    pub fn last(&self) -> PathBuf {
-        self.root.join("last")
-    }
-    /// `last/state.json`.
-    pub fn state(&self) -> PathBuf {
-        self.last().join("state.json")
-    }
-    /// `last/optim.bpk`.
-    pub fn optim(&self) -> PathBuf {
-        self.last().join("optim.bpk")
-    }
 }
 
 /// Files of a model directory the trainer writes, in manifest order.
