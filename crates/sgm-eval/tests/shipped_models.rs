@@ -1,6 +1,7 @@
 //! Every pretrained checkpoint under `models/` (what `sgm-eval --scene S` scores on a fresh
-//! clone) loads, predicts finite trajectories with probabilities that sum to one, knows the data
-//! it was trained on, and says beside it how it was made (README.md: command, seed, time, scores).
+//! clone) loads, matches its SHA256SUMS, predicts finite trajectories with probabilities that
+//! sum to one, knows the data it was trained on, and says beside it how it was made (README.md:
+//! command, seed, time, scores).
 
 use std::path::{Path, PathBuf};
 
@@ -47,6 +48,17 @@ fn every_shipped_checkpoint_loads_and_predicts_finite_trajectories() {
                 dir.display()
             );
         }
+        let manifest = std::fs::read_to_string(dir.join("SHA256SUMS"))
+            .unwrap_or_else(|e| panic!("{}/SHA256SUMS: {e}", dir.display()));
+        for file in ["model_config.json", "model.bpk", "model.safetensors"] {
+            assert!(
+                manifest.contains(&format!("  {file}\n")),
+                "{}/SHA256SUMS lacks {file}",
+                dir.display()
+            );
+        }
+        sgm_model::checkpoint::verify_manifest(&dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
         let (cfg, model) = run.load(&device).unwrap();
         assert!(
             cfg.motion_prior,
