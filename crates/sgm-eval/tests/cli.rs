@@ -21,13 +21,14 @@ fn write_tracks(path: &Path, frames: usize) {
     std::fs::write(path, s).unwrap();
 }
 
-/// A run directory with an untrained tiny model on a toy tracks dataset.
-fn toy_run(dir: &Path) -> SgmConfig {
-    write_tracks(&dir.join("test.csv"), 12);
-    write_tracks(&dir.join("train.csv"), 12);
+/// A run directory at `dir`: a tracks `[data]` section named `name` (dt 0.4, `t_obs` +
+/// `t_pred`) in config.toml and an untrained tiny model windowed the same in best/.
+fn tiny_run(dir: &Path, name: &str, t_obs: usize, t_pred: usize) -> SgmConfig {
     std::fs::write(
         dir.join("config.toml"),
-        "[data]\ndataset = \"tracks\"\nname = \"toy\"\ntrain = [\"train.csv\"]\ntest = [\"test.csv\"]\nframe_step = 1\ndt = 0.4\nt_obs = 4\nt_pred = 3\n",
+        format!(
+            "[data]\ndataset = \"tracks\"\nname = \"{name}\"\ntrain = [\"train.csv\"]\ntest = [\"test.csv\"]\nframe_step = 1\ndt = 0.4\nt_obs = {t_obs}\nt_pred = {t_pred}\n"
+        ),
     )
     .unwrap();
     #[allow(deprecated)]
@@ -37,10 +38,17 @@ fn toy_run(dir: &Path) -> SgmConfig {
         .with_d_embed(8)
         .with_d_state(4)
         .with_modes(4)
-        .with_t_obs(4)
-        .with_t_pred(3);
+        .with_t_obs(t_obs)
+        .with_t_pred(t_pred);
     save_model(dir.join("best"), &cfg, &cfg.init(&device)).unwrap();
     cfg
+}
+
+/// A run directory with an untrained tiny model on a toy tracks dataset.
+fn toy_run(dir: &Path) -> SgmConfig {
+    write_tracks(&dir.join("test.csv"), 12);
+    write_tracks(&dir.join("train.csv"), 12);
+    tiny_run(dir, "toy", 4, 3)
 }
 
 fn sgm_eval(args: &[&str]) -> std::process::Output {
@@ -269,20 +277,7 @@ fn an_explicit_scene_is_obeyed_and_a_windowing_mismatch_names_both() {
     // asked; `eth_ucy`, the configs' spelling of the dataset, is accepted.
     let run = dir.path().join("eth_like");
     std::fs::create_dir_all(&run).unwrap();
-    std::fs::write(
-        run.join("config.toml"),
-        "[data]\ndataset = \"tracks\"\nname = \"elsewhere\"\ntrain = [\"x.csv\"]\ntest = [\"x.csv\"]\nframe_step = 1\ndt = 0.4\nt_obs = 8\nt_pred = 12\n",
-    )
-    .unwrap();
-    #[allow(deprecated)]
-    let device = Device::ndarray();
-    let cfg = SgmConfig::cpu()
-        .with_d_model(16)
-        .with_d_embed(8)
-        .with_d_state(4)
-        .with_modes(4);
-    assert_eq!((cfg.t_obs, cfg.t_pred), (8, 12));
-    save_model(run.join("best"), &cfg, &cfg.init(&device)).unwrap();
+    tiny_run(&run, "elsewhere", 8, 12); // its tracks files do not exist: never read
     let run = run.to_str().unwrap();
     let out = sgm_eval(&[
         "--checkpoint",

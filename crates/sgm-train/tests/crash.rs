@@ -83,8 +83,8 @@ fn checkpoints_load(run: &Path) {
     }
 }
 
-#[test]
-fn killed_runs_resume_to_the_uninterrupted_result() {
+/// The toy data and config, a folder for runs, and in it the uninterrupted reference run.
+fn reference_run() -> (tempfile::TempDir, PathBuf, tempfile::TempDir, PathBuf) {
     let data = tempfile::tempdir().unwrap();
     let config = write_config(data.path());
     let runs = tempfile::tempdir().unwrap();
@@ -92,6 +92,12 @@ fn killed_runs_resume_to_the_uninterrupted_result() {
     let out = sgm_train(&config, data.path(), &reference, false, None);
     assert!(out.status.success(), "{}", stderr(&out));
     assert_eq!(metrics(&reference).len(), 4, "header + 3 epochs");
+    (data, config, runs, reference)
+}
+
+#[test]
+fn killed_runs_resume_to_the_uninterrupted_result() {
+    let (data, config, runs, reference) = reference_run();
     // A fresh run writes best/ once per improvement and last/ every epoch: 3 + up to 3 passes
     // through "checkpoint" and "swap"; these hit both kinds, in several epochs.
     let faults = [
@@ -144,15 +150,7 @@ fn killed_runs_resume_to_the_uninterrupted_result() {
 
 #[test]
 fn sigint_and_sigterm_write_last_and_say_how_to_resume() {
-    let data = tempfile::tempdir().unwrap();
-    let config = write_config(data.path());
-    let runs = tempfile::tempdir().unwrap();
-    let reference = runs.path().join("reference");
-    assert!(
-        sgm_train(&config, data.path(), &reference, false, None)
-            .status
-            .success()
-    );
+    let (data, config, runs, reference) = reference_run();
     // SIGINT after step 7 (inside epoch 2): last/ holds the half epoch; SIGTERM after step 5
     // (epoch 1's last batch): the epoch finishes, is validated and checkpointed, then it stops.
     for (fault, said) in [
