@@ -352,15 +352,12 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             epoch,
             tc.epoch_windows,
         );
-        // A run stopped inside this epoch resumes after the batches it trained.
-        let done = state.partial.take().unwrap_or_default();
-        let mut sums = done.sums;
-        let (mut norm_sum, mut norm_max, mut clipped, mut skipped) =
-            (done.norm_sum, done.norm_max, done.clipped, done.skipped);
-        let mut batches = done.batches;
-        let seconds_before = done.seconds;
+        // The epoch's running sums; a run stopped inside this epoch resumes after the batches
+        // it trained, with their sums.
+        let mut acc = state.partial.take().unwrap_or_default();
+        let seconds_before = acc.seconds;
         let mut lr = schedule.at(state.step);
-        for chunk in batches_of_epoch.iter().skip(done.batches) {
+        for chunk in batches_of_epoch.iter().skip(acc.batches) {
             let windows: Vec<Window> = chunk
                 .iter()
                 .map(|&i| {
@@ -394,32 +391,27 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             model = next;
             state.step += 1;
             let values = stats.losses;
-            for (s, v) in sums.iter_mut().zip(&values) {
+            for (s, v) in acc.sums.iter_mut().zip(&values) {
                 *s += *v as f64;
             }
             if stats.skipped {
-                skipped += 1;
+                acc.skipped += 1;
             } else {
                 let norm = stats.grad_norm;
-                norm_sum += norm;
-                norm_max = norm_max.max(norm);
-                clipped += usize::from(norm > tc.clip_norm);
+                acc.norm_sum += norm;
+                acc.norm_max = acc.norm_max.max(norm);
+                acc.clipped += usize::from(norm > tc.clip_norm);
             }
-            batches += 1;
+            acc.batches += 1;
             progress.batch(values[0], lr);
             fault::point("step");
             if opts.stop_after_steps == Some(state.step) {
                 bail!("stopped after {} steps (stop_after_steps)", state.step);
             }
-            if stop_requested(&opts) && batches < batches_of_epoch.len() {
+            if stop_requested(&opts) && acc.batches < batches_of_epoch.len() {
                 state.partial = Some(PartialEpoch {
-                    batches,
-                    sums,
-                    norm_sum,
-                    norm_max,
-                    clipped,
-                    skipped,
                     seconds: seconds_before + epoch_start.elapsed().as_secs_f64(),
+                    ..acc.clone()
                 });
                 save_last(&paths, &model_cfg, &model.valid(), &optim, &state)?;
                 progress.finish();
@@ -427,7 +419,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
                     "stopped on request at epoch {} step {} ({} of its {} batches); {} holds it: continue with `sgm-train --config <this config> --out {} --resume`",
                     epoch + 1,
                     state.step,
-                    batches,
+                    acc.batches,
                     batches_of_epoch.len(),
                     paths.last().display(),
                     paths.root.display()
@@ -448,25 +440,25 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             |_, _, _, _| Ok(()),
         )?
         .metrics;
-        let n = batches.max(1) as f64;
-        let n_norm = (batches - skipped).max(1) as f64;
+        let n = acc.batches.max(1) as f64;
+        let n_norm = (acc.batches - acc.skipped).max(1) as f64;
         let seconds = seconds_before + epoch_start.elapsed().as_secs_f64();
         rows.push(format!(
             "{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.3e},{:.6},{:.6},{},{},{:.2}",
             epoch + 1,
-            sums[0] / n,
-            sums[1] / n,
-            sums[2] / n,
-            sums[3] / n,
+            acc.sums[0] / n,
+            acc.sums[1] / n,
+            acc.sums[2] / n,
+            acc.sums[3] / n,
             val.min_ade,
             val.min_fde,
             val.ade,
             val.fde,
             lr,
-            norm_sum / n_norm,
-            norm_max,
-            clipped,
-            skipped,
+            acc.norm_sum / n_norm,
+            acc.norm_max,
+            acc.clipped,
+            acc.skipped,
             seconds
         ));
         state.epochs_done = epoch + 1;
@@ -492,13 +484,13 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             "epoch {}/{}: loss {:.4} (reg {:.4}) | val minADE {:.3} minFDE {:.3} ADE {:.3} | lr {:.2e} | |g| {:.2} | {:.1}s{}",
             epoch + 1,
             tc.epochs,
-            sums[0] / n,
-            sums[1] / n,
+            acc.sums[0] / n,
+            acc.sums[1] / n,
             val.min_ade,
             val.min_fde,
             val.ade,
             lr,
-            norm_sum / n_norm,
+            acc.norm_sum / n_norm,
             seconds,
             if improved { " *best" } else { "" }
         ));
