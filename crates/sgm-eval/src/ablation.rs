@@ -367,6 +367,8 @@ mod tests {
                         min_fde: 2.0 * ade,
                         ade,
                         fde: ade,
+                        medoid_ade: ade,
+                        medoid_fde: ade,
                         joint_min_ade: ade,
                         joint_min_fde: ade,
                         windows: 1,

@@ -6,6 +6,8 @@
 //! ADE_k = (1/T') Σ_t |ŷ_t^k − y_t|,   FDE_k = |ŷ_T'^k − y_T'|
 //! minADE_K = min_k ADE_k,  minFDE_K = min_k FDE_k   (minimised independently)
 //! ADE / FDE = ADE_k̂ / FDE_k̂ with k̂ the most probable mode
+//! medoid ADE / FDE: the same for k̃ = argmin_k Σ_j π_j · ADE(ŷ^k, ŷ^j), the mode with the least
+//!   expected ADE under the model's own mixture (its minimum-Bayes-risk point forecast)
 //! joint: one k per window, k_J = argmin_k mean_i ADE_{i,k} (FDE likewise), scored per agent
 //! ```
 //!
@@ -61,16 +63,39 @@ pub struct AgentErrors {
     pub fde: Vec<f32>,
     /// Probability of each mode.
     pub prob: Vec<f32>,
+    /// The π-weighted medoid of the modes ([`medoid_mode`]).
+    pub medoid: usize,
+}
+
+/// The mode with the least expected ADE to the others under the probabilities,
+/// `argmin_k Σ_j π_j · ADE(modes[k], modes[j])` (first on ties): the point forecast that
+/// minimises the expected ADE if the mixture were the truth. Where one mode holds most of the
+/// probability it is that mode; where the probability is spread over a fan of modes it is the
+/// one in the middle of the fan rather than the one edge mode that is a little more likely.
+pub fn medoid_mode(modes: &[Vec<[f32; 2]>], prob: &[f32]) -> usize {
+    let risk: Vec<f32> = modes
+        .iter()
+        .map(|a| {
+            modes
+                .iter()
+                .zip(prob)
+                .map(|(b, &p)| p * ade_fde(a, b).0)
+                .sum()
+        })
+        .collect();
+    argmin(&risk)
 }
 
 impl AgentErrors {
     /// Errors of every mode: `modes[k]` is mode k's T' points.
     pub fn new(modes: &[Vec<[f32; 2]>], prob: &[f32], truth: &[[f32; 2]]) -> Self {
+        assert_eq!(modes.len(), prob.len(), "one probability per mode");
         let (ade, fde) = modes.iter().map(|m| ade_fde(m, truth)).unzip();
         Self {
             ade,
             fde,
             prob: prob.to_vec(),
+            medoid: medoid_mode(modes, prob),
         }
     }
 
@@ -115,6 +140,8 @@ pub struct MetricSums {
     min_fde: f64,
     ade: f64,
     fde: f64,
+    medoid_ade: f64,
+    medoid_fde: f64,
     joint_ade: f64,
     joint_fde: f64,
     agents: usize,
@@ -130,6 +157,8 @@ impl MetricSums {
             self.min_fde += a.min_fde() as f64;
             self.ade += a.ade[top] as f64;
             self.fde += a.fde[top] as f64;
+            self.medoid_ade += a.ade[a.medoid] as f64;
+            self.medoid_fde += a.fde[a.medoid] as f64;
         }
         let (ja, jf) = joint_sums(agents);
         self.joint_ade += ja as f64;
@@ -146,6 +175,8 @@ impl MetricSums {
             min_fde: self.min_fde / n,
             ade: self.ade / n,
             fde: self.fde / n,
+            medoid_ade: self.medoid_ade / n,
+            medoid_fde: self.medoid_fde / n,
             joint_min_ade: self.joint_ade / n,
             joint_min_fde: self.joint_fde / n,
             windows: self.windows,
@@ -165,6 +196,12 @@ pub struct Metrics {
     pub ade: f64,
     /// FDE of the most probable mode.
     pub fde: f64,
+    /// ADE of the π-weighted medoid mode (absent in files written before it existed: 0).
+    #[serde(default)]
+    pub medoid_ade: f64,
+    /// FDE of the π-weighted medoid mode.
+    #[serde(default)]
+    pub medoid_fde: f64,
     /// Joint minADE_K (one mode per window).
     pub joint_min_ade: f64,
     /// Joint minFDE_K.
@@ -185,6 +222,8 @@ impl Metrics {
             min_fde: mean(|m| m.min_fde),
             ade: mean(|m| m.ade),
             fde: mean(|m| m.fde),
+            medoid_ade: mean(|m| m.medoid_ade),
+            medoid_fde: mean(|m| m.medoid_fde),
             joint_min_ade: mean(|m| m.joint_min_ade),
             joint_min_fde: mean(|m| m.joint_min_fde),
             windows: all.iter().map(|m| m.windows).sum(),
@@ -228,6 +267,27 @@ mod tests {
     }
 
     #[test]
+    fn the_medoid_is_the_middle_of_a_fan_where_the_arg_max_is_an_edge() {
+        // Three parallel modes 1 apart; the edges hold 0.34 each, the middle 0.32. Arg-max:
+        // the left edge (first of the tie). Expected ADE to the mixture: middle 0.34 + 0.34 =
+        // 0.68, each edge 0.32·1 + 0.34·2 = 1.00 → the middle.
+        let truth = line(0.0);
+        let modes = vec![line(-1.0), line(0.0), line(1.0)];
+        let prob = [0.34, 0.32, 0.34];
+        assert_eq!(medoid_mode(&modes, &prob), 1);
+        let a = AgentErrors::new(&modes, &prob, &truth);
+        assert_eq!((a.top_mode(), a.medoid), (0, 1));
+        let mut sums = MetricSums::default();
+        sums.add_window(&[a]);
+        let m = sums.finish();
+        assert!((m.ade - 1.0).abs() < 1e-6 && m.medoid_ade.abs() < 1e-6);
+        // One dominant mode is its own medoid, however far the others are.
+        let modes = vec![line(0.0), line(5.0), line(-5.0)];
+        assert_eq!(medoid_mode(&modes, &[0.8, 0.1, 0.1]), 0);
+        assert_eq!(medoid_mode(&modes, &[0.1, 0.8, 0.1]), 1);
+    }
+
+    #[test]
     fn joint_variant_uses_one_mode_per_window() {
         let truth = line(0.0);
         // Agent A is perfect in mode 0 (error 0) and off by 4 in mode 1; agent B is off by 1
@@ -250,6 +310,8 @@ mod tests {
             min_fde: v,
             ade: v,
             fde: v,
+            medoid_ade: v,
+            medoid_fde: v,
             joint_min_ade: v,
             joint_min_fde: v,
             windows: 1,

@@ -110,6 +110,8 @@ impl Report {
             format!("minFDE_{k} ({u})"),
             format!("ADE ({u})"),
             format!("FDE ({u})"),
+            format!("medoid ADE ({u})"),
+            format!("medoid FDE ({u})"),
             format!("joint minADE_{k}"),
             format!("joint minFDE_{k}"),
             "windows".into(),
@@ -135,6 +137,8 @@ impl Report {
                     format!("{:.3}", m.min_fde),
                     format!("{:.3}", m.ade),
                     format!("{:.3}", m.fde),
+                    format!("{:.3}", m.medoid_ade),
+                    format!("{:.3}", m.medoid_fde),
                     format!("{:.3}", m.joint_min_ade),
                     format!("{:.3}", m.joint_min_fde),
                     m.windows.to_string(),
@@ -212,6 +216,7 @@ impl Report {
         let entry = |m: &Metrics, ms: f64| {
             json!({
                 "min_ade": m.min_ade, "min_fde": m.min_fde, "ade": m.ade, "fde": m.fde,
+                "medoid_ade": m.medoid_ade, "medoid_fde": m.medoid_fde,
                 "joint_min_ade": m.joint_min_ade, "joint_min_fde": m.joint_min_fde,
                 "windows": m.windows, "agents": m.agents, "ms_per_window": ms,
             })
@@ -294,6 +299,8 @@ mod tests {
             min_fde: 2.0 * v,
             ade: v,
             fde: v,
+            medoid_ade: v,
+            medoid_fde: v,
             joint_min_ade: v,
             joint_min_fde: v,
             windows: 3,
