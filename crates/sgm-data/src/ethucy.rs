@@ -156,7 +156,7 @@ impl EthUcyConfig {
 ///
 /// `round_decimals` rounds coordinates half-to-even at that many decimals, as `np.around`.
 pub fn read_file(path: &Path, round_decimals: Option<u32>) -> Result<Vec<Row>> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     let rows = parse_text(path, &text, round_decimals)?;
     check_duplicates(path, &rows)?;
     Ok(rows)
@@ -224,7 +224,7 @@ pub(crate) fn parse_id(path: &Path, line: usize, field: &str, s: &str) -> Result
     }
 }
 
-/// A finite coordinate.
+/// A coordinate, finite in f32.
 pub(crate) fn parse_coord(path: &Path, line: usize, field: &'static str, s: &str) -> Result<f64> {
     let v: f64 = s.trim().parse().map_err(|_| {
         DataError::parse(path, line, field, format!("expected a number, found `{s}`"))
@@ -236,6 +236,16 @@ pub(crate) fn parse_coord(path: &Path, line: usize, field: &'static str, s: &str
             field,
             value: s.into(),
         });
+    }
+    // The model computes in f32: a value that parses as a finite f64 but overflows f32 (1e39)
+    // would become ±inf downstream.
+    if !(v as f32).is_finite() {
+        return Err(DataError::parse(
+            path,
+            line,
+            field,
+            format!("coordinate `{s}` is outside the f32 range (±3.4e38)"),
+        ));
     }
     Ok(v)
 }

@@ -391,6 +391,16 @@ pub(crate) fn csv_error(path: &Path, e: csv::Error) -> DataError {
             "line",
             format!("expected {expected_len} fields, found {len}"),
         ),
+        csv::ErrorKind::Utf8 { err, .. } => DataError::parse(
+            path,
+            line,
+            "line",
+            format!(
+                "field {} is not UTF-8 text (bad byte after {} good ones)",
+                err.field() + 1,
+                err.valid_up_to()
+            ),
+        ),
         kind => DataError::parse(path, line, "line", format!("{kind:?}")),
     }
 }

@@ -213,7 +213,7 @@ pub fn agents_path(track_file: &Path) -> PathBuf {
 
 /// Reads an agent table; errors name the file, line and field. At most one robot.
 pub fn read_agents(path: &Path) -> Result<Vec<SimAgent>> {
-    let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+    let text = crate::io::read_text(path)?;
     let mut lines = text.lines().enumerate();
     match lines.next() {
         Some((_, h)) if h.trim() == AGENTS_HEADER => {}

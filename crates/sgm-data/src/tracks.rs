@@ -192,7 +192,7 @@ pub struct Homography(pub [[f64; 3]; 3]);
 impl Homography {
     /// Reads 3 lines of 3 numbers (whitespace or comma separated); blank lines are skipped.
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| DataError::io(path, e))?;
+        let text = crate::io::read_text(path)?;
         let mut rows = Vec::new();
         for (k, line) in text.lines().enumerate() {
             let fields: Vec<&str> = line
@@ -210,6 +210,14 @@ impl Homography {
                     format!("a homography row has 3 numbers, found {}", fields.len()),
                 ));
             }
+            if rows.len() == 3 {
+                return Err(DataError::parse(
+                    path,
+                    k + 1,
+                    "line",
+                    "a homography has 3 rows; this is a 4th",
+                ));
+            }
             let mut row = [0.0; 3];
             for (c, f) in fields.iter().enumerate() {
                 row[c] = parse_coord(path, k + 1, ["h0", "h1", "h2"][c], f)?;
@@ -217,11 +225,12 @@ impl Homography {
             rows.push(row);
         }
         let m: [[f64; 3]; 3] = rows.try_into().map_err(|r: Vec<[f64; 3]>| {
+            // Too few rows: the file ends early; name its last line (1 for an empty file).
             DataError::parse(
                 path,
-                text.lines().count(),
+                text.lines().count().max(1),
                 "line",
-                format!("a homography has 3 rows, found {}", r.len()),
+                format!("a homography has 3 rows, the file ends after {}", r.len()),
             )
         })?;
         Ok(Homography(m))
@@ -234,7 +243,7 @@ impl Homography {
         let y = h[1][0] * u + h[1][1] * v + h[1][2];
         let w = h[2][0] * u + h[2][1] * v + h[2][2];
         let p = [x / w, y / w];
-        (w.abs() > 1e-12 && p.iter().all(|c| c.is_finite())).then_some(p)
+        (w.abs() > 1e-12 && p.iter().all(|&c| (c as f32).is_finite())).then_some(p)
     }
 }
 
@@ -397,6 +406,18 @@ mod tests {
         );
         std::fs::write(&p, "1 0 0\n0 1 0\n").unwrap();
         let err = Homography::read(&p).unwrap_err().to_string();
-        assert!(err.contains("a homography has 3 rows, found 2"), "{err}");
+        assert!(
+            err.ends_with("H.txt:2: line: a homography has 3 rows, the file ends after 2"),
+            "{err}"
+        );
+        std::fs::write(&p, "").unwrap();
+        let err = Homography::read(&p).unwrap_err().to_string();
+        assert!(err.contains("H.txt:1: line:"), "{err}");
+        std::fs::write(&p, "1 0 0\n0 1 0\n0 0 1\n\n1 1 1\n").unwrap();
+        let err = Homography::read(&p).unwrap_err().to_string();
+        assert!(
+            err.ends_with("H.txt:5: line: a homography has 3 rows; this is a 4th"),
+            "{err}"
+        );
     }
 }

@@ -91,25 +91,14 @@ fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> CheckpointError + '_ 
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory, flushed to disk
-/// before it is renamed into place, so `path` holds either its old content or all of the new.
+/// Writes `bytes` to `path` so that it holds either its old content or all of the new, durably
+/// ([`atomic_write_file`]: a temporary file beside it, synced, renamed into place, the folder
+/// synced; sgm-data's `io::write_atomic` calls the same crate).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
-    let dir = match path.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
-    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("file");
-    let tmp = dir.join(format!(".{name}.tmp-{}", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    result.inspect_err(|_| {
-        let _ = std::fs::remove_file(&tmp);
-    })
+    let mut f = atomic_write_file::AtomicWriteFile::open(path)?;
+    f.write_all(bytes)?;
+    f.commit()
 }
 
 /// The hex SHA-256 of a file's bytes.

@@ -266,37 +266,45 @@ impl SgmConfig {
         if self.triplet && self.triplet_layers == 0 {
             return Err("model.triplet_layers must be at least 1 when the triplet is on".into());
         }
-        if !(self.dt.is_finite() && self.dt > 0.0) {
+        // Sizes far beyond any model this project trains are refused as a damaged or hostile
+        // config rather than allocated (d_model 100000 would ask for tens of GiB).
+        let limits = [
+            ("d_model", self.d_model, 8192),
+            ("d_embed", self.d_embed, 8192),
+            ("d_state", self.d_state, 1024),
+            ("d_conv", self.d_conv, 64),
+            ("expand", self.expand, 16),
+            ("modes", self.modes, 1024),
+            ("decoder_hidden", self.decoder_hidden, 16384),
+            ("t_obs", self.t_obs, 4096),
+            ("t_pred", self.t_pred, 4096),
+            ("max_communities", self.max_communities, 1024),
+            ("eval_orderings", self.eval_orderings, 1024),
+            ("goal_steps", self.goal_steps, 4096),
+            ("triplet_layers", self.triplet_layers, 64),
+            ("attention_heads", self.attention_heads, 256),
+            ("graph.top_k", self.graph.top_k, 1 << 20),
+        ];
+        if let Some((name, v, max)) = limits.iter().find(|(_, v, max)| v > max) {
             return Err(format!(
-                "model.dt must be a positive number of seconds, got {}",
-                self.dt
+                "model.{name} is {v}, above the largest supported ({max})"
             ));
         }
-        if !(self.community_orthogonality.is_finite() && self.community_orthogonality >= 0.0) {
+        if self.d_model * self.expand > 32768 {
             return Err(format!(
-                "model.community_orthogonality must be ≥ 0, got {}",
-                self.community_orthogonality
+                "model.d_model × model.expand is {}, above the largest supported (32768)",
+                self.d_model * self.expand
             ));
         }
-        if !(self.position_scale.is_finite() && self.position_scale > 0.0) {
-            return Err(format!(
-                "model.position_scale must be a positive number, got {}",
-                self.position_scale
-            ));
-        }
-        if !(self.heading_min_step.is_finite() && self.heading_min_step >= 0.0) {
-            return Err(format!(
-                "model.heading_min_step must be ≥ 0, got {}",
-                self.heading_min_step
-            ));
-        }
-        if !(self.perm_noise.is_finite() && self.perm_noise >= 0.0) {
-            return Err(format!(
-                "model.perm_noise must be ≥ 0, got {}",
-                self.perm_noise
-            ));
-        }
-        Ok(())
+        positive_f32("model.dt", self.dt)?;
+        positive_f32("model.position_scale", self.position_scale)?;
+        non_negative_f32(
+            "model.community_orthogonality",
+            self.community_orthogonality,
+        )?;
+        non_negative_f32("model.heading_min_step", self.heading_min_step)?;
+        non_negative_f32("model.perm_noise", self.perm_noise)?;
+        self.graph.validate()
     }
 
     /// Builds the model (panics only on a config that [`validate`](Self::validate) rejects).
@@ -357,6 +365,27 @@ impl SgmConfig {
             ego_mode: self.ego,
             eval_orderings: self.eval_orderings,
         }
+    }
+}
+
+/// `v` is a positive number that stays positive and finite in the f32 the tensors use (1e-300
+/// is positive as f64 and 0 as f32, 1e39 is finite as f64 and inf as f32).
+pub(crate) fn positive_f32(name: &str, v: f64) -> Result<(), String> {
+    if v.is_finite() && v > 0.0 && (v as f32).is_finite() && (v as f32) >= f32::MIN_POSITIVE {
+        Ok(())
+    } else {
+        Err(format!(
+            "{name} must be a positive number (in f32 range), got {v}"
+        ))
+    }
+}
+
+/// `v` is ≥ 0 and finite in f32.
+pub(crate) fn non_negative_f32(name: &str, v: f64) -> Result<(), String> {
+    if v >= 0.0 && (v as f32).is_finite() {
+        Ok(())
+    } else {
+        Err(format!("{name} must be ≥ 0 (in f32 range), got {v}"))
     }
 }
 

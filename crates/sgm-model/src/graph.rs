@@ -75,6 +75,20 @@ pub struct InteractionGraph {
 }
 
 impl InteractionGraphConfig {
+    /// Checks the constants (the weights ≥ 0, the bandwidth, ε's, cap and radius > 0, all in
+    /// f32 range); the message names the key.
+    pub fn validate(&self) -> Result<(), String> {
+        use crate::config::{non_negative_f32, positive_f32};
+        non_negative_f32("model.graph.alpha", self.alpha)?;
+        non_negative_f32("model.graph.beta", self.beta)?;
+        non_negative_f32("model.graph.gamma", self.gamma)?;
+        positive_f32("model.graph.sigma_p", self.sigma_p)?;
+        positive_f32("model.graph.ttc_eps", self.ttc_eps)?;
+        positive_f32("model.graph.ttc_cap", self.ttc_cap)?;
+        positive_f32("model.graph.d_max", self.d_max)?;
+        positive_f32("model.graph.speed_eps", self.speed_eps)
+    }
+
     /// Builds the graph builder.
     pub fn init(&self) -> InteractionGraph {
         InteractionGraph {
