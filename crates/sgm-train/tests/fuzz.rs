@@ -6,7 +6,8 @@
 //! an error names the file; a syntax error after well-formed text names its line; an unknown key
 //! is named.
 
-use std::path::{Path, PathBuf};
+mod common;
+
 use std::sync::OnceLock;
 
 use proptest::prelude::*;
@@ -30,23 +31,7 @@ fn config() -> Config {
 fn shipped() -> &'static [(String, String)] {
     static FILES: OnceLock<Vec<(String, String)>> = OnceLock::new();
     FILES.get_or_init(|| {
-        fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
-            for entry in std::fs::read_dir(dir).unwrap() {
-                let path = entry.unwrap().path();
-                if path.is_dir() {
-                    walk(&path, out);
-                } else if path.extension().is_some_and(|e| e == "toml") {
-                    out.push(path);
-                }
-            }
-        }
-        let mut paths = Vec::new();
-        walk(
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs"),
-            &mut paths,
-        );
-        paths.sort();
-        paths
+        common::shipped_configs()
             .into_iter()
             .map(|p| {
                 let name = p.file_name().unwrap().to_string_lossy().into_owned();
