@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use burn::data::dataset::InMemDataset;
 use serde::{Deserialize, Serialize};
 
+use crate::budget::{WindowBudget, window_bytes};
 use crate::error::{DataError, Result};
 use crate::ethucy::{EthUcyConfig, count_frames};
 use crate::sdd::SddConfig;
@@ -21,7 +22,7 @@ use crate::sim::SimConfig;
 use crate::split::Split;
 use crate::tracks::TracksConfig;
 use crate::window::{Unit, Window};
-use crate::windowing::{Row, WindowSpec};
+use crate::windowing::{Row, SourceInfo, WindowSpec, cut_windows};
 
 /// A data source and its settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -96,11 +97,22 @@ pub struct SplitData {
     pub empty_files: Vec<PathBuf>,
     /// The windows, file by file in order of start frame.
     pub windows: Vec<Window>,
+    /// What the windows may take of memory, and what they take ([`crate::budget`]).
+    pub budget: WindowBudget,
 }
 
 impl SplitData {
-    /// An empty split to fill with [`SplitData::add_file`].
-    pub fn new(name: String, split: Split) -> Self {
+    /// An empty split to fill with [`SplitData::add_file`], its window memory limit read from
+    /// the environment ([`WindowBudget::from_env`]).
+    ///
+    /// # Errors
+    /// An `SGM_MAX_WINDOW_MEMORY` that is not a byte size.
+    pub fn new(name: String, split: Split) -> Result<Self> {
+        Ok(Self::with_budget(name, split, WindowBudget::from_env()?))
+    }
+
+    /// An empty split whose windows may take what `budget` allows.
+    pub fn with_budget(name: String, split: Split, budget: WindowBudget) -> Self {
         Self {
             name,
             split,
@@ -109,18 +121,43 @@ impl SplitData {
             rows: 0,
             empty_files: Vec::new(),
             windows: Vec::new(),
+            budget,
         }
     }
 
-    /// Records one file's rows and windows.
-    pub fn add_file(&mut self, path: PathBuf, rows: &[Row], windows: Vec<Window>) {
+    /// Records one file holding one recording: its rows, and the windows cut from them.
+    ///
+    /// # Errors
+    /// [`DataError::TooLarge`] when the windows do not fit in what is left of the budget.
+    pub fn add_file(
+        &mut self,
+        path: PathBuf,
+        rows: &[Row],
+        spec: &WindowSpec,
+        src: &SourceInfo,
+    ) -> Result<()> {
         if rows.is_empty() {
             self.empty_files.push(path.clone());
         }
         self.files.push(path);
+        self.add_recording(rows, spec, src)
+    }
+
+    /// Cuts one recording's rows into windows and adds them (the file is recorded by the caller).
+    ///
+    /// # Errors
+    /// [`DataError::TooLarge`] when the windows do not fit in what is left of the budget.
+    pub fn add_recording(
+        &mut self,
+        rows: &[Row],
+        spec: &WindowSpec,
+        src: &SourceInfo,
+    ) -> Result<()> {
+        let windows = cut_windows(rows, spec, src, &mut self.budget)?;
         self.frames += count_frames(rows);
         self.rows += rows.len();
         self.windows.extend(windows);
+        Ok(())
     }
 
     /// Errors when no window came out ("a split that yields no window").
@@ -166,6 +203,11 @@ impl SplitData {
                 .map(Window::num_agents)
                 .max()
                 .unwrap_or(0),
+            window_bytes: self
+                .windows
+                .iter()
+                .map(|w| window_bytes(w.num_agents(), w.frames.len(), &w.scene, &w.source))
+                .sum(),
         }
     }
 
@@ -190,6 +232,8 @@ pub struct SplitStats {
     pub rows: usize,
     /// Largest number of agents in one window (the padded N of a batch holding it).
     pub max_agents: usize,
+    /// Memory the windows hold, heap included ([`crate::budget::window_bytes`]).
+    pub window_bytes: u64,
 }
 
 #[cfg(test)]

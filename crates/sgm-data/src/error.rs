@@ -84,6 +84,16 @@ pub enum DataError {
         detail: String,
     },
 
+    /// A recording whose windows would not fit in the memory allowed for them
+    /// ([`crate::budget`]).
+    #[error("{}: {detail}", file.display())]
+    TooLarge {
+        /// The recording being cut.
+        file: PathBuf,
+        /// The estimate, the settings, the limit and how to change them.
+        detail: String,
+    },
+
     /// A held-out recording found among the training or validation files of its own scene.
     #[error("leave-one-out violated for scene `{scene}`: {} belongs to the held-out recording", file.display())]
     Leakage {

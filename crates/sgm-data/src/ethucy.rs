@@ -16,7 +16,7 @@ use crate::dataset::SplitData;
 use crate::error::{DataError, Result};
 use crate::split::{EthUcyScene, Split};
 use crate::window::{CoordScale, Unit};
-use crate::windowing::{FrameIndexing, Row, SourceInfo, WindowSpec, check_duplicates, cut_windows};
+use crate::windowing::{FrameIndexing, Row, SourceInfo, WindowSpec, check_duplicates};
 
 /// Settings of the ETH/UCY loader; every default is the Social-GAN protocol.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -134,7 +134,7 @@ impl EthUcyConfig {
         self.validate()?;
         let spec = self.window_spec();
         let round = (self.round_decimals >= 0).then_some(self.round_decimals as u32);
-        let mut data = SplitData::new(name.to_string(), split);
+        let mut data = SplitData::new(name.to_string(), split)?;
         for path in files {
             let rows = read_file(&path, round)?;
             let src = SourceInfo {
@@ -145,7 +145,7 @@ impl EthUcyConfig {
                 coord_scale: CoordScale::IDENTITY,
                 robot: None,
             };
-            data.add_file(path, &rows, cut_windows(&rows, &spec, &src));
+            data.add_file(path, &rows, &spec, &src)?;
         }
         data.ensure_windows(&spec)?;
         Ok(data)

@@ -14,6 +14,7 @@
 
 pub mod augment;
 pub mod batch;
+pub mod budget;
 pub mod dataset;
 pub mod error;
 pub mod ethucy;
@@ -27,6 +28,7 @@ pub mod windowing;
 
 pub use augment::{RandomRotation, rotate_window};
 pub use batch::{SceneBatch, SceneBatcher};
+pub use budget::{MAX_WINDOW_MEMORY_ENV, WindowBudget};
 pub use dataset::{DatasetConfig, SplitData, SplitStats};
 pub use error::{DataError, Result};
 pub use ethucy::EthUcyConfig;

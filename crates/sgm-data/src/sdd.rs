@@ -22,6 +22,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
+use crate::budget::{FileUsage, WindowBudget, window_bytes};
 use crate::dataset::SplitData;
 use crate::error::{DataError, Result};
 use crate::ethucy::{parse_coord, parse_id};
@@ -176,7 +177,7 @@ impl SddConfig {
         }
 
         let spec = self.spec();
-        let mut data = SplitData::new(format!("sdd {split}"), split);
+        let mut data = SplitData::new(format!("sdd {split}"), split)?;
         data.files.push(file.clone());
         for (scene, rows) in &by_scene {
             check_duplicates(&file, rows)?;
@@ -188,7 +189,8 @@ impl SddConfig {
                     hint: format!("no row for scene `{scene}`; or set coord_scale"),
                 })?,
             };
-            let mut windows = self.scene_windows(&file, scene, rows, CoordScale(scale))?;
+            let mut windows =
+                self.scene_windows(&file, scene, rows, CoordScale(scale), &mut data.budget)?;
             windows = match split {
                 Split::Test => windows,
                 _ => self.hold_out(scene, windows, split),
@@ -206,13 +208,15 @@ impl SddConfig {
         Ok(data)
     }
 
-    /// Groups one scene's track blocks into windows of identical frames.
+    /// Groups one scene's track blocks into windows of identical frames, charging each window to
+    /// `budget` before it is allocated.
     fn scene_windows(
         &self,
         file: &Path,
         scene: &str,
         rows: &[Row],
         scale: CoordScale,
+        budget: &mut WindowBudget,
     ) -> Result<Vec<Window>> {
         let t = self.t_obs + self.t_pred;
         // track -> row indices, in file order.
@@ -255,18 +259,32 @@ impl SddConfig {
             }
             by_start.entry(first.frame).or_default().push(track);
         }
+        let source = file.display().to_string();
+        let mut usage = FileUsage {
+            starts: by_start.len(),
+            ..FileUsage::default()
+        };
         let mut windows = Vec::new();
         for (&f0, ids) in &by_start {
+            usage.tried += 1;
             if ids.len() < self.min_agents {
                 continue;
             }
+            let bytes = window_bytes(ids.len(), t, scene, &source);
+            if !budget.try_charge(bytes) {
+                let settings = format!("T = {t} steps, scene {scene}");
+                return Err(budget.exceeded(file, usage, settings));
+            }
+            usage.windows += 1;
+            usage.agent_windows += ids.len();
+            usage.bytes += bytes;
             let mut positions = Vec::with_capacity(ids.len() * t);
             for id in ids {
                 positions.extend(tracks[id].iter().map(|&k| rows[k].pos));
             }
             windows.push(Window {
                 scene: scene.to_string(),
-                source: file.display().to_string(),
+                source: source.clone(),
                 frames: (0..t as i64).map(|k| f0 + k * self.frame_step).collect(),
                 t_obs: self.t_obs,
                 t_pred: self.t_pred,

@@ -22,7 +22,7 @@ use crate::error::{DataError, Result};
 use crate::ethucy::read_file;
 use crate::split::Split;
 use crate::window::{CoordScale, Unit};
-use crate::windowing::{FrameIndexing, SourceInfo, WindowSpec, cut_windows};
+use crate::windowing::{FrameIndexing, SourceInfo, WindowSpec};
 
 /// Suffix of a scenario's agent table, beside its `.txt`.
 pub const AGENTS_SUFFIX: &str = ".agents.csv";
@@ -169,7 +169,7 @@ impl SimConfig {
         let spec = self.window_spec();
         spec.validate()?;
         crate::windowing::check_dt(self.dt)?;
-        let mut data = SplitData::new(format!("sim {}/{split}", self.dir.display()), split);
+        let mut data = SplitData::new(format!("sim {}/{split}", self.dir.display()), split)?;
         for path in self.split_files(data_dir, split)? {
             let mut rows = read_file(&path, None)?;
             let agents_path = agents_path(&path);
@@ -194,8 +194,7 @@ impl SimConfig {
                 coord_scale: CoordScale::IDENTITY,
                 robot: agents.iter().find(|a| a.robot).map(|a| a.id),
             };
-            let windows = cut_windows(&rows, &spec, &src);
-            data.add_file(path, &rows, windows);
+            data.add_file(path, &rows, &spec, &src)?;
         }
         data.ensure_windows(&spec)?;
         Ok(data)

@@ -22,7 +22,7 @@ use crate::ethucy::{parse_coord, parse_id};
 use crate::sdd::csv_error;
 use crate::split::Split;
 use crate::window::{CoordScale, Unit};
-use crate::windowing::{FrameIndexing, Row, SourceInfo, WindowSpec, check_duplicates, cut_windows};
+use crate::windowing::{FrameIndexing, Row, SourceInfo, WindowSpec, check_duplicates};
 
 /// Settings for a tracks dataset (`dataset = "tracks"` in a config's `[data]`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -160,10 +160,13 @@ impl TracksConfig {
             .as_ref()
             .map(|p| Homography::read(&data_dir.join(p)))
             .transpose()?;
-        let mut data = SplitData::new(format!("tracks {}/{split}", self.name), split);
+        let mut data = SplitData::new(format!("tracks {}/{split}", self.name), split)?;
         for file in files {
             let path = data_dir.join(file);
             let scenes = read_tracks(&path, h.as_ref())?;
+            if scenes.is_empty() {
+                data.empty_files.push(path.clone());
+            }
             for (scene, rows) in scenes {
                 let src = SourceInfo {
                     scene,
@@ -173,10 +176,7 @@ impl TracksConfig {
                     coord_scale: CoordScale(self.coord_scale),
                     robot: None,
                 };
-                let windows = cut_windows(&rows, &spec, &src);
-                data.frames += crate::ethucy::count_frames(&rows);
-                data.rows += rows.len();
-                data.windows.extend(windows);
+                data.add_recording(&rows, &spec, &src)?;
             }
             data.files.push(path);
         }

@@ -22,6 +22,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::budget::{FileUsage, WindowBudget, window_bytes};
 use crate::error::{DataError, Result};
 use crate::window::{AgentInfo, CoordScale, Unit, Window};
 
@@ -165,11 +166,20 @@ pub fn check_duplicates(path: &Path, rows: &[Row]) -> Result<()> {
     Ok(())
 }
 
-/// Cuts one recording's rows into windows.
+/// Cuts one recording's rows into windows, charging each to `budget` before it is allocated.
 ///
 /// Rows may be in any order; duplicates must already have been rejected by
 /// [`check_duplicates`]. Returns the windows in order of their start frame.
-pub fn cut_windows(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Window> {
+///
+/// # Errors
+/// [`DataError::TooLarge`] at the first window that does not fit in `budget`, naming
+/// `src.path`; nothing of this recording is kept then.
+pub fn cut_windows(
+    rows: &[Row],
+    spec: &WindowSpec,
+    src: &SourceInfo,
+    budget: &mut WindowBudget,
+) -> Result<Vec<Window>> {
     let t = spec.seq_len();
     // frame -> (agent -> row index), frames sorted.
     let mut by_frame: BTreeMap<i64, HashMap<i64, usize>> = BTreeMap::new();
@@ -178,6 +188,15 @@ pub fn cut_windows(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Win
     }
     let frames: Vec<i64> = by_frame.keys().copied().collect();
     let frame_set: HashSet<i64> = frames.iter().copied().collect();
+    let source = src.path.display().to_string();
+    let starts = match spec.frames {
+        FrameIndexing::Unique => (frames.len() + 1).saturating_sub(t).div_ceil(spec.skip),
+        FrameIndexing::Grid { .. } => frames.len().div_ceil(spec.skip),
+    };
+    let mut usage = FileUsage {
+        starts,
+        ..FileUsage::default()
+    };
 
     let mut windows = Vec::new();
     let mut start = 0;
@@ -191,6 +210,7 @@ pub fn cut_windows(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Win
                 fs.iter().all(|f| frame_set.contains(f)).then_some(fs)
             }
         };
+        usage.tried += 1;
         let Some(window_frames) = window_frames else {
             if matches!(spec.frames, FrameIndexing::Unique) {
                 break; // fewer than T unique frames left
@@ -209,6 +229,17 @@ pub fn cut_windows(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Win
             })
             .collect();
         if agents.len() >= spec.min_agents {
+            let bytes = window_bytes(agents.len(), t, &src.scene, &source);
+            if !budget.try_charge(bytes) {
+                let settings = format!(
+                    "T = {t} steps, skip {}, min_agents {}",
+                    spec.skip, spec.min_agents
+                );
+                return Err(budget.exceeded(&src.path, usage, settings));
+            }
+            usage.windows += 1;
+            usage.agent_windows += agents.len();
+            usage.bytes += bytes;
             agents.sort_unstable();
             let mut positions = Vec::with_capacity(agents.len() * t);
             let mut infos = Vec::with_capacity(agents.len());
@@ -224,7 +255,7 @@ pub fn cut_windows(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Win
             }
             windows.push(Window {
                 scene: src.scene.clone(),
-                source: src.path.display().to_string(),
+                source: source.clone(),
                 frames: window_frames,
                 t_obs: spec.t_obs,
                 t_pred: spec.t_pred,
@@ -237,12 +268,17 @@ pub fn cut_windows(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Win
         }
         start += spec.skip;
     }
-    windows
+    Ok(windows)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `cut_windows` with no memory limit.
+    fn cut(rows: &[Row], spec: &WindowSpec, src: &SourceInfo) -> Vec<Window> {
+        cut_windows(rows, spec, src, &mut WindowBudget::unlimited()).unwrap()
+    }
 
     fn src() -> SourceInfo {
         SourceInfo {
@@ -285,7 +321,7 @@ mod tests {
         let frames: Vec<i64> = (0..6).map(|f| f * 10).collect();
         let mut rows = track(2, &frames);
         rows.extend(track(1, &frames));
-        let w = cut_windows(&rows, &spec(2, 1, 2), &src());
+        let w = cut(&rows, &spec(2, 1, 2), &src());
         assert_eq!(w.len(), 4);
         assert_eq!(w[0].frames, vec![0, 10, 20]);
         assert_eq!(w[3].frames, vec![30, 40, 50]);
@@ -301,7 +337,7 @@ mod tests {
         let mut rows = track(1, &frames);
         rows.extend(track(2, &frames));
         rows.extend(track(3, &[0, 10, 30, 40])); // misses 20
-        let w = cut_windows(&rows, &spec(2, 1, 1), &src());
+        let w = cut(&rows, &spec(2, 1, 1), &src());
         assert_eq!(w.len(), 3);
         for win in &w {
             let ids: Vec<i64> = win.agents.iter().map(|a| a.id).collect();
@@ -315,8 +351,8 @@ mod tests {
         let mut rows = track(1, &frames);
         rows.extend(track(2, &frames[..3]));
         // T = 3: window [0,10,20] has 2 agents, [10,20,30] only agent 1.
-        assert_eq!(cut_windows(&rows, &spec(2, 1, 2), &src()).len(), 1);
-        let all = cut_windows(&rows, &spec(2, 1, 1), &src());
+        assert_eq!(cut(&rows, &spec(2, 1, 2), &src()).len(), 1);
+        let all = cut(&rows, &spec(2, 1, 1), &src());
         assert_eq!(all.len(), 2);
         assert_eq!(all[1].num_agents(), 1);
     }
@@ -326,13 +362,13 @@ mod tests {
         let frames = [0, 10, 20, 100, 110, 120];
         let mut rows = track(1, &frames);
         rows.extend(track(2, &frames));
-        let unique = cut_windows(&rows, &spec(2, 1, 2), &src());
+        let unique = cut(&rows, &spec(2, 1, 2), &src());
         assert_eq!(unique.len(), 4, "Social-GAN cuts across the gap");
         let grid = WindowSpec {
             frames: FrameIndexing::Grid { frame_step: 10 },
             ..spec(2, 1, 2)
         };
-        let gapless = cut_windows(&rows, &grid, &src());
+        let gapless = cut(&rows, &grid, &src());
         assert_eq!(gapless.len(), 2);
         assert_eq!(gapless[0].frames, vec![0, 10, 20]);
         assert_eq!(gapless[1].frames, vec![100, 110, 120]);
@@ -348,7 +384,7 @@ mod tests {
             frames: FrameIndexing::Grid { frame_step: 2 },
             ..spec(2, 1, 2)
         };
-        let w = cut_windows(&rows, &grid, &src());
+        let w = cut(&rows, &grid, &src());
         let starts: Vec<Vec<i64>> = w.iter().map(|w| w.frames.clone()).collect();
         assert_eq!(
             starts,
@@ -366,7 +402,7 @@ mod tests {
             skip: 3,
             ..spec(2, 1, 2)
         };
-        let starts: Vec<i64> = cut_windows(&rows, &s, &src())
+        let starts: Vec<i64> = cut(&rows, &s, &src())
             .iter()
             .map(Window::start_frame)
             .collect();
@@ -387,10 +423,60 @@ mod tests {
             robot: Some(7),
             ..src()
         };
-        let w = cut_windows(&rows, &spec(2, 1, 2), &s);
+        let w = cut(&rows, &spec(2, 1, 2), &s);
         assert_eq!(w[0].agents[0].id, 4);
         assert_eq!(w[0].agents[0].group, Some(9));
         assert_eq!(w[0].robot_index(), Some(1));
+    }
+
+    #[test]
+    fn windows_beyond_the_memory_budget_are_refused_before_they_are_allocated() {
+        // 4 agents over 200 frames, 8 + 12 steps: 181 window starts, 181 windows.
+        let frames: Vec<i64> = (0..200).collect();
+        let rows: Vec<Row> = (1..=4).flat_map(|a| track(a, &frames)).collect();
+        let s = WindowSpec::social_gan();
+        let all = cut(&rows, &s, &src());
+        assert_eq!(all.len(), 181);
+        let one = window_bytes(4, 20, "s", "s.txt");
+        assert!(one >= 4 * 20 * 8, "positions alone are 640 bytes");
+
+        // Exactly enough: every window, and the budget used to the byte.
+        let mut exact = WindowBudget::with_limit(181 * one);
+        assert_eq!(cut_windows(&rows, &s, &src(), &mut exact).unwrap(), all);
+        assert_eq!(exact.used(), exact.limit());
+
+        // Ten windows' worth: the eleventh is refused, nothing is returned, and the error names
+        // the file, the settings, the limit and an estimate of the whole file's need.
+        let mut small = WindowBudget::with_limit(10 * one);
+        let err = cut_windows(&rows, &s, &src(), &mut small).unwrap_err();
+        assert!(matches!(err, DataError::TooLarge { .. }), "{err:?}");
+        let msg = err.to_string();
+        for want in [
+            "s.txt: its windows would need about ",
+            "10 windows with 40 agent-windows fit in the first 11 of 181 window starts",
+            "T = 20 steps, skip 1, min_agents 2",
+            "the window memory limit is ",
+            "raise `skip`",
+        ] {
+            assert!(msg.contains(want), "missing `{want}` in: {msg}");
+        }
+        // The estimate extrapolates the 10 windows over the 181 starts: 164.5 windows' bytes.
+        let estimate = (10 * one) as f64 / 11.0 * 181.0;
+        let shown = bytesize::ByteSize(estimate as u64)
+            .display()
+            .iec()
+            .to_string();
+        assert!(msg.contains(&shown), "estimate {shown} in: {msg}");
+        assert_eq!(small.used(), 10 * one, "the refused window charged nothing");
+
+        // A budget shared by two files: the second file gets what the first left.
+        let mut shared = WindowBudget::with_limit(181 * one + one);
+        cut_windows(&rows, &s, &src(), &mut shared).unwrap();
+        let err = cut_windows(&rows, &s, &src(), &mut shared).unwrap_err();
+        assert!(
+            err.to_string().contains("fit in the first 2 of 181"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -63,6 +63,12 @@ fn stats_json_reports_every_split() {
     assert_eq!(v["splits"]["train"]["agents"], 14);
     assert_eq!(v["splits"]["test"]["windows"], 3);
     assert_eq!(v["splits"]["test"]["frames"], 22);
+    // 3 windows of 20 frames holding 7 agent-windows: 7·20 positions of 8 bytes and more.
+    let bytes = v["splits"]["test"]["window_bytes"].as_u64().unwrap();
+    assert!(
+        (7 * 20 * 8..7 * 20 * 8 + 3 * 1024).contains(&bytes),
+        "{bytes}"
+    );
 }
 
 #[test]
@@ -86,7 +92,7 @@ fn stats_table_and_data_dir_from_the_environment() {
         .find(|l| l.trim_start().starts_with("test"))
         .unwrap();
     let cols: Vec<&str> = test_line.split_whitespace().collect();
-    assert_eq!(cols, ["test", "1", "3", "7", "22", "64", "3"]);
+    assert_eq!(cols, ["test", "1", "3", "7", "22", "64", "3", "0.00"]);
 }
 
 #[test]
@@ -162,4 +168,45 @@ fn convert_writes_one_file_per_scene() {
     assert!(text.contains("15 rows were off the --every grid"), "{text}");
     let first = std::fs::read_to_string(tmp.path().join("cam_b.txt")).unwrap();
     assert_eq!(first.lines().next(), Some("0\t1\t101\t201"));
+}
+
+#[test]
+fn a_split_beyond_the_window_memory_limit_is_refused_naming_the_file_and_the_limit() {
+    let tree = hotel_tree();
+    let dir = tree.path().to_str().unwrap();
+    let run = |limit: &str| {
+        Command::new(env!("CARGO_BIN_EXE_sgm-data"))
+            .args(["stats", "--data-dir", dir, "--scene", "hotel", "--json"])
+            .env_remove("SGM_DATA_DIR")
+            .env("SGM_MAX_WINDOW_MEMORY", limit)
+            .output()
+            .unwrap()
+    };
+    // The train split's 6 windows (14 agent-windows of 20 steps) take a few KiB.
+    let out = run("1MiB");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let out = run("2KiB");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    for want in [
+        "loading eth_ucy hotel/train",
+        "biwi_eth_train.txt: its windows would need about ",
+        "the window memory limit is 2.0 KiB (set by SGM_MAX_WINDOW_MEMORY)",
+    ] {
+        assert!(err.contains(want), "missing `{want}` in: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+
+    let out = run("plenty");
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("invalid setting `SGM_MAX_WINDOW_MEMORY`: `plenty` is not a byte size"),
+        "{err}"
+    );
 }

@@ -240,7 +240,20 @@ fn load_windows(dataset: &DatasetConfig, dir: &Path, split: Split) -> Result<Vec
         .windows)
 }
 
-fn main() -> Result<()> {
+/// Errors are one `error:` line with their causes (`a: b: c`), and a failure status; no stack
+/// backtrace even under `RUST_BACKTRACE=1` (these are the user's errors, not the program's: a
+/// panic still prints its backtrace).
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     let data = data_dir(args.data_dir.as_deref());
     if let Some(root) = &args.ablation {

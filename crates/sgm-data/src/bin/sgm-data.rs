@@ -176,7 +176,8 @@ fn to_json(dataset: &str, scene: &str, splits: &[(Split, SplitStats)]) -> Value 
             (
                 s.name().to_string(),
                 json!({"files": st.files, "windows": st.windows, "agents": st.agents,
-                       "frames": st.frames, "rows": st.rows, "max_agents": st.max_agents}),
+                       "frames": st.frames, "rows": st.rows, "max_agents": st.max_agents,
+                       "window_bytes": st.window_bytes}),
             )
         })
         .collect();
@@ -186,19 +187,20 @@ fn to_json(dataset: &str, scene: &str, splits: &[(Split, SplitStats)]) -> Value 
 fn print_table(dataset: &str, scene: &str, dir: &std::path::Path, splits: &[(Split, SplitStats)]) {
     println!("{dataset} {scene}  (data dir: {})", dir.display());
     println!(
-        "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6}",
-        "split", "files", "windows", "agents", "frames", "rows", "max N"
+        "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6} {:>8}",
+        "split", "files", "windows", "agents", "frames", "rows", "max N", "MiB"
     );
     for (split, s) in splits {
         println!(
-            "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6}",
+            "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6} {:>8.2}",
             split.name(),
             s.files,
             s.windows,
             s.agents,
             s.frames,
             s.rows,
-            s.max_agents
+            s.max_agents,
+            s.window_bytes as f64 / (1u64 << 20) as f64
         );
     }
     println!();

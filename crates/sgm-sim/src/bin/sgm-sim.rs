@@ -179,7 +179,20 @@ fn navigate(a: NavigateArgs) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
+/// Errors are one `error:` line with their causes (`a: b: c`), and a failure status; no stack
+/// backtrace even under `RUST_BACKTRACE=1` (these are the user's errors, not the program's: a
+/// panic still prints its backtrace).
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     match Args::parse().command {
         Command::Generate {
             out,
