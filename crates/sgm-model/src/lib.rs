@@ -54,7 +54,7 @@ pub use frame::AgentFrames;
 pub use gate::{SocialGate, SocialGateConfig};
 pub use global_scan::{GlobalInteractionScan, GlobalInteractionScanConfig};
 pub use graph::{InteractionGraph, InteractionGraphConfig};
-pub use loss::{LossConfig, LossTerms, ProbTarget, best_of_k, total_loss};
+pub use loss::{BestOfK, LossConfig, LossTerms, ProbTarget, best_of_k, total_loss};
 pub use mamba::{
     CycleMamba, CycleMambaConfig, CycleMambaLayer, MambaBlock, MambaConfig, MambaLayer, MambaState,
     ScanKind,

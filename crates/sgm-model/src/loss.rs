@@ -6,13 +6,19 @@
 //! L_reg = λ_ADE·ADE_k* + λ_FDE·FDE_k*                            means over real agents
 //! L_prob = −log π_k*                                             hard target (the paper)
 //!        | −Σ_k q_k log π_k,  q = softmax(−score/τ) (no gradient)  soft target (HiVT-style)
-//! L = L_reg + λ_prob·L_prob + λ_comm·L_comm                      λ_prob 0.1, λ_comm 0.05
+//! L_top = λ_ADE·ADE_k̂ + λ_FDE·FDE_k̂,  k̂ = argmax_k π_k           (no gradient through k̂)
+//! L = L_reg + λ_prob·L_prob + λ_top·L_top + λ_comm·L_comm        λ_prob 0.1, λ_top 0, λ_comm 0.05
 //! ```
 //!
 //! The hard target flips between near-tied modes and tells the classifier nothing about the
 //! runner-up; the soft target spreads the probability over every mode by how close it came
 //! (τ in the score's unit, model units ≈ m), so π is trained as a calibrated distribution and
 //! its arg-max (the mode a robot takes) is the mode most often close (DECISIONS 13).
+//!
+//! L_top is not in the paper (λ_top 0 is its reading). Best-of-K trains only the winner, so the
+//! mode the classifier ranks first is trained as a point forecast only when it happens to win;
+//! L_top regresses that mode on the ground truth as well, so the forecast a robot takes (the
+//! most probable mode) is trained for the error it is scored by.
 //!
 //! Padded agents contribute nothing: every mean is over the mask.
 //!
@@ -51,6 +57,9 @@ pub struct LossConfig {
     /// τ of the soft target (model units, ≈ m).
     #[config(default = 0.5)]
     pub prob_temperature: f64,
+    /// λ_top, the weight of the most probable mode's own regression (0: the paper).
+    #[config(default = 0.0)]
+    pub lambda_top: f64,
 }
 
 /// The loss and its terms, each `[1]`.
@@ -62,6 +71,8 @@ pub struct LossTerms {
     pub regression: Tensor<1>,
     /// L_prob.
     pub probability: Tensor<1>,
+    /// L_top (computed whatever λ_top is, for the log).
+    pub top: Tensor<1>,
     /// L_comm.
     pub community: Tensor<1>,
     /// k* per agent `[B, N]`.
@@ -88,25 +99,39 @@ fn masked_mean(values: Tensor<2>, mask: Tensor<2>) -> Tensor<1> {
     (values * mask.clone()).sum() / mask.sum().clamp_min(1.0)
 }
 
-/// Best-of-K regression and probability losses.
+/// The terms of [`best_of_k`], each a mean over real agents.
+#[derive(Debug, Clone)]
+pub struct BestOfK {
+    /// L_reg, the winner's regression `[1]`.
+    pub regression: Tensor<1>,
+    /// L_prob `[1]`.
+    pub probability: Tensor<1>,
+    /// L_top, the most probable mode's regression `[1]`.
+    pub top: Tensor<1>,
+    /// k* per agent `[B, N]`.
+    pub best_mode: Tensor<2, Int>,
+}
+
+/// Best-of-K regression and probability losses, and the most probable mode's regression.
 ///
 /// # Shapes
 /// - `trajectories`: `[B, N, K, T', 2]`, `logits`: `[B, N, K]`, `target`: `[B, N, T', 2]`,
 ///   `mask`: `[B, N]`
-/// - output: (L_reg `[1]`, L_prob `[1]`, k* `[B, N]`)
+/// - output: L_reg, L_prob, L_top `[1]`; k* `[B, N]`
 pub fn best_of_k(
     trajectories: Tensor<5>,
     logits: Tensor<3>,
     target: Tensor<4>,
     mask: Tensor<2, Bool>,
     config: &LossConfig,
-) -> (Tensor<1>, Tensor<1>, Tensor<2, Int>) {
+) -> BestOfK {
     let [b, n, k, t, _] = trajectories.dims();
     let err = displacement_errors(trajectories, target);
     let ade = err.clone().mean_dim(3).reshape([b, n, k]);
     let fde = err.narrow(3, t - 1, 1).reshape([b, n, k]);
     let score = ade * config.lambda_ade + fde * config.lambda_fde; // [b, n, k]
     let best = score.clone().detach().argmin(2); // [b, n, 1]
+    let top = logits.clone().detach().argmax(2); // [b, n, 1]
     let log_pi = log_softmax(logits, 2);
     let nll = match config.prob_target {
         ProbTarget::Hard => log_pi.gather(2, best.clone()).reshape([b, n]).neg(),
@@ -115,13 +140,15 @@ pub fn best_of_k(
             (q * log_pi).sum_dim(2).reshape([b, n]).neg()
         }
     };
-    let reg = score.gather(2, best.clone()).reshape([b, n]);
+    let reg = score.clone().gather(2, best.clone()).reshape([b, n]);
+    let top_reg = score.gather(2, top).reshape([b, n]);
     let mask = mask.float();
-    (
-        masked_mean(reg, mask.clone()),
-        masked_mean(nll, mask),
-        best.reshape([b, n]),
-    )
+    BestOfK {
+        regression: masked_mean(reg, mask.clone()),
+        probability: masked_mean(nll, mask.clone()),
+        top: masked_mean(top_reg, mask),
+        best_mode: best.reshape([b, n]),
+    }
 }
 
 /// The total loss L of Eq. 24.
@@ -136,15 +163,21 @@ pub fn total_loss(
     mask: Tensor<2, Bool>,
     config: &LossConfig,
 ) -> LossTerms {
-    let (regression, probability, best_mode) =
-        best_of_k(trajectories, logits, target, mask, config);
+    let BestOfK {
+        regression,
+        probability,
+        top,
+        best_mode,
+    } = best_of_k(trajectories, logits, target, mask, config);
     let total = regression.clone()
         + probability.clone() * config.lambda_prob
+        + top.clone() * config.lambda_top
         + community_loss.clone() * config.lambda_comm;
     LossTerms {
         total,
         regression,
         probability,
+        top,
         community: community_loss,
         best_mode,
     }
@@ -184,9 +217,16 @@ mod tests {
         let mask =
             Tensor::<2, Bool>::from_data(TensorData::new(vec![true, false], [1, 2]), &device);
         let cfg = LossConfig::new();
-        let (reg, prob, best) = best_of_k(traj, logits, target, mask, &cfg);
+        let BestOfK {
+            regression: reg,
+            probability: prob,
+            top,
+            best_mode: best,
+        } = best_of_k(traj, logits, target, mask, &cfg);
         assert!(reg.into_scalar::<f32>().abs() < 1e-5);
         assert!((prob.into_scalar::<f32>() - 2f32.ln()).abs() < 1e-5);
+        // Tied logits: the arg-max is mode 0, ADE 1 + FDE 1.
+        assert!((top.into_scalar::<f32>() - 2.0).abs() < 1e-5);
         let best: Vec<i64> = best
             .into_data()
             .convert::<i64>()
@@ -230,13 +270,20 @@ mod tests {
         let cfg = LossConfig::new()
             .with_prob_target(ProbTarget::Soft)
             .with_prob_temperature(1.0);
-        let (reg, prob, best) = best_of_k(
+        let BestOfK {
+            regression: reg,
+            probability: prob,
+            top,
+            best_mode: best,
+        } = best_of_k(
             traj.clone(),
             logits.clone(),
             target.clone(),
             mask.clone(),
             &cfg,
         );
+        // π ranks mode 1 first (logit 1 > 0): L_top is its score, 4.
+        assert!((top.into_scalar::<f32>() - 4.0).abs() < 1e-5);
         let (q0, q1) = (1.0 / (1.0 + (-2f32).exp()), 1.0 / (1.0 + 2f32.exp()));
         let log_z = (1.0f32 + 1f32.exp()).ln();
         let want = -(q0 * (0.0 - log_z) + q1 * (1.0 - log_z));
@@ -250,7 +297,52 @@ mod tests {
             vec![0]
         );
         // The hard target is −log π_0.
-        let (_, hard, _) = best_of_k(traj, logits, target, mask, &LossConfig::new());
+        let hard = best_of_k(traj, logits, target, mask, &LossConfig::new()).probability;
         assert!((hard.into_scalar::<f32>() - log_z).abs() < 1e-5);
+    }
+
+    #[test]
+    fn the_top_term_trains_the_most_probable_mode_even_when_another_wins() {
+        let device = device().autodiff();
+        // One agent, K = 2, T' = 1, target (0, 0): mode 0 is the winner (off by 1), mode 1 the
+        // most probable (logit 3) and off by 2.
+        let traj = Tensor::<5>::from_data(
+            TensorData::new(vec![1.0f32, 0.0, 0.0, 2.0], [1, 1, 2, 1, 2]),
+            &device,
+        )
+        .require_grad();
+        let target = Tensor::<4>::zeros([1, 1, 1, 2], &device);
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true], [1, 1]), &device);
+        let logits = Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 3.0], [1, 1, 2]), &device);
+        let comm = Tensor::<1>::zeros([1], &device);
+        let grad_of_mode_1 = |lambda_top: f64| {
+            let cfg = LossConfig::new().with_lambda_top(lambda_top);
+            let terms = total_loss(
+                traj.clone(),
+                logits.clone(),
+                comm.clone(),
+                target.clone(),
+                mask.clone(),
+                &cfg,
+            );
+            let grads = terms.total.backward();
+            let g = traj
+                .grad(&grads)
+                .unwrap()
+                .into_data()
+                .try_to_vec::<f32>()
+                .unwrap();
+            (terms.top.into_scalar::<f32>(), g[2..].to_vec())
+        };
+        // λ_top 0 (the paper): the losing mode gets no gradient.
+        let (top, g) = grad_of_mode_1(0.0);
+        assert!(
+            (top - 4.0).abs() < 1e-5,
+            "L_top = ADE 2 + FDE 2, logged at any λ_top"
+        );
+        assert_eq!(g, vec![0.0, 0.0]);
+        // λ_top 0.5: d(0.5·(ADE + FDE))/dy = 0.5·2·(y/|y|) = 1 toward the target.
+        let (_, g) = grad_of_mode_1(0.5);
+        assert!(g[0].abs() < 1e-5 && (g[1] - 1.0).abs() < 1e-4, "{g:?}");
     }
 }

@@ -220,6 +220,10 @@ pub struct TrainConfig {
     pub prob_target: ProbTargetName,
     /// τ of the soft target, in model units (≈ m) of λ_ADE·ADE + λ_FDE·FDE.
     pub prob_temperature: f64,
+    /// λ_top: weight of the most probable mode's own regression (λ_ADE·ADE + λ_FDE·FDE of the
+    /// arg-max-π mode), which trains the forecast a robot takes as a point forecast. 0 (the
+    /// paper, and the default): only the best-of-K winner is regressed.
+    pub lambda_top: f64,
     /// Checkpoint selection on val: `best/` is the epoch with the lowest
     /// (minADE + minFDE)/2 + w·(ADE + FDE)/2, w this weight on the most probable mode
     /// (0: minADE/minFDE only).
@@ -264,6 +268,7 @@ impl Default for TrainConfig {
             lambda_comm: 0.05,
             prob_target: ProbTargetName::Soft,
             prob_temperature: 0.5,
+            lambda_top: 0.0,
             select_top1_weight: 0.5,
             epoch_windows: 0,
             bucket_by_agents: true,
@@ -299,6 +304,7 @@ impl TrainConfig {
             ("lambda_fde", self.lambda_fde),
             ("lambda_prob", self.lambda_prob),
             ("lambda_comm", self.lambda_comm),
+            ("lambda_top", self.lambda_top),
             ("select_top1_weight", self.select_top1_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -336,6 +342,7 @@ impl TrainConfig {
                 ProbTargetName::Hard => ProbTarget::Hard,
             })
             .with_prob_temperature(self.prob_temperature)
+            .with_lambda_top(self.lambda_top)
     }
 
     /// The checkpoint-selection score of val metrics (lower is better).
