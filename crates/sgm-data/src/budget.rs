@@ -16,7 +16,9 @@
 //!   and the cgroup's), leaving the rest to the model, its batches and the other splits;
 //! - 4 GiB when the system reports no memory figure.
 //!
-//! ETH/UCY's largest split (univ's training recordings) takes about 30 MiB.
+//! For scale (`sgm-data stats`, 2026-12-16): ETH/UCY's largest split, eth's training split
+//! (2,785 windows, 29,809 agent-windows), holds 6.5 MiB of windows; SDD's training split 3.2 MiB;
+//! the simulated crowd's (3,214 windows of 30 steps) 12.1 MiB.
 
 use std::path::Path;
 
