@@ -15,6 +15,7 @@
 pub mod augment;
 pub mod batch;
 pub mod budget;
+pub mod cli;
 pub mod dataset;
 pub mod error;
 pub mod ethucy;

@@ -47,17 +47,9 @@ struct Args {
     quiet: bool,
 }
 
-/// Errors are one `error:` line with their causes (`a: b: c`), and a failure status; no stack
-/// backtrace even under `RUST_BACKTRACE=1` (these are the user's errors, not the program's: a
-/// panic still prints its backtrace).
+/// Errors are one `error: a: b: c` line and a failure status ([`sgm_data::cli::exit_code`]).
 fn main() -> std::process::ExitCode {
-    match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    sgm_data::cli::exit_code(run())
 }
 
 fn run() -> Result<()> {

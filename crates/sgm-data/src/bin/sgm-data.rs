@@ -72,14 +72,9 @@ enum Dataset {
     Sim,
 }
 
+/// Errors are one `error: a: b: c` line and a failure status ([`sgm_data::cli::exit_code`]).
 fn main() -> ExitCode {
-    match run(Cli::parse()) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    sgm_data::cli::exit_code(run(Cli::parse()))
 }
 
 fn run(cli: Cli) -> Result<()> {
