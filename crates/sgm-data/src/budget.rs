@@ -139,6 +139,26 @@ impl WindowBudget {
         }
     }
 
+    /// Charges one window of `agents` agents and `bytes` bytes of `file`, recording it in `usage`;
+    /// the [`DataError::TooLarge`] of [`WindowBudget::exceeded`] if it does not fit (`settings`
+    /// is only formatted then).
+    pub(crate) fn charge_window(
+        &mut self,
+        file: &Path,
+        usage: &mut FileUsage,
+        agents: usize,
+        bytes: u64,
+        settings: impl FnOnce() -> String,
+    ) -> Result<()> {
+        if !self.try_charge(bytes) {
+            return Err(self.exceeded(file, *usage, settings()));
+        }
+        usage.windows += 1;
+        usage.agent_windows += agents;
+        usage.bytes += bytes;
+        Ok(())
+    }
+
     /// The error for windows of `file` that do not fit.
     ///
     /// `usage` is what the file's windows charged before the refused one and how many window

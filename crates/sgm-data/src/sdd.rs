@@ -271,13 +271,9 @@ impl SddConfig {
                 continue;
             }
             let bytes = window_bytes(ids.len(), t, scene, &source);
-            if !budget.try_charge(bytes) {
-                let settings = format!("T = {t} steps, scene {scene}");
-                return Err(budget.exceeded(file, usage, settings));
-            }
-            usage.windows += 1;
-            usage.agent_windows += ids.len();
-            usage.bytes += bytes;
+            budget.charge_window(file, &mut usage, ids.len(), bytes, || {
+                format!("T = {t} steps, scene {scene}")
+            })?;
             let mut positions = Vec::with_capacity(ids.len() * t);
             for id in ids {
                 positions.extend(tracks[id].iter().map(|&k| rows[k].pos));

@@ -230,16 +230,12 @@ pub fn cut_windows(
             .collect();
         if agents.len() >= spec.min_agents {
             let bytes = window_bytes(agents.len(), t, &src.scene, &source);
-            if !budget.try_charge(bytes) {
-                let settings = format!(
+            budget.charge_window(&src.path, &mut usage, agents.len(), bytes, || {
+                format!(
                     "T = {t} steps, skip {}, min_agents {}",
                     spec.skip, spec.min_agents
-                );
-                return Err(budget.exceeded(&src.path, usage, settings));
-            }
-            usage.windows += 1;
-            usage.agent_windows += agents.len();
-            usage.bytes += bytes;
+                )
+            })?;
             agents.sort_unstable();
             let mut positions = Vec::with_capacity(agents.len() * t);
             let mut infos = Vec::with_capacity(agents.len());
