@@ -52,19 +52,43 @@ fn the_accuracy_ablation_switches_one_default_off_per_config() {
         let path = entry.unwrap().path();
         let f = TrainFile::load(&path).unwrap();
         assert_eq!(f.data, full.data, "{}", path.display());
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        // top_mode is the one config that switches an extra term *on* (lambda_top, off by
+        // default and absent from the paper); every other config leaves it at 0.
+        let top = f.train.lambda_top;
+        if name == "top_mode" {
+            assert!(top > 0.0, "{name}: lambda_top = {top}");
+        } else {
+            assert_eq!(top, 0.0, "{name}");
+        }
         let mut train = f.train.clone();
         train.prob_target = full.train.prob_target;
+        train.lambda_top = full.train.lambda_top;
         assert_eq!(train, full.train, "{}", path.display());
         let off = switches(&f).iter().filter(|&&on| !on).count();
-        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         match name.as_str() {
-            "full" => assert_eq!(off, 0),
+            "full" | "top_mode" => assert_eq!(off, 0, "{name}"),
             "paper_reading" => assert_eq!(off, 7),
             _ => assert_eq!(off, 1, "{name}"),
         }
         names.push(name);
     }
-    assert_eq!(names.len(), 9, "{names:?}");
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "edge_scaled",
+            "full",
+            "hard_prob",
+            "no_agent_features",
+            "no_decoder_heading",
+            "no_ego_heading",
+            "no_motion_prior",
+            "paper_reading",
+            "top_mode",
+            "unscaled"
+        ]
+    );
 }
 
 #[test]
