@@ -2,16 +2,18 @@
 # The ablation tables on the simulated crowd: the paper's module ablation (full, w/o global
 # scan, w/o community, w/o triplet, minimal) and number of modes (K = 1, 5, 20) (Sec. IV-A);
 # and the accuracy ablation of DECISIONS 13 (each default switched off alone, and the paper's
-# literal reading).
+# literal reading), on the simulated crowd and on the held-out ETH/UCY scene hotel.
 #
 #   scripts/ablation.sh                  # train the seven configs/ablation/*.toml, then print
-#   scripts/ablation.sh accuracy         # the nine configs/ablation_accuracy/*.toml
+#   scripts/ablation.sh accuracy         # the ten configs/ablation_accuracy/*.toml
+#   scripts/ablation.sh accuracy_hotel   # the same ten on hotel (configs/ablation_accuracy_hotel,
+#                                        # configs/quick/hotel.toml's job; needs $SGM_DATA_DIR)
 #   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
 #
 # Runs go to runs/ablation/<name> (runs/ablation_accuracy/<name>); an interrupted run resumes from its last checkpoint when the
 # script is run again, and a finished one is not retrained. The simulated data is generated into
 # $SGM_DATA_DIR/sim (default datasets/sim) on first use. The tables score each run's best
-# checkpoint on the simulated test split with all of its modes (sgm-eval --ablation).
+# checkpoint on its own test split (simulated or hotel) with all of its modes (sgm-eval --ablation).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,7 +21,8 @@ set_name="${1:-modules}"
 case "$set_name" in
     modules) configs=configs/ablation; runs=runs/ablation ;;
     accuracy) configs=configs/ablation_accuracy; runs=runs/ablation_accuracy ;;
-    *) echo "usage: $0 [modules|accuracy]" >&2; exit 2 ;;
+    accuracy_hotel) configs=configs/ablation_accuracy_hotel; runs=runs/ablation_accuracy_hotel ;;
+    *) echo "usage: $0 [modules|accuracy|accuracy_hotel]" >&2; exit 2 ;;
 esac
 device="${DEVICE:-ndarray}"
 features=()

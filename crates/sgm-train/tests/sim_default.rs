@@ -25,15 +25,45 @@ fn configs_sim_toml_is_the_offline_default() {
 
 #[test]
 fn the_accuracy_ablation_switches_one_default_off_per_config() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablation_accuracy");
-    let full = TrainFile::load(&dir.join("full.toml")).unwrap();
     // The full run is exactly the offline default's job.
-    let sim = TrainFile::load(&dir.join("../sim.toml")).unwrap();
-    assert_eq!(full.data, sim.data);
-    assert_eq!(full.model, sim.model);
-    let mut sim_train = sim.train.clone();
-    sim_train.evaluate_test = false;
-    assert_eq!(full.train, sim_train);
+    check_accuracy_ablation("configs/ablation_accuracy", "configs/sim.toml");
+}
+
+#[test]
+fn the_hotel_accuracy_ablation_is_the_same_switches_on_the_quick_hotel_job() {
+    check_accuracy_ablation(
+        "configs/ablation_accuracy_hotel",
+        "configs/quick/hotel.toml",
+    );
+    // ... and the same switches, file for file, as the simulated set.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    for entry in std::fs::read_dir(root.join("configs/ablation_accuracy_hotel")).unwrap() {
+        let path = entry.unwrap().path();
+        let sim = root
+            .join("configs/ablation_accuracy")
+            .join(path.file_name().unwrap());
+        let (h, s) = (
+            TrainFile::load(&path).unwrap(),
+            TrainFile::load(&sim).unwrap(),
+        );
+        assert_eq!(h.model, s.model, "{}", path.display());
+        assert_eq!(h.train.prob_target, s.train.prob_target);
+        assert_eq!(h.train.lambda_top, s.train.lambda_top);
+    }
+}
+
+/// Every config in `dir` (relative to the workspace) is `reference`'s job with one default
+/// switched off (`full`: none, `paper_reading`: all seven, `top_mode`: none, lambda_top on).
+fn check_accuracy_ablation(dir: &str, reference: &str) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let dir = root.join(dir);
+    let full = TrainFile::load(&dir.join("full.toml")).unwrap();
+    let job = TrainFile::load(&root.join(reference)).unwrap();
+    assert_eq!(full.data, job.data);
+    assert_eq!(full.model, job.model);
+    let mut job_train = job.train.clone();
+    job_train.evaluate_test = false;
+    assert_eq!(full.train, job_train);
     let switches = |f: &TrainFile| {
         let m = f.model.resolve(10, 20, 0.1).unwrap();
         [
