@@ -208,6 +208,7 @@ impl SplitData {
                 .iter()
                 .map(|w| window_bytes(w.num_agents(), w.frames.len(), &w.scene, &w.source))
                 .sum(),
+            mean_speed: mean_observed_speed(&self.windows),
         }
     }
 
@@ -217,8 +218,18 @@ impl SplitData {
     }
 }
 
+/// Mean of [`Window::observed_speed`] over every agent-window (the average a metric takes; an
+/// agent in several overlapping windows counts once per window); 0 without agents.
+pub fn mean_observed_speed(windows: &[Window]) -> f64 {
+    let (sum, count) = windows.iter().fold((0.0, 0usize), |(sum, count), w| {
+        let s: f64 = (0..w.num_agents()).map(|i| w.observed_speed(i)).sum();
+        (sum + s, count + w.num_agents())
+    });
+    if count == 0 { 0.0 } else { sum / count as f64 }
+}
+
 /// Counts of one split.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct SplitStats {
     /// Files (ETH/UCY) or scenes (SDD) read.
     pub files: usize,
@@ -234,11 +245,28 @@ pub struct SplitStats {
     pub max_agents: usize,
     /// Memory the windows hold, heap included ([`crate::budget::window_bytes`]).
     pub window_bytes: u64,
+    /// Mean observed speed of the agent-windows ([`mean_observed_speed`]), native units per
+    /// second (m/s for ETH/UCY and sim, px/s for SDD): how fast the split's walkers move.
+    pub mean_speed: f64,
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn mean_speed_averages_over_agent_windows() {
+        use crate::window::tests::straight_window;
+        let moving = straight_window(3, 8, 12); // every agent at 1.3975 m/s
+        let mut standing = straight_window(1, 8, 12);
+        standing.positions.fill([1.0, 1.0]);
+        let v = 0.5f64.hypot(0.25) / 0.4;
+        assert!((mean_observed_speed(&[moving.clone()]) - v).abs() < 1e-6);
+        // Three agents at v and one standing: 3v / 4, not the mean of the two windows' means.
+        let mean = mean_observed_speed(&[moving, standing]);
+        assert!((mean - 0.75 * v).abs() < 1e-6, "{mean}");
+        assert_eq!(mean_observed_speed(&[]), 0.0);
+    }
 
     #[test]
     fn config_sections_parse_with_defaults_and_reject_unknown_keys() {

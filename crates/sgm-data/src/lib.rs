@@ -30,7 +30,7 @@ pub mod windowing;
 pub use augment::{RandomRotation, rotate_window};
 pub use batch::{SceneBatch, SceneBatcher};
 pub use budget::{MAX_WINDOW_MEMORY_ENV, WindowBudget};
-pub use dataset::{DatasetConfig, SplitData, SplitStats};
+pub use dataset::{DatasetConfig, SplitData, SplitStats, mean_observed_speed};
 pub use error::{DataError, Result};
 pub use ethucy::EthUcyConfig;
 pub use sdd::SddConfig;

@@ -128,6 +128,20 @@ impl Window {
         &self.positions[i * t..(i + 1) * t]
     }
 
+    /// Agent `i`'s mean speed over its observed steps, `|p_t − p_{t−1}| / dt` averaged over
+    /// t = 1..T_obs, in native units per second; 0 with fewer than two observed steps.
+    pub fn observed_speed(&self, i: usize) -> f64 {
+        if self.t_obs < 2 || self.dt <= 0.0 {
+            return 0.0;
+        }
+        let track = &self.track(i)[..self.t_obs];
+        let path: f64 = track
+            .windows(2)
+            .map(|p| f64::from(p[1][0] - p[0][0]).hypot(f64::from(p[1][1] - p[0][1])))
+            .sum();
+        path / ((self.t_obs - 1) as f64 * f64::from(self.dt))
+    }
+
     /// Index of the robot agent, if the window has one.
     pub fn robot_index(&self) -> Option<usize> {
         self.agents.iter().position(|a| a.is_robot)
@@ -190,6 +204,24 @@ pub(crate) mod tests {
             }
             assert!((s.length_to_native(s.to_model([2.0, 0.0])[0]) - 2.0).abs() < 1e-5);
         }
+    }
+
+    #[test]
+    fn observed_speed_is_the_mean_step_length_over_dt() {
+        // Straight walkers step (0.5, -0.25) m every 0.4 s: 1.3975 m/s.
+        let mut w = straight_window(2, 4, 3);
+        let want = 0.5f64.hypot(0.25) / 0.4;
+        assert!((w.observed_speed(1) - want).abs() < 1e-6);
+        // Only observed steps count: a jump in the future changes nothing.
+        w.positions[6] = [100.0, 100.0];
+        assert!((w.observed_speed(0) - want).abs() < 1e-6);
+        // A standing agent, and a window with one observed step.
+        let t = w.seq_len();
+        for p in &mut w.positions[t..2 * t] {
+            *p = [3.0, 3.0];
+        }
+        assert_eq!(w.observed_speed(1), 0.0);
+        assert_eq!(straight_window(1, 1, 3).observed_speed(0), 0.0);
     }
 
     #[test]

@@ -64,6 +64,8 @@ fn stats_json_reports_every_split() {
     assert_eq!(v["splits"]["test"]["windows"], 3);
     assert_eq!(v["splits"]["test"]["frames"], 22);
     // 3 windows of 20 frames holding 7 agent-windows: 7·20 positions of 8 bytes and more.
+    let speed = v["splits"]["test"]["mean_speed"].as_f64().unwrap();
+    assert!((speed - 0.5f64.hypot(0.25) / 0.4).abs() < 1e-6, "{speed}");
     let bytes = v["splits"]["test"]["window_bytes"].as_u64().unwrap();
     assert!(
         (7 * 20 * 8..7 * 20 * 8 + 3 * 1024).contains(&bytes),
@@ -92,7 +94,11 @@ fn stats_table_and_data_dir_from_the_environment() {
         .find(|l| l.trim_start().starts_with("test"))
         .unwrap();
     let cols: Vec<&str> = test_line.split_whitespace().collect();
-    assert_eq!(cols, ["test", "1", "3", "7", "22", "64", "3", "0.00"]);
+    // Every fixture walker steps (0.5, -0.25) m per 0.4 s: 1.398 m/s.
+    assert_eq!(
+        cols,
+        ["test", "1", "3", "7", "22", "64", "3", "0.00", "1.398"]
+    );
 }
 
 #[test]

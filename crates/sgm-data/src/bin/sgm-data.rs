@@ -172,7 +172,7 @@ fn to_json(dataset: &str, scene: &str, splits: &[(Split, SplitStats)]) -> Value 
                 s.name().to_string(),
                 json!({"files": st.files, "windows": st.windows, "agents": st.agents,
                        "frames": st.frames, "rows": st.rows, "max_agents": st.max_agents,
-                       "window_bytes": st.window_bytes}),
+                       "window_bytes": st.window_bytes, "mean_speed": st.mean_speed}),
             )
         })
         .collect();
@@ -182,12 +182,12 @@ fn to_json(dataset: &str, scene: &str, splits: &[(Split, SplitStats)]) -> Value 
 fn print_table(dataset: &str, scene: &str, dir: &std::path::Path, splits: &[(Split, SplitStats)]) {
     println!("{dataset} {scene}  (data dir: {})", dir.display());
     println!(
-        "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6} {:>8}",
-        "split", "files", "windows", "agents", "frames", "rows", "max N", "MiB"
+        "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6} {:>8} {:>8}",
+        "split", "files", "windows", "agents", "frames", "rows", "max N", "MiB", "speed/s"
     );
     for (split, s) in splits {
         println!(
-            "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6} {:>8.2}",
+            "  {:<6} {:>6} {:>8} {:>8} {:>7} {:>8} {:>6} {:>8.2} {:>8.3}",
             split.name(),
             s.files,
             s.windows,
@@ -195,7 +195,8 @@ fn print_table(dataset: &str, scene: &str, dir: &std::path::Path, splits: &[(Spl
             s.frames,
             s.rows,
             s.max_agents,
-            s.window_bytes as f64 / (1u64 << 20) as f64
+            s.window_bytes as f64 / (1u64 << 20) as f64,
+            s.mean_speed
         );
     }
     println!();
