@@ -261,7 +261,7 @@ mod tests {
         let mut standing = straight_window(1, 8, 12);
         standing.positions.fill([1.0, 1.0]);
         let v = 0.5f64.hypot(0.25) / 0.4;
-        assert!((mean_observed_speed(&[moving.clone()]) - v).abs() < 1e-6);
+        assert!((mean_observed_speed(std::slice::from_ref(&moving)) - v).abs() < 1e-6);
         // Three agents at v and one standing: 3v / 4, not the mean of the two windows' means.
         let mean = mean_observed_speed(&[moving, standing]);
         assert!((mean - 0.75 * v).abs() < 1e-6, "{mean}");
