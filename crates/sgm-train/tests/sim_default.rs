@@ -6,16 +6,13 @@
 
 mod common;
 
-use std::path::Path;
-
 use sgm_data::{DatasetConfig, Split};
 use sgm_train::train_loop::prepare_data;
 use sgm_train::{TrainFile, train};
 
 #[test]
 fn configs_sim_toml_is_the_offline_default() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/sim.toml");
-    let f = TrainFile::load(&root).unwrap();
+    let f = TrainFile::load(&common::configs_dir().join("sim.toml")).unwrap();
     let DatasetConfig::Sim(sim) = &f.data else {
         panic!("configs/sim.toml is not a sim config: {:?}", f.data)
     };
@@ -26,21 +23,18 @@ fn configs_sim_toml_is_the_offline_default() {
 #[test]
 fn the_accuracy_ablation_switches_one_default_off_per_config() {
     // The full run is exactly the offline default's job.
-    check_accuracy_ablation("configs/ablation_accuracy", "configs/sim.toml");
+    check_accuracy_ablation("ablation_accuracy", "sim.toml");
 }
 
 #[test]
 fn the_hotel_accuracy_ablation_is_the_same_switches_on_the_quick_hotel_job() {
-    check_accuracy_ablation(
-        "configs/ablation_accuracy_hotel",
-        "configs/quick/hotel.toml",
-    );
+    check_accuracy_ablation("ablation_accuracy_hotel", "quick/hotel.toml");
     // ... and the same switches, file for file, as the simulated set.
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    for entry in std::fs::read_dir(root.join("configs/ablation_accuracy_hotel")).unwrap() {
+    let configs = common::configs_dir();
+    for entry in std::fs::read_dir(configs.join("ablation_accuracy_hotel")).unwrap() {
         let path = entry.unwrap().path();
-        let sim = root
-            .join("configs/ablation_accuracy")
+        let sim = configs
+            .join("ablation_accuracy")
             .join(path.file_name().unwrap());
         let (h, s) = (
             TrainFile::load(&path).unwrap(),
@@ -52,13 +46,13 @@ fn the_hotel_accuracy_ablation_is_the_same_switches_on_the_quick_hotel_job() {
     }
 }
 
-/// Every config in `dir` (relative to the workspace) is `reference`'s job with one default
+/// Every config in `dir` (relative to `configs/`) is `reference`'s job with one default
 /// switched off (`full`: none, `paper_reading`: all seven, `top_mode`: none, lambda_top on).
 fn check_accuracy_ablation(dir: &str, reference: &str) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let dir = root.join(dir);
+    let configs = common::configs_dir();
+    let dir = configs.join(dir);
     let full = TrainFile::load(&dir.join("full.toml")).unwrap();
-    let job = TrainFile::load(&root.join(reference)).unwrap();
+    let job = TrainFile::load(&configs.join(reference)).unwrap();
     assert_eq!(full.data, job.data);
     assert_eq!(full.model, job.model);
     let mut job_train = job.train.clone();
@@ -123,7 +117,7 @@ fn check_accuracy_ablation(dir: &str, reference: &str) {
 
 #[test]
 fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../configs/ablation");
+    let dir = common::configs_dir().join("ablation");
     let full = TrainFile::load(&dir.join("full.toml")).unwrap();
     let mut names = Vec::new();
     for entry in std::fs::read_dir(&dir).unwrap() {
