@@ -360,6 +360,7 @@ mod tests {
                 method: name.into(),
                 unit: "m".into(),
                 k: 20,
+                baselines: Vec::new(),
                 scenes: vec![SceneResult {
                     scene: "sim".into(),
                     metrics: Metrics {

@@ -1,7 +1,8 @@
 //! `sgm-eval`: score a trained run, or a baseline, on the test split and print the table.
 //!
 //! ```text
-//! sgm-eval --scene hotel                      # runs/hotel on eth_ucy hotel/test
+//! sgm-eval --scene hotel                      # runs/hotel on eth_ucy hotel/test, CVM and CVM-S beside
+//! sgm-eval --scene all --compare cvm,cvm-s,cv-anchors  # and the model's initialisation
 //! sgm-eval --scene all --markdown             # the five scenes and the Average
 //! sgm-eval --dataset sdd                      # runs/sdd
 //! sgm-eval --dataset sim                      # runs/sim on the simulated test split
@@ -75,6 +76,14 @@ struct Args {
     /// Score a baseline instead of a model.
     #[arg(long, value_enum)]
     baseline: Option<Baseline>,
+    /// Baselines scored on the same windows and printed beside a model's table, comma-separated
+    /// (`cv-anchors`, the model's own initialisation, fits k-means on each scene's train split:
+    /// seconds to a minute per scene on a CPU).
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "cvm,cvm-s")]
+    compare: Vec<Baseline>,
+    /// Print a model's table without the baselines beside it.
+    #[arg(long, conflicts_with = "compare")]
+    no_compare: bool,
     /// Modes K (the model's most probable K; CVM-S draws K).
     #[arg(long, default_value_t = 20)]
     k: usize,
@@ -161,19 +170,7 @@ fn forecaster(
 ) -> Result<(Box<dyn Forecaster>, DatasetConfig, Option<SgmConfig>)> {
     if let Some(b) = args.baseline {
         let dataset = default_dataset(args, scene.unwrap_or("all"))?;
-        let f: Box<dyn Forecaster> = match b {
-            Baseline::Cvm => Box::new(ConstantVelocity::new()),
-            Baseline::CvmS => Box::new(ConstantVelocity::sampled(args.k, 25.0, args.seed)),
-            Baseline::CvAnchors => {
-                let train = load_windows(&dataset, data, Split::Train)?;
-                Box::new(sgm_eval::anchors::cv_anchors(
-                    &train,
-                    args.k,
-                    sgm_eval::anchors::SEED,
-                    &device(&args.device)?,
-                )?)
-            }
-        };
+        let f = baseline(b, args, &dataset, data)?;
         return Ok((f, dataset, None));
     }
     let dir = match &args.checkpoint {
@@ -210,6 +207,28 @@ fn forecaster(
         );
     }
     Ok((Box::new(TopK { inner, k: args.k }), dataset, Some(cfg)))
+}
+
+/// The forecaster of a baseline on `dataset` (`cv-anchors` fits on its train split).
+fn baseline(
+    b: Baseline,
+    args: &Args,
+    dataset: &DatasetConfig,
+    data: &Path,
+) -> Result<Box<dyn Forecaster>> {
+    Ok(match b {
+        Baseline::Cvm => Box::new(ConstantVelocity::new()),
+        Baseline::CvmS => Box::new(ConstantVelocity::sampled(args.k, 25.0, args.seed)),
+        Baseline::CvAnchors => {
+            let train = load_windows(dataset, data, Split::Train)?;
+            Box::new(sgm_eval::anchors::cv_anchors(
+                &train,
+                args.k,
+                sgm_eval::anchors::SEED,
+                &device(&args.device)?,
+            )?)
+        }
+    })
 }
 
 /// `<runs>/<scene>`, or the checkpoint shipped in `models/<scene>` when there is no such run
@@ -271,6 +290,13 @@ fn run() -> Result<()> {
         None => None,
     };
     let mut results = Vec::new();
+    // A model's table gets the baselines beside it, scored on the same windows.
+    let compare: &[Baseline] = if args.no_compare || args.baseline.is_some() {
+        &[]
+    } else {
+        &args.compare
+    };
+    let mut baselines: Vec<Report> = Vec::new();
     let mut method = String::new();
     let mut unit = "m".to_string();
     let mut k_used = args.k;
@@ -310,6 +336,29 @@ fn run() -> Result<()> {
             ms_per_window: eval.ms_per_window,
             community: eval.community,
         });
+        for (j, &b) in compare.iter().enumerate() {
+            let mut f = baseline(b, &args, &dataset, &data)?;
+            let mut k = args.k;
+            let eval = evaluate(f.as_mut(), &windows, args.batch_size, |_, _, fc, _| {
+                k = fc.probs.first().map_or(k, Vec::len);
+                Ok(())
+            })?;
+            if baselines.len() == j {
+                baselines.push(Report {
+                    method: f.name(),
+                    unit: unit.clone(),
+                    k,
+                    scenes: Vec::new(),
+                    baselines: Vec::new(),
+                });
+            }
+            baselines[j].scenes.push(SceneResult {
+                scene: scene.clone(),
+                metrics: eval.metrics,
+                ms_per_window: eval.ms_per_window,
+                community: None,
+            });
+        }
     }
     if let Some(mut out) = export {
         out.flush()?;
@@ -319,6 +368,7 @@ fn run() -> Result<()> {
         unit,
         k: k_used,
         scenes: results,
+        baselines,
     };
     if args.markdown {
         print!("{}", report.markdown());

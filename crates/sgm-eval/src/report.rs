@@ -52,6 +52,9 @@ impl Published {
     }
 }
 
+/// A table row: scene (or `average`), its metrics, ms per window.
+type Row = (String, Metrics, f64);
+
 /// One evaluated scene.
 #[derive(Debug, Clone)]
 pub struct SceneResult {
@@ -76,6 +79,9 @@ pub struct Report {
     pub k: usize,
     /// Scenes in order.
     pub scenes: Vec<SceneResult>,
+    /// Baselines scored on the same windows, printed beside this report (`sgm-eval --compare`;
+    /// empty for a baseline's own report).
+    pub baselines: Vec<Report>,
 }
 
 impl Report {
@@ -89,7 +95,7 @@ impl Report {
         })
     }
 
-    fn rows(&self) -> Vec<(String, Metrics, f64)> {
+    fn rows(&self) -> Vec<Row> {
         let mut rows: Vec<_> = self
             .scenes
             .iter()
@@ -188,10 +194,59 @@ impl Report {
             .collect()
     }
 
-    /// An aligned plain-text table, and the community-recovery table where there is one.
+    fn comparison_header(&self) -> Vec<String> {
+        let u = &self.unit;
+        vec![
+            "scene".into(),
+            "method".into(),
+            "K".into(),
+            format!("minADE_K ({u})"),
+            format!("minFDE_K ({u})"),
+            format!("ADE ({u})"),
+            format!("FDE ({u})"),
+        ]
+    }
+
+    /// Per scene (and the average), this report's row and then each baseline's, on the same
+    /// windows; empty without baselines.
+    fn comparison_cells(&self) -> Vec<Vec<String>> {
+        if self.baselines.is_empty() {
+            return Vec::new();
+        }
+        let methods: Vec<(&Report, Vec<Row>)> = std::iter::once(self)
+            .chain(&self.baselines)
+            .map(|r| (r, r.rows()))
+            .collect();
+        let mut cells = Vec::new();
+        for (scene, _, _) in &methods[0].1 {
+            for (report, rows) in &methods {
+                if let Some((_, m, _)) = rows.iter().find(|(s, _, _)| s == scene) {
+                    cells.push(vec![
+                        scene.clone(),
+                        report.method.clone(),
+                        report.k.to_string(),
+                        format!("{:.3}", m.min_ade),
+                        format!("{:.3}", m.min_fde),
+                        format!("{:.3}", m.ade),
+                        format!("{:.3}", m.fde),
+                    ]);
+                }
+            }
+        }
+        cells
+    }
+
+    /// An aligned plain-text table, the baselines beside it and the community-recovery table
+    /// where there are some.
     pub fn text(&self) -> String {
         let mut out = format!("{} (K = {}, {})\n", self.method, self.k, self.unit);
         out += &text_table(&self.header(), &self.cells());
+        let comparison = self.comparison_cells();
+        if !comparison.is_empty() {
+            out +=
+                "\nbeside the baselines, on the same windows (ADE/FDE: the most probable mode)\n";
+            out += &text_table(&self.comparison_header(), &comparison);
+        }
         let community = self.community_cells();
         if !community.is_empty() {
             out += "\ncommunity recovery vs true groups (argmax S; mean over windows)\n";
@@ -200,9 +255,15 @@ impl Report {
         out
     }
 
-    /// A markdown table, and the community-recovery table where there is one.
+    /// A markdown table, the baselines beside it and the community-recovery table where there
+    /// are some.
     pub fn markdown(&self) -> String {
         let mut out = markdown_table(&self.header(), &self.cells());
+        let comparison = self.comparison_cells();
+        if !comparison.is_empty() {
+            out.push('\n');
+            out += &markdown_table(&self.comparison_header(), &comparison);
+        }
         let community = self.community_cells();
         if !community.is_empty() {
             out.push('\n');
@@ -211,7 +272,8 @@ impl Report {
         out
     }
 
-    /// `{"method":..,"unit":..,"k":..,"scenes":{"hotel":{..}},"average":{..}}`.
+    /// `{"method":..,"unit":..,"k":..,"scenes":{"hotel":{..}},"average":{..},"baselines":[..]}`,
+    /// each baseline a report of the same shape (with no baselines of its own).
     pub fn json(&self) -> Value {
         let entry = |m: &Metrics, ms: f64| {
             json!({
@@ -237,7 +299,11 @@ impl Report {
                 .map(|s| entry(&s.metrics, s.ms_per_window))
                 .unwrap_or(Value::Null),
         };
-        json!({"method": self.method, "unit": self.unit, "k": self.k, "scenes": scenes, "average": average})
+        let baselines: Vec<Value> = self.baselines.iter().map(Report::json).collect();
+        json!({
+            "method": self.method, "unit": self.unit, "k": self.k,
+            "scenes": scenes, "average": average, "baselines": baselines,
+        })
     }
 }
 
@@ -310,6 +376,7 @@ mod tests {
             method: "CVM".into(),
             unit: "m".into(),
             k: 20,
+            baselines: Vec::new(),
             scenes: vec![
                 SceneResult {
                     scene: "eth".into(),
@@ -350,6 +417,33 @@ mod tests {
         assert_eq!(v["scenes"]["hotel"]["community"]["model"]["nmi"], 0.75);
         assert_eq!(v["scenes"]["hotel"]["community"]["baseline"]["ari"], 0.25);
         assert!(v["scenes"]["eth"].get("community").is_none());
+    }
+
+    #[test]
+    fn baselines_sit_beside_the_model_per_scene_and_in_the_average() {
+        let mut r = report();
+        let mut cvm = report();
+        cvm.method = "base".into();
+        cvm.k = 1;
+        for s in &mut cvm.scenes {
+            s.metrics.min_ade *= 2.0;
+        }
+        r.baselines.push(cvm);
+        let md = r.markdown();
+        // Model row, then the baseline's, scene by scene and for the average.
+        let eth = md.find("| eth | CVM | 20 | 1.000 | 2.000 |").expect(&md);
+        let eth_base = md.find("| eth | base | 1 | 2.000 | 2.000 |").expect(&md);
+        let avg_base = md
+            .find("| average | base | 1 | 4.000 | 4.000 |")
+            .expect(&md);
+        assert!(eth < eth_base && eth_base < avg_base, "{md}");
+        assert!(r.text().contains("beside the baselines"));
+        let v = r.json();
+        assert_eq!(v["baselines"][0]["method"], "base");
+        assert_eq!(v["baselines"][0]["scenes"]["hotel"]["min_ade"], 6.0);
+        assert_eq!(v["baselines"][0]["baselines"], json!([]));
+        // No baselines: no comparison table.
+        assert!(!report().markdown().contains("| method |"));
     }
 
     #[test]

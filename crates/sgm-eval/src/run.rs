@@ -178,6 +178,7 @@ pub fn score_run(
         method: f.name(),
         unit: dataset.unit().suffix().to_string(),
         k: k_used,
+        baselines: Vec::new(),
         scenes: vec![SceneResult {
             scene: dataset.scene_label(),
             metrics: eval.metrics,

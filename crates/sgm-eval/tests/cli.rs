@@ -92,6 +92,70 @@ fn evaluates_a_run_and_exports_every_prediction() {
     // 12 frames, 4 + 3 per window: 6 windows of 3 agents.
     assert_eq!(report["scenes"]["toy"]["windows"], 6);
     assert_eq!(report["scenes"]["toy"]["agents"], 18);
+    // CVM and CVM-S beside the model by default, on the same windows. The toy walkers are
+    // straight lines at constant speed, so constant velocity is exact and its sampled version
+    // (headings rotated by N(0, 25°)) is not.
+    assert!(stdout.contains("beside the baselines"), "{stdout}");
+    let baselines = report["baselines"].as_array().unwrap();
+    assert_eq!(baselines.len(), 2, "{report}");
+    assert_eq!(baselines[0]["method"], "CVM");
+    assert_eq!(baselines[0]["k"], 1);
+    assert_eq!(baselines[0]["scenes"]["toy"]["agents"], 18);
+    assert!(baselines[0]["scenes"]["toy"]["min_fde"].as_f64().unwrap() < 1e-4);
+    assert!(
+        baselines[1]["method"]
+            .as_str()
+            .unwrap()
+            .starts_with("CVM-S")
+    );
+    assert_eq!(baselines[1]["k"], 4);
+    assert!(baselines[1]["scenes"]["toy"]["ade"].as_f64().unwrap() > 1e-3);
+    // --compare picks them (cv-anchors: fitted on the toy train split, exact on straight
+    // walkers as CVM is); --no-compare drops them.
+    let out = sgm_eval(&[
+        "--checkpoint",
+        d,
+        "--data-dir",
+        d,
+        "--compare",
+        "cv-anchors",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let baselines = report["baselines"].as_array().unwrap();
+    assert_eq!(baselines.len(), 1, "{report}");
+    assert!(
+        baselines[0]["method"]
+            .as_str()
+            .unwrap()
+            .starts_with("CV + anchors")
+    );
+    assert!(baselines[0]["scenes"]["toy"]["min_ade"].as_f64().unwrap() < 1e-4);
+    let out = sgm_eval(&[
+        "--checkpoint",
+        d,
+        "--data-dir",
+        d,
+        "--no-compare",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(!String::from_utf8_lossy(&out.stdout).contains("beside the baselines"));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["baselines"], serde_json::json!([]));
     let rows = std::fs::read_to_string(&csv).unwrap();
     let mut lines = rows.lines();
     assert_eq!(
