@@ -26,6 +26,7 @@ use burn::prelude::*;
 use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{DType, Distribution};
 
+use super::conv::causal_conv_silu;
 use super::fused::{fused_scan_available, selective_scan_fused};
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
@@ -36,7 +37,8 @@ pub enum ScanKind {
     Prefix,
     /// One step at a time, the reference recurrence.
     Sequential,
-    /// One fused op with a hand-written backward (`crate::mamba::fused`), the default: on
+    /// One fused op with a hand-written backward (`crate::mamba::fused`), and the causal conv +
+    /// SiLU as another (`crate::mamba::conv`), the default: on
     /// backends with a route (NdArray, Flex, autodiff over them; see
     /// [`fused_scan_available`]); elsewhere (wgpu) the same as `Sequential`.
     Fused,
@@ -248,6 +250,64 @@ impl MambaBlock {
         self.forward_with_state(x, None).0
     }
 
+    /// The causal depthwise conv and SiLU on Burn's ops: `x` transposed to `[b, i, l]` for
+    /// `Conv1d`, which pads k − 1 zeros on the left (a carried `history` `[b, i, k−1]` replaces
+    /// them), and back. Returns u `[b, l, i]` and the new conv state `[b, i, k−1]`.
+    fn conv_silu_tensor_ops(
+        &self,
+        x_bli: Tensor<3>,
+        history_bik: Option<Tensor<3>>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, l, i] = x_bli.dims();
+        let k = self.d_conv();
+        let x_bil = x_bli.swap_dims(1, 2);
+        let (conv_bil, conv_state) = match history_bik {
+            None => {
+                let history = Tensor::cat(
+                    vec![
+                        Tensor::zeros([b, i, k - 1], (&x_bil.device(), x_bil.dtype())),
+                        x_bil.clone(),
+                    ],
+                    2,
+                );
+                (self.conv1d.forward(x_bil), history.narrow(2, l, k - 1))
+            }
+            Some(h) => {
+                let history = Tensor::cat(vec![h, x_bil], 2); // [b, i, k−1+l]
+                let full = self.conv1d.forward(history.clone()); // [b, i, k−1+l]
+                (full.narrow(2, k - 1, l), history.narrow(2, l, k - 1))
+            }
+        };
+        (silu(conv_bil.swap_dims(1, 2)), conv_state)
+    }
+
+    /// The same through the fused op ([`causal_conv_silu`]), which reads `x` in its `[b, l, i]`
+    /// layout. The new conv state is the last k − 1 steps of `[history ; x]`.
+    fn conv_silu_fused(
+        &self,
+        x_bli: Tensor<3>,
+        history_bik: Option<Tensor<3>>,
+    ) -> (Tensor<3>, Tensor<3>) {
+        let [b, l, i] = x_bli.dims();
+        let k = self.d_conv();
+        let history_bki = history_bik.map(|h| h.swap_dims(1, 2));
+        let state_bki = if l >= k - 1 {
+            x_bli.clone().narrow(1, l - (k - 1), k - 1)
+        } else {
+            let history = history_bki
+                .clone()
+                .unwrap_or_else(|| Tensor::zeros([b, k - 1, i], (&x_bli.device(), x_bli.dtype())));
+            Tensor::cat(vec![history, x_bli.clone()], 1).narrow(1, l, k - 1)
+        };
+        let u = causal_conv_silu(
+            x_bli,
+            self.conv1d.weight.val(),
+            self.conv1d.bias.as_ref().map(|p| p.val()),
+            history_bki,
+        );
+        (u, state_bki.swap_dims(1, 2))
+    }
+
     /// The mixer over a sequence that continues `state` (zeros when `None`), returning the
     /// state after its last token so that [`step`](Self::step) can go on from there.
     ///
@@ -260,33 +320,19 @@ impl MambaBlock {
         state: Option<MambaState>,
     ) -> (Tensor<3>, MambaState) {
         let [b, l, _] = x.dims();
-        let (i, k, n, r) = (self.d_inner(), self.d_conv(), self.d_state, self.dt_rank);
+        let (i, n, r) = (self.d_inner(), self.d_state, self.dt_rank);
         // Mixed precision (crate::precision): projections in their type, the scan in A's.
         let (io, proj, sd) = (x.dtype(), self.proj_dtype(), self.scan_dtype());
         let xz_bl2i = self.in_proj.forward(x.cast(proj));
         let x_bli = xz_bl2i.clone().narrow(2, 0, i);
         let z_bli = xz_bl2i.narrow(2, i, i);
 
-        // Causal conv: the layer pads k − 1 zeros on the left; a carried state replaces them.
-        let x_bil = x_bli.swap_dims(1, 2);
-        let (conv_bil, conv_state) = match &state {
-            None => {
-                let history = Tensor::cat(
-                    vec![
-                        Tensor::zeros([b, i, k - 1], (&x_bil.device(), proj)),
-                        x_bil.clone(),
-                    ],
-                    2,
-                );
-                (self.conv1d.forward(x_bil), history.narrow(2, l, k - 1))
-            }
-            Some(s) => {
-                let history = Tensor::cat(vec![s.conv_bik.clone().cast(proj), x_bil], 2); // [b, i, k−1+l]
-                let full = self.conv1d.forward(history.clone()); // [b, i, k−1+l]
-                (full.narrow(2, k - 1, l), history.narrow(2, l, k - 1))
-            }
+        let fused = self.scan == ScanKind::Fused && fused_scan_available(&x_bli.device());
+        let (u_bli, conv_state) = if fused {
+            self.conv_silu_fused(x_bli, state.as_ref().map(|s| s.conv_bik.clone().cast(proj)))
+        } else {
+            self.conv_silu_tensor_ops(x_bli, state.as_ref().map(|s| s.conv_bik.clone().cast(proj)))
         };
-        let u_bli = silu(conv_bil.swap_dims(1, 2));
         assert_shape!(u_bli, [b, l, i]);
 
         let dbc = self.x_proj.forward(u_bli.clone()); // [b, l, r + 2n]

@@ -146,21 +146,45 @@ fn host_backward<B: Backend>(
 struct HostScan<B: Backend> {
     dims: ScanDims,
     data: [Vec<f32>; 7],
+    out: HostWriter<B>,
+}
+
+/// Writes host `f32` results back as tensors on a CPU backend's device, in the inputs' type.
+pub(crate) struct HostWriter<B: Backend> {
     device: burn::backend::tensor::Device<B>,
     dtype: DType,
+}
+
+impl<B: Backend> HostWriter<B> {
+    /// A writer for the device and type of `tensor`.
+    pub(crate) fn like(tensor: &FloatTensor<B>) -> Self {
+        Self {
+            device: tensor.device(),
+            dtype: tensor.dtype(),
+        }
+    }
+
+    /// `values` as a tensor of `shape`.
+    pub(crate) fn write(&self, values: Vec<f32>, shape: impl Into<Shape>) -> FloatTensor<B> {
+        let data = TensorData::new(values, shape.into());
+        let data = if self.dtype == DType::F32 {
+            data
+        } else {
+            data.convert_dtype(self.dtype)
+        };
+        B::float_from_data(data, &self.device)
+    }
 }
 
 impl<B: Backend> HostScan<B> {
     fn read(inputs: [FloatTensor<B>; 7]) -> Self {
         let [b, l, i] = dims3(&inputs[0].shape());
         let n = inputs[2].shape()[1];
-        let device = inputs[0].device();
-        let dtype = inputs[0].dtype();
+        let out = HostWriter::like(&inputs[0]);
         Self {
             dims: ScanDims { b, l, i, n },
             data: inputs.map(read_f32::<B>),
-            device,
-            dtype,
+            out,
         }
     }
 
@@ -178,13 +202,7 @@ impl<B: Backend> HostScan<B> {
     }
 
     fn write(&self, values: Vec<f32>, shape: impl Into<Shape>) -> FloatTensor<B> {
-        let data = TensorData::new(values, shape.into());
-        let data = if self.dtype == DType::F32 {
-            data
-        } else {
-            data.convert_dtype(self.dtype)
-        };
-        B::float_from_data(data, &self.device)
+        self.out.write(values, shape)
     }
 }
 
@@ -201,7 +219,7 @@ fn dims3(shape: &Shape) -> [usize; 3] {
 /// read from its array (a slice copy, or one strided copy for a view such as the narrowed B and
 /// C or the transposed conv output): NdArray's generic `into_data` walks views element by
 /// element, which cost more than the scan itself.
-fn read_f32<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
+pub(crate) fn read_f32<B: Backend>(tensor: FloatTensor<B>) -> Vec<f32> {
     #[cfg(feature = "ndarray")]
     if let Some(burn::backend::ndarray::NdArrayTensor::F32(storage)) =
         (&tensor as &dyn std::any::Any).downcast_ref()

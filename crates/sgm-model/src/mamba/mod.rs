@@ -4,16 +4,20 @@
 //!   (paper Eqs. 1-2), as a parallel prefix scan and as the naive per-step reference.
 //! - [`fused`]: the same scan as one Burn backend-extension op with a hand-written backward,
 //!   running the host kernels of [`kernel`] on the CPU backends.
+//! - [`conv`]: the mixer's causal depthwise conv and SiLU as one such op, reading `[b, l, i]`
+//!   as it is (no transposes), with its backward.
 //! - [`block`]: the Mamba mixer with the reference parameter names, `forward` over a sequence and
 //!   `step` for one token with a [`MambaState`]; and the pre-norm residual [`MambaLayer`].
 //! - [`cycle`]: one scan over `[flip(x), x]` mixed by a learned `σ(θ)` per layer.
 
 pub mod block;
+pub mod conv;
 pub mod cycle;
 pub mod fused;
 pub mod kernel;
 pub mod scan;
 
 pub use block::{MambaBlock, MambaConfig, MambaLayer, MambaState, ScanKind};
+pub use conv::{CausalConvSiluOps, causal_conv_silu};
 pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};
 pub use fused::{SelectiveScanOps, fused_scan_available, selective_scan_fused};
