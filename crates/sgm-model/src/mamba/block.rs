@@ -250,62 +250,48 @@ impl MambaBlock {
         self.forward_with_state(x, None).0
     }
 
-    /// The causal depthwise conv and SiLU on Burn's ops: `x` transposed to `[b, i, l]` for
-    /// `Conv1d`, which pads k − 1 zeros on the left (a carried `history` `[b, i, k−1]` replaces
-    /// them), and back. Returns u `[b, l, i]` and the new conv state `[b, i, k−1]`.
-    fn conv_silu_tensor_ops(
-        &self,
-        x_bli: Tensor<3>,
-        history_bik: Option<Tensor<3>>,
-    ) -> (Tensor<3>, Tensor<3>) {
+    /// The conv state after `x`: the last k − 1 steps of `[history ; x]` (history: zeros when
+    /// `None`), `[b, i, k−1]`.
+    fn next_conv_state(&self, x_bli: &Tensor<3>, history_bik: Option<&Tensor<3>>) -> Tensor<3> {
         let [b, l, i] = x_bli.dims();
         let k = self.d_conv();
-        let x_bil = x_bli.swap_dims(1, 2);
-        let (conv_bil, conv_state) = match history_bik {
-            None => {
-                let history = Tensor::cat(
-                    vec![
-                        Tensor::zeros([b, i, k - 1], (&x_bil.device(), x_bil.dtype())),
-                        x_bil.clone(),
-                    ],
-                    2,
-                );
-                (self.conv1d.forward(x_bil), history.narrow(2, l, k - 1))
-            }
-            Some(h) => {
-                let history = Tensor::cat(vec![h, x_bil], 2); // [b, i, k−1+l]
-                let full = self.conv1d.forward(history.clone()); // [b, i, k−1+l]
-                (full.narrow(2, k - 1, l), history.narrow(2, l, k - 1))
-            }
-        };
-        (silu(conv_bil.swap_dims(1, 2)), conv_state)
+        if l >= k - 1 {
+            return x_bli.clone().narrow(1, l - (k - 1), k - 1).swap_dims(1, 2);
+        }
+        let history = history_bik
+            .cloned()
+            .unwrap_or_else(|| Tensor::zeros([b, i, k - 1], (&x_bli.device(), x_bli.dtype())));
+        Tensor::cat(vec![history, x_bli.clone().swap_dims(1, 2)], 2).narrow(2, l, k - 1)
     }
 
-    /// The same through the fused op ([`causal_conv_silu`]), which reads `x` in its `[b, l, i]`
-    /// layout. The new conv state is the last k − 1 steps of `[history ; x]`.
-    fn conv_silu_fused(
+    /// The causal depthwise conv and SiLU, u `[b, l, i]`. Fused ([`causal_conv_silu`], reading
+    /// `x` in its `[b, l, i]` layout) or on Burn's ops: `x` transposed to `[b, i, l]` for
+    /// `Conv1d`, which pads k − 1 zeros on the left (a carried `history` `[b, i, k−1]` replaces
+    /// them), and back.
+    fn conv_silu(
         &self,
         x_bli: Tensor<3>,
         history_bik: Option<Tensor<3>>,
-    ) -> (Tensor<3>, Tensor<3>) {
-        let [b, l, i] = x_bli.dims();
-        let k = self.d_conv();
-        let history_bki = history_bik.map(|h| h.swap_dims(1, 2));
-        let state_bki = if l >= k - 1 {
-            x_bli.clone().narrow(1, l - (k - 1), k - 1)
-        } else {
-            let history = history_bki
-                .clone()
-                .unwrap_or_else(|| Tensor::zeros([b, k - 1, i], (&x_bli.device(), x_bli.dtype())));
-            Tensor::cat(vec![history, x_bli.clone()], 1).narrow(1, l, k - 1)
+        fused: bool,
+    ) -> Tensor<3> {
+        if fused {
+            return causal_conv_silu(
+                x_bli,
+                self.conv1d.weight.val(),
+                self.conv1d.bias.as_ref().map(|p| p.val()),
+                history_bik.map(|h| h.swap_dims(1, 2)),
+            );
+        }
+        let l = x_bli.dims()[1];
+        let x_bil = x_bli.swap_dims(1, 2);
+        let conv_bil = match history_bik {
+            None => self.conv1d.forward(x_bil),
+            Some(h) => {
+                let full = self.conv1d.forward(Tensor::cat(vec![h, x_bil], 2)); // [b, i, k−1+l]
+                full.narrow(2, self.d_conv() - 1, l)
+            }
         };
-        let u = causal_conv_silu(
-            x_bli,
-            self.conv1d.weight.val(),
-            self.conv1d.bias.as_ref().map(|p| p.val()),
-            history_bki,
-        );
-        (u, state_bki.swap_dims(1, 2))
+        silu(conv_bil.swap_dims(1, 2))
     }
 
     /// The mixer over a sequence that continues `state` (zeros when `None`), returning the
@@ -328,11 +314,9 @@ impl MambaBlock {
         let z_bli = xz_bl2i.narrow(2, i, i);
 
         let fused = self.scan == ScanKind::Fused && fused_scan_available(&x_bli.device());
-        let (u_bli, conv_state) = if fused {
-            self.conv_silu_fused(x_bli, state.as_ref().map(|s| s.conv_bik.clone().cast(proj)))
-        } else {
-            self.conv_silu_tensor_ops(x_bli, state.as_ref().map(|s| s.conv_bik.clone().cast(proj)))
-        };
+        let history_bik = state.as_ref().map(|s| s.conv_bik.clone().cast(proj));
+        let conv_state = self.next_conv_state(&x_bli, history_bik.as_ref());
+        let u_bli = self.conv_silu(x_bli, history_bik, fused);
         assert_shape!(u_bli, [b, l, i]);
 
         let dbc = self.x_proj.forward(u_bli.clone()); // [b, l, r + 2n]

@@ -92,11 +92,15 @@ impl ConvSlices<'_> {
         }
     }
 
-    /// The pre-activations of one row `[l, i]` into `p`.
-    fn pre_activation(&self, dims: ConvDims, row: usize, p: &mut [f32]) {
+    /// The weights transposed to `[k, i]`, so that every inner loop runs over channels.
+    fn weights_ki(&self, dims: ConvDims) -> Vec<f32> {
+        let ConvDims { i, k, .. } = dims;
+        (0..k * i).map(|v| self.w[(v % i) * k + v / i]).collect()
+    }
+
+    /// The pre-activations of one row `[l, i]` into `p`, given [`weights_ki`](Self::weights_ki).
+    fn pre_activation(&self, dims: ConvDims, w_ki: &[f32], row: usize, p: &mut [f32]) {
         let ConvDims { l, i, k, .. } = dims;
-        // The weights transposed to [k, i], so that every inner loop runs over channels.
-        let w_ki: Vec<f32> = (0..k * i).map(|v| self.w[(v % i) * k + v / i]).collect();
         for t in 0..l {
             let p_t = &mut p[t * i..(t + 1) * i];
             p_t.copy_from_slice(self.bias);
@@ -118,11 +122,12 @@ fn sigmoid(p: f32) -> f32 {
 pub fn conv_silu_forward(s: ConvDims, inp: ConvSlices<'_>) -> Vec<f32> {
     inp.check(s);
     let ConvDims { b, l, i, .. } = s;
+    let w_ki = inp.weights_ki(s);
     let mut u = vec![0.0; b * l * i];
     u.par_chunks_mut((l * i).max(1))
         .enumerate()
         .for_each(|(row, u)| {
-            inp.pre_activation(s, row, u);
+            inp.pre_activation(s, &w_ki, row, u);
             for v in u.iter_mut() {
                 *v *= sigmoid(*v);
             }
@@ -149,17 +154,17 @@ pub fn conv_silu_backward(s: ConvDims, inp: ConvSlices<'_>, du: &[f32]) -> ConvG
     let ConvDims { b, l, i, k } = s;
     assert_eq!(du.len(), b * l * i, "fused conv: du");
     let pad = k - 1;
+    let w_ki = inp.weights_ki(s);
     // Per row: ∂x̃ [k−1+l, i] and the partial ∂w [k, i] (channels inner) and ∂bias [i].
     let rows: Vec<(Vec<f32>, Vec<f32>, Vec<f32>)> = (0..b)
         .into_par_iter()
         .map(|row| {
             let mut g = vec![0.0; l * i];
-            inp.pre_activation(s, row, &mut g);
+            inp.pre_activation(s, &w_ki, row, &mut g);
             for (g, &d) in g.iter_mut().zip(&du[row * l * i..(row + 1) * l * i]) {
                 let sig = sigmoid(*g);
                 *g = d * sig * (1.0 + *g * (1.0 - sig));
             }
-            let w_ki: Vec<f32> = (0..k * i).map(|v| inp.w[(v % i) * k + v / i]).collect();
             let mut dx = vec![0.0; (pad + l) * i];
             let mut dw = vec![0.0; k * i];
             let mut db = vec![0.0; i];
