@@ -58,6 +58,18 @@ fn sgm_eval(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
+/// Runs `sgm-eval` with `args` and `--json json`, which must succeed; its stdout and report.
+fn sgm_eval_json(args: &[&str], json: &Path) -> (String, serde_json::Value) {
+    let out = sgm_eval(&[args, &["--json", json.to_str().unwrap()]].concat());
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
+    (String::from_utf8_lossy(&out.stdout).into_owned(), report)
+}
+
 #[test]
 fn evaluates_a_run_and_exports_every_prediction() {
     let dir = tempfile::tempdir().unwrap();
@@ -65,30 +77,23 @@ fn evaluates_a_run_and_exports_every_prediction() {
     let d = dir.path().to_str().unwrap();
     let json = dir.path().join("r.json");
     let csv = dir.path().join("p.csv");
-    let out = sgm_eval(&[
-        "--checkpoint",
-        d,
-        "--data-dir",
-        d,
-        "--k",
-        "4",
-        "--json",
-        json.to_str().unwrap(),
-        "--export-predictions",
-        csv.to_str().unwrap(),
-    ]);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (stdout, report) = sgm_eval_json(
+        &[
+            "--checkpoint",
+            d,
+            "--data-dir",
+            d,
+            "--k",
+            "4",
+            "--export-predictions",
+            csv.to_str().unwrap(),
+        ],
+        &json,
     );
     assert!(
         stdout.contains("minADE_4") && stdout.contains("toy"),
         "{stdout}"
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     // 12 frames, 4 + 3 per window: 6 windows of 3 agents.
     assert_eq!(report["scenes"]["toy"]["windows"], 6);
     assert_eq!(report["scenes"]["toy"]["agents"], 18);
@@ -112,23 +117,17 @@ fn evaluates_a_run_and_exports_every_prediction() {
     assert!(baselines[1]["scenes"]["toy"]["ade"].as_f64().unwrap() > 1e-3);
     // --compare picks them (cv-anchors: fitted on the toy train split, exact on straight
     // walkers as CVM is); --no-compare drops them.
-    let out = sgm_eval(&[
-        "--checkpoint",
-        d,
-        "--data-dir",
-        d,
-        "--compare",
-        "cv-anchors",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (_, report) = sgm_eval_json(
+        &[
+            "--checkpoint",
+            d,
+            "--data-dir",
+            d,
+            "--compare",
+            "cv-anchors",
+        ],
+        &json,
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     let baselines = report["baselines"].as_array().unwrap();
     assert_eq!(baselines.len(), 1, "{report}");
     assert!(
@@ -138,23 +137,9 @@ fn evaluates_a_run_and_exports_every_prediction() {
             .starts_with("CV + anchors")
     );
     assert!(baselines[0]["scenes"]["toy"]["min_ade"].as_f64().unwrap() < 1e-4);
-    let out = sgm_eval(&[
-        "--checkpoint",
-        d,
-        "--data-dir",
-        d,
-        "--no-compare",
-        "--json",
-        json.to_str().unwrap(),
-    ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert!(!String::from_utf8_lossy(&out.stdout).contains("beside the baselines"));
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let (stdout, report) =
+        sgm_eval_json(&["--checkpoint", d, "--data-dir", d, "--no-compare"], &json);
+    assert!(!stdout.contains("beside the baselines"));
     assert_eq!(report["baselines"], serde_json::json!([]));
     let rows = std::fs::read_to_string(&csv).unwrap();
     let mut lines = rows.lines();
