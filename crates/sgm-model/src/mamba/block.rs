@@ -27,7 +27,7 @@ use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{DType, Distribution};
 
 use super::conv::causal_conv_silu;
-use super::fused::{fused_scan_available, selective_scan_fused};
+use super::fused::{fused_scan_available, selective_scan_fused_gated};
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
 /// How the selective scan is evaluated (same result, different cost).
@@ -323,9 +323,9 @@ impl MambaBlock {
         let dt_blr = dbc.clone().narrow(2, 0, r);
         let b_bln = dbc.clone().narrow(2, r, n);
         let c_bln = dbc.narrow(2, r + n, n);
-        let delta_bli = softplus(self.dt_proj.forward(dt_blr), 1.0);
+        let dt_raw_bli = self.dt_proj.forward(dt_blr);
 
-        let input = ScanInput {
+        let input = |delta_bli: Tensor<3>| ScanInput {
             x_bli: u_bli.cast(sd),
             delta_bli: delta_bli.cast(sd),
             a_in: self.a_log.val().exp().neg(),
@@ -334,18 +334,21 @@ impl MambaBlock {
             d_i: self.d.val(),
             h0_bin: state.map(|s| s.ssm_bin.cast(sd)),
         };
-        let out = match self.scan {
-            ScanKind::Prefix => selective_scan(input),
-            ScanKind::Sequential => selective_scan_naive(input),
-            ScanKind::Fused if fused_scan_available(&input.x_bli.device()) => {
-                selective_scan_fused(input)
-            }
-            ScanKind::Fused => selective_scan_naive(input),
+        let (y_bli, h_bin) = if fused {
+            // softplus(Δ), the scan and the SiLU(z) gate in one op.
+            let out = selective_scan_fused_gated(input(dt_raw_bli), z_bli.cast(sd));
+            (out.y_bli.cast(proj), out.h_bin)
+        } else {
+            let input = input(softplus(dt_raw_bli, 1.0));
+            let out = match self.scan {
+                ScanKind::Prefix => selective_scan(input),
+                _ => selective_scan_naive(input),
+            };
+            (out.y_bli.cast(proj) * silu(z_bli), out.h_bin)
         };
-        let y_bli = out.y_bli.cast(proj) * silu(z_bli);
         let state = MambaState {
             conv_bik: conv_state,
-            ssm_bin: out.h_bin,
+            ssm_bin: h_bin,
         };
         (self.out_proj.forward(y_bli).cast(io), state)
     }

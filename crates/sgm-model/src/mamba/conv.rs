@@ -14,7 +14,7 @@
 //! transposes back and applies SiLU: four ops, two copies and a libm `exp` per element, and a
 //! grouped-conv backward. Here the conv reads x in its `[b, l, i]` layout (channels contiguous,
 //! so the inner loops vectorise), the pre-activation is never stored (the backward recomputes
-//! it), and σ uses the scan's polynomial `exp` ([`exp_fast`]). Batch rows run in parallel.
+//! it), and σ uses the scan's polynomial `exp` ([`exp_fast`](super::kernel::exp_fast)). Batch rows run in parallel.
 //!
 //! Routes as the fused scan's ([`super::fused`]): NdArray, Flex and Autodiff over either;
 //! [`fused_scan_available`](super::fused_scan_available) says whether a device has them.
@@ -34,7 +34,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::fused::{HostWriter, fused_scan_available, read_f32};
-use super::kernel::exp_fast;
+use super::kernel::sigmoid_fast as sigmoid;
 
 /// Sizes of one conv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -112,10 +112,6 @@ impl ConvSlices<'_> {
             }
         }
     }
-}
-
-fn sigmoid(p: f32) -> f32 {
-    1.0 / (1.0 + exp_fast(-p))
 }
 
 /// Forward: u = SiLU(conv(x̃)) `[b, l, i]`.

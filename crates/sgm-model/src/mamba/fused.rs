@@ -40,6 +40,11 @@ use super::scan::{ScanInput, ScanOutput};
 
 /// The fused scan op. Both methods have host bodies (read, scan on the CPU, write) that the CPU
 /// backends use as they are; [`Autodiff`] overrides the forward to record the backward.
+///
+/// Two stages of the mixer around the scan can run inside it (see [`super::kernel`]):
+/// `softplus` (the Δ input is the raw `dt_proj` output) and, with `gate`, the gate `z` (the
+/// output is `y ⊙ SiLU(z)`). Without `gate`, `z` is not read (any tensor will do; the callers
+/// pass `x`) and gets no gradient: Burn's extension routing takes tensors, not optional ones.
 #[backend_extension(
     NdArray: cfg(feature = "ndarray"),
     Flex: cfg(feature = "flex"),
@@ -50,7 +55,7 @@ pub trait SelectiveScanOps: Backend {
     ///
     /// # Shapes
     /// - `x`, `delta`: `[b, l, i]`; `a`: `[i, n]`; `b`, `c`: `[b, l, n]`; `d`: `[i]`;
-    ///   `h0`: `[b, i, n]`
+    ///   `h0`: `[b, i, n]`; `z`: `[b, l, i]`
     /// - output: `y` `[b, l, i]` and the last state `[b, i, n]`
     #[allow(clippy::too_many_arguments)]
     fn selective_scan_fused(
@@ -61,14 +66,17 @@ pub trait SelectiveScanOps: Backend {
         c: FloatTensor<Self>,
         d: FloatTensor<Self>,
         h0: FloatTensor<Self>,
+        z: FloatTensor<Self>,
+        gate: bool,
+        softplus: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        host_forward::<Self>([x, delta, a, b, c, d, h0])
+        host_forward::<Self>([x, delta, a, b, c, d, h0], gate.then_some(z), softplus)
     }
 
-    /// Gradients of the seven inputs of [`selective_scan_fused`](Self::selective_scan_fused)
-    /// given those of its outputs, `dy` `[b, l, i]` and `dh` `[b, i, n]`; returned in input
-    /// order (x, Δ, A, B, C, D, h₀).
-    #[allow(clippy::too_many_arguments, clippy::type_complexity)]
+    /// Gradients of the inputs of [`selective_scan_fused`](Self::selective_scan_fused) given
+    /// those of its outputs, `dy` `[b, l, i]` and `dh` `[b, i, n]`; returned in input order
+    /// (x, Δ, A, B, C, D, h₀, and z with `gate`).
+    #[allow(clippy::too_many_arguments)]
     fn selective_scan_fused_backward(
         x: FloatTensor<Self>,
         delta: FloatTensor<Self>,
@@ -77,18 +85,19 @@ pub trait SelectiveScanOps: Backend {
         c: FloatTensor<Self>,
         d: FloatTensor<Self>,
         h0: FloatTensor<Self>,
+        z: FloatTensor<Self>,
+        gate: bool,
+        softplus: bool,
         dy: FloatTensor<Self>,
         dh: FloatTensor<Self>,
-    ) -> (
-        FloatTensor<Self>,
-        FloatTensor<Self>,
-        FloatTensor<Self>,
-        FloatTensor<Self>,
-        FloatTensor<Self>,
-        FloatTensor<Self>,
-        FloatTensor<Self>,
-    ) {
-        host_backward::<Self>([x, delta, a, b, c, d, h0], dy, dh)
+    ) -> Vec<FloatTensor<Self>> {
+        host_backward::<Self>(
+            [x, delta, a, b, c, d, h0],
+            gate.then_some(z),
+            softplus,
+            dy,
+            dh,
+        )
     }
 }
 
@@ -98,19 +107,12 @@ impl SelectiveScanOps for burn::backend::NdArray {}
 #[cfg(feature = "flex")]
 impl SelectiveScanOps for burn::backend::Flex {}
 
-/// The seven gradients of [`SelectiveScanOps::selective_scan_fused_backward`], in input order.
-pub type ScanGradTensors<B> = (
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-    FloatTensor<B>,
-);
-
-fn host_forward<B: Backend>(inputs: [FloatTensor<B>; 7]) -> (FloatTensor<B>, FloatTensor<B>) {
-    let host = HostScan::<B>::read(inputs);
+fn host_forward<B: Backend>(
+    inputs: [FloatTensor<B>; 7],
+    z: Option<FloatTensor<B>>,
+    softplus: bool,
+) -> (FloatTensor<B>, FloatTensor<B>) {
+    let host = HostScan::<B>::read(inputs, z, softplus);
     let ScanDims { b, l, i, n } = host.dims;
     let mut y = vec![0.0; b * l * i];
     let mut h = vec![0.0; b * i * n];
@@ -120,10 +122,12 @@ fn host_forward<B: Backend>(inputs: [FloatTensor<B>; 7]) -> (FloatTensor<B>, Flo
 
 fn host_backward<B: Backend>(
     inputs: [FloatTensor<B>; 7],
+    z: Option<FloatTensor<B>>,
+    softplus: bool,
     dy: FloatTensor<B>,
     dh: FloatTensor<B>,
-) -> ScanGradTensors<B> {
-    let host = HostScan::<B>::read(inputs);
+) -> Vec<FloatTensor<B>> {
+    let host = HostScan::<B>::read(inputs, z, softplus);
     let ScanDims { b, l, i, n } = host.dims;
     let g = scan_backward(
         host.dims,
@@ -131,7 +135,8 @@ fn host_backward<B: Backend>(
         &read_f32::<B>(dy),
         &read_f32::<B>(dh),
     );
-    (
+    let gated = host.z.is_some();
+    let mut out = vec![
         host.write(g.x, [b, l, i]),
         host.write(g.delta, [b, l, i]),
         host.write(g.a, [i, n]),
@@ -139,13 +144,19 @@ fn host_backward<B: Backend>(
         host.write(g.c, [b, l, n]),
         host.write(g.d, [i]),
         host.write(g.h0, [b, i, n]),
-    )
+    ];
+    if gated {
+        out.push(host.write(g.z, [b, l, i]));
+    }
+    out
 }
 
-/// The seven inputs on the host as `f32`, with the device and type to write results back in.
+/// The inputs on the host as `f32`, with the device and type to write results back in.
 struct HostScan<B: Backend> {
     dims: ScanDims,
     data: [Vec<f32>; 7],
+    z: Option<Vec<f32>>,
+    softplus: bool,
     out: HostWriter<B>,
 }
 
@@ -177,13 +188,15 @@ impl<B: Backend> HostWriter<B> {
 }
 
 impl<B: Backend> HostScan<B> {
-    fn read(inputs: [FloatTensor<B>; 7]) -> Self {
+    fn read(inputs: [FloatTensor<B>; 7], z: Option<FloatTensor<B>>, softplus: bool) -> Self {
         let [b, l, i] = dims3(&inputs[0].shape());
         let n = inputs[2].shape()[1];
         let out = HostWriter::like(&inputs[0]);
         Self {
             dims: ScanDims { b, l, i, n },
             data: inputs.map(read_f32::<B>),
+            z: z.map(read_f32::<B>),
+            softplus,
             out,
         }
     }
@@ -198,6 +211,8 @@ impl<B: Backend> HostScan<B> {
             c,
             d,
             h0,
+            z: self.z.as_deref(),
+            softplus: self.softplus,
         }
     }
 
@@ -251,71 +266,99 @@ impl<B: Backend + SelectiveScanOps, C: CheckpointStrategy> SelectiveScanOps for 
         c: FloatTensor<Self>,
         d: FloatTensor<Self>,
         h0: FloatTensor<Self>,
+        z: FloatTensor<Self>,
+        gate: bool,
+        softplus: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        /// Backward node of the fused scan: its single output is `[y.flatten(), h.flatten()]`.
-        #[derive(Debug)]
-        struct FusedScanBackward;
+        match gate {
+            false => record::<B, C, 7>([x, delta, a, b, c, d, h0], softplus),
+            true => record::<B, C, 8>([x, delta, a, b, c, d, h0, z], softplus),
+        }
+    }
+}
 
-        impl<B: Backend + SelectiveScanOps> Backward<B, 7> for FusedScanBackward {
-            type State = ([FloatTensor<B>; 7], Shape, Shape);
+/// Backward node of the fused scan over its `N` inputs (x, Δ, A, B, C, D, h₀, and z when
+/// gated); its single output is `[y.flatten(), h.flatten()]`.
+#[derive(Debug)]
+struct FusedScanBackward<const N: usize>;
 
-            fn backward(
-                self,
-                ops: Ops<Self::State, 7>,
-                grads: &mut Gradients,
-                _checkpointer: &mut Checkpointer,
-            ) {
-                let ([x, delta, a, b, c, d, h0], y_shape, h_shape) = ops.state;
-                let grad = grads.consume::<B>(&ops.node);
-                let ny = y_shape.num_elements();
-                let nh = h_shape.num_elements();
-                let dy =
-                    B::float_reshape(B::float_slice(grad.clone(), &[Slice::from(0..ny)]), y_shape);
-                let dh =
-                    B::float_reshape(B::float_slice(grad, &[Slice::from(ny..ny + nh)]), h_shape);
-                let (gx, gdelta, ga, gb, gc, gd, gh0) =
-                    B::selective_scan_fused_backward(x, delta, a, b, c, d, h0, dy, dh);
-                for (parent, g) in ops
-                    .parents
-                    .into_iter()
-                    .zip([gx, gdelta, ga, gb, gc, gd, gh0])
-                {
-                    if let Some(node) = parent {
-                        grads.register::<B>(node.id, g);
-                    }
-                }
+impl<B: Backend + SelectiveScanOps, const N: usize> Backward<B, N> for FusedScanBackward<N> {
+    /// The inputs, the softplus switch, and the shapes of y and h.
+    type State = (Vec<FloatTensor<B>>, bool, Shape, Shape);
+
+    fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let (inputs, softplus, y_shape, h_shape) = ops.state;
+        let grad = grads.consume::<B>(&ops.node);
+        let (ny, nh) = (y_shape.num_elements(), h_shape.num_elements());
+        let dy = B::float_reshape(B::float_slice(grad.clone(), &[Slice::from(0..ny)]), y_shape);
+        let dh = B::float_reshape(B::float_slice(grad, &[Slice::from(ny..ny + nh)]), h_shape);
+        let ([x, delta, a, b, c, d, h0], z, gate) = split_inputs(inputs);
+        let gradients =
+            B::selective_scan_fused_backward(x, delta, a, b, c, d, h0, z, gate, softplus, dy, dh);
+        for (parent, g) in ops.parents.into_iter().zip(gradients) {
+            if let Some(node) = parent {
+                grads.register::<B>(node.id, g);
             }
         }
-
-        let inputs = [x, delta, a, b, c, d, h0];
-        let nodes = inputs.each_ref().map(|t| t.node());
-        let prims = inputs.map(|t| t.into_primitive());
-        let [px, pdelta, pa, pb, pc, pd, ph0] = prims.clone();
-        let (y, h) = B::selective_scan_fused(px, pdelta, pa, pb, pc, pd, ph0);
-        let (y_shape, h_shape) = (y.shape(), h.shape());
-        let (ny, nh) = (y_shape.num_elements(), h_shape.num_elements());
-        let flat = B::float_cat(
-            vec![
-                B::float_reshape(y, Shape::new([ny])),
-                B::float_reshape(h, Shape::new([nh])),
-            ],
-            0,
-        );
-        let out = match FusedScanBackward
-            .prepare::<C>(nodes)
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish((prims, y_shape.clone(), h_shape.clone()), flat),
-            OpsKind::UnTracked(prep) => prep.finish(flat),
-        };
-        let y = Self::float_reshape(
-            Self::float_slice(out.clone(), &[Slice::from(0..ny)]),
-            y_shape,
-        );
-        let h = Self::float_reshape(Self::float_slice(out, &[Slice::from(ny..ny + nh)]), h_shape);
-        (y, h)
     }
+}
+
+/// A float tensor of the autodiff backend over `B`.
+type AdTensor<B, C> = FloatTensor<Autodiff<B, C>>;
+
+/// The op's inputs in order, x, Δ, A, B, C, D, h₀ and z when gated, as the seven, the z argument
+/// (`x` standing in when there is no gate) and the gate switch.
+fn split_inputs<T: Clone>(inputs: Vec<T>) -> ([T; 7], T, bool) {
+    let mut it = inputs.into_iter();
+    let seven: [T; 7] = std::array::from_fn(|_| it.next().expect("seven scan inputs"));
+    match it.next() {
+        Some(z) => (seven, z, true),
+        None => {
+            let x = seven[0].clone();
+            (seven, x, false)
+        }
+    }
+}
+
+/// The Autodiff forward over `N` inputs: the inner backend's fused scan, recorded with a
+/// [`FusedScanBackward`] node.
+fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
+    inputs: [AdTensor<B, C>; N],
+    softplus: bool,
+) -> (AdTensor<B, C>, AdTensor<B, C>) {
+    type Ad<B, C> = Autodiff<B, C>;
+    let nodes = inputs.each_ref().map(|t| t.node());
+    let prims: Vec<FloatTensor<B>> = inputs.into_iter().map(|t| t.into_primitive()).collect();
+    let ([x, delta, a, b, c, d, h0], z, gate) = split_inputs(prims.clone());
+    let (y, h) = B::selective_scan_fused(x, delta, a, b, c, d, h0, z, gate, softplus);
+    let (y_shape, h_shape) = (y.shape(), h.shape());
+    let (ny, nh) = (y_shape.num_elements(), h_shape.num_elements());
+    let flat = B::float_cat(
+        vec![
+            B::float_reshape(y, Shape::new([ny])),
+            B::float_reshape(h, Shape::new([nh])),
+        ],
+        0,
+    );
+    let out = match FusedScanBackward::<N>
+        .prepare::<C>(nodes)
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => {
+            prep.finish((prims, softplus, y_shape.clone(), h_shape.clone()), flat)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(flat),
+    };
+    let y = Ad::<B, C>::float_reshape(
+        Ad::<B, C>::float_slice(out.clone(), &[Slice::from(0..ny)]),
+        y_shape,
+    );
+    let h = Ad::<B, C>::float_reshape(
+        Ad::<B, C>::float_slice(out, &[Slice::from(ny..ny + nh)]),
+        h_shape,
+    );
+    (y, h)
 }
 
 /// Whether `device` has a fused-scan route in this build: NdArray with the `ndarray` feature,
@@ -344,6 +387,29 @@ pub fn fused_scan_available(device: &Device) -> bool {
 /// # Panics
 /// On a device without a route (see [`fused_scan_available`]).
 pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
+    fused_call(input, None, false)
+}
+
+/// The mixer's scan stage in one op: `Δ = softplus(raw)` on entry and `y ⊙ SiLU(z)` on exit,
+/// where `input.delta_bli` holds the raw `dt_proj` output. Equal to
+/// `selective_scan_naive` on `softplus(raw)` followed by `y * silu(z)`, values and gradients.
+///
+/// # Shapes
+/// See [`ScanInput`]; `z_bli` `[b, l, i]`; returns the gated `y` `[b, l, i]` and the last state
+/// `[b, i, n]`.
+///
+/// # Panics
+/// On a device without a route (see [`fused_scan_available`]).
+pub fn selective_scan_fused_gated(input: ScanInput, z_bli: Tensor<3>) -> ScanOutput {
+    assert_eq!(
+        z_bli.dims(),
+        input.x_bli.dims(),
+        "fused scan: z must be [b, l, i]"
+    );
+    fused_call(input, Some(z_bli), true)
+}
+
+fn fused_call(input: ScanInput, z_bli: Option<Tensor<3>>, softplus: bool) -> ScanOutput {
     let [b, _, i, n] = input.dims();
     let device = input.x_bli.device();
     assert!(
@@ -353,6 +419,8 @@ pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
     let h0 = input
         .h0_bin
         .unwrap_or_else(|| Tensor::zeros([b, i, n], (&device, input.x_bli.dtype())));
+    let gate = z_bli.is_some();
+    let z_bli = z_bli.unwrap_or_else(|| input.x_bli.clone());
     let (y, h) = <Dispatch as SelectiveScanOps>::selective_scan_fused(
         input.x_bli.into_dispatch(),
         input.delta_bli.into_dispatch(),
@@ -361,6 +429,9 @@ pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
         input.c_bln.into_dispatch(),
         input.d_i.into_dispatch(),
         h0.into_dispatch(),
+        z_bli.into_dispatch(),
+        gate,
+        softplus,
     );
     ScanOutput {
         y_bli: Tensor::from_dispatch(y),
@@ -453,6 +524,98 @@ mod tests {
                 .zip(reference)
             {
                 close(f, r, &format!("∂{name} [{b}, {l}, {i}] n {n}"));
+            }
+        }
+    }
+
+    /// The reference for the gated op: softplus(raw Δ), the tensor-op scan, then `y ⊙ SiLU(z)`.
+    fn gated_reference(input: ScanInput, z: Tensor<3>) -> ScanOutput {
+        let out = selective_scan_naive(ScanInput {
+            delta_bli: burn::tensor::activation::softplus(input.delta_bli.clone(), 1.0),
+            ..input
+        });
+        ScanOutput {
+            y_bli: out.y_bli * burn::tensor::activation::silu(z),
+            h_bin: out.h_bin,
+        }
+    }
+
+    /// A raw Δ around the model's dt bias (softplus⁻¹ of 0.001-0.1 is −6.9 … −2.3), above it,
+    /// and past Burn's softplus threshold of 20; and a gate z.
+    fn gated_case(
+        b: usize,
+        l: usize,
+        i: usize,
+        n: usize,
+        device: &Device,
+    ) -> (ScanInput, Tensor<3>) {
+        let mut input = random_input(b, l, i, n, true, device);
+        input.delta_bli = Tensor::random([b, l, i], Distribution::Uniform(-7.0, 2.0), device);
+        if b * l * i > 2 {
+            let spike = Tensor::<3>::full([1, 1, 1], 25.0, device);
+            input.delta_bli = input.delta_bli.slice_assign([0..1, 0..1, 0..1], spike);
+        }
+        let z = Tensor::random([b, l, i], Distribution::Normal(0.0, 2.0), device);
+        (input, z)
+    }
+
+    #[test]
+    fn gated_values_equal_softplus_scan_and_silu_gate() {
+        let device = device();
+        for (b, l, i, n) in [(1, 1, 1, 1), (3, 7, 5, 3), (2, 17, 33, 16)] {
+            let (input, z) = gated_case(b, l, i, n, &device);
+            let fused = selective_scan_fused_gated(input.clone(), z.clone());
+            let reference = gated_reference(input, z);
+            let what = format!("[{b}, {l}, {i}] n {n}");
+            close(fused.y_bli, reference.y_bli, &format!("gated y {what}"));
+            close(fused.h_bin, reference.h_bin, &format!("gated h {what}"));
+        }
+    }
+
+    /// All eight gradients (x, raw Δ, A, B, C, D, h₀, z) of the gated op against the autodiff of
+    /// softplus + tensor-op scan + SiLU gate.
+    #[test]
+    fn gated_gradients_equal_the_reference() {
+        let device = device().autodiff();
+        for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
+            let (base, base_z) = gated_case(b, l, i, n, &device);
+            let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
+            let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
+            let grads_of = |scan: fn(ScanInput, Tensor<3>) -> ScanOutput| {
+                let input = ScanInput {
+                    x_bli: base.x_bli.clone().require_grad(),
+                    delta_bli: base.delta_bli.clone().require_grad(),
+                    a_in: base.a_in.clone().require_grad(),
+                    b_bln: base.b_bln.clone().require_grad(),
+                    c_bln: base.c_bln.clone().require_grad(),
+                    d_i: base.d_i.clone().require_grad(),
+                    h0_bin: base.h0_bin.clone().map(Tensor::require_grad),
+                };
+                let z = base_z.clone().require_grad();
+                let leaves = input.clone();
+                let out = scan(input, z.clone());
+                let loss = (out.y_bli * w_y.clone()).sum() + (out.h_bin * w_h.clone()).sum();
+                let grads = loss.backward();
+                let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
+                [
+                    g3(&leaves.x_bli),
+                    g3(&leaves.delta_bli),
+                    leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
+                    g3(&leaves.b_bln),
+                    g3(&leaves.c_bln),
+                    leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
+                    g3(leaves.h0_bin.as_ref().unwrap()),
+                    g3(&z),
+                ]
+            };
+            let fused = grads_of(selective_scan_fused_gated);
+            let reference = grads_of(gated_reference);
+            for ((name, f), r) in ["x", "raw delta", "a", "b", "c", "d", "h0", "z"]
+                .iter()
+                .zip(fused)
+                .zip(reference)
+            {
+                close(f, r, &format!("gated ∂{name} [{b}, {l}, {i}] n {n}"));
             }
         }
     }

@@ -13,6 +13,12 @@
 //!   g ← g ⊙ e_t                        (∂L/∂h_{t−1}; after t = 0 it is ∂L/∂h₀)
 //! ```
 //!
+//! Two optional stages of the Mamba mixer run inside the same pass (the model's default):
+//! - `softplus`: the Δ input is the raw `dt_proj` output and `Δ = softplus(raw)` is taken per row
+//!   on entry; the backward returns `∂raw = ∂Δ · σ(raw)`.
+//! - `z`: the output is gated, `y ← y ⊙ SiLU(z)`; the backward takes the pre-gate `y` from its
+//!   recompute, `∂y_pre = ∂y ⊙ SiLU(z)` and `∂z = ∂y ⊙ y_pre ⊙ σ(z)(1 + z(1 − σ(z)))`.
+//!
 //! One pass over Δ, x, B, C per batch row, every channel's state in a `[i, n]` buffer that stays
 //! in cache; batch rows run in parallel (rayon). The backward recomputes the forward states of
 //! its row first (`[l+1, i, n]`, a few hundred kB) rather than keeping them from the forward,
@@ -61,6 +67,10 @@ pub struct ScanSlices<'a> {
     pub d: &'a [f32],
     /// h₀ `[b, i, n]`.
     pub h0: &'a [f32],
+    /// The gate z `[b, l, i]`: when given, the output is `y ⊙ SiLU(z)`.
+    pub z: Option<&'a [f32]>,
+    /// Whether `delta` is the raw pre-activation and Δ = softplus(delta).
+    pub softplus: bool,
 }
 
 impl ScanSlices<'_> {
@@ -74,11 +84,21 @@ impl ScanSlices<'_> {
             ("c", self.c.len(), b * l * n),
             ("d", self.d.len(), i),
             ("h0", self.h0.len(), b * i * n),
+            ("z", self.z.map_or(b * l * i, <[f32]>::len), b * l * i),
         ] {
             assert_eq!(
                 len, want,
                 "fused scan: `{name}` has {len} elements, {s:?} needs {want}"
             );
+        }
+    }
+
+    /// This row's Δ `[l, i]`: the input's slice, or softplus of it.
+    fn row_delta(&self, s: ScanDims, row: usize) -> std::borrow::Cow<'_, [f32]> {
+        let raw = &self.delta[row * s.l * s.i..(row + 1) * s.l * s.i];
+        match self.softplus {
+            false => raw.into(),
+            true => raw.iter().map(|&v| softplus(v)).collect::<Vec<_>>().into(),
         }
     }
 }
@@ -88,7 +108,7 @@ impl ScanSlices<'_> {
 pub struct ScanGrads {
     /// ∂x `[b, l, i]`.
     pub x: Vec<f32>,
-    /// ∂Δ `[b, l, i]`.
+    /// ∂Δ `[b, l, i]` (with respect to the raw input when [`ScanSlices::softplus`]).
     pub delta: Vec<f32>,
     /// ∂A `[i, n]`.
     pub a: Vec<f32>,
@@ -100,6 +120,8 @@ pub struct ScanGrads {
     pub d: Vec<f32>,
     /// ∂h₀ `[b, i, n]`.
     pub h0: Vec<f32>,
+    /// ∂z `[b, l, i]`; empty without a gate.
+    pub z: Vec<f32>,
 }
 
 /// `eˣ` without branches or table lookups, so that loops over it vectorise: `x = k ln 2 + r`
@@ -108,6 +130,19 @@ pub struct ScanGrads {
 /// result never is a subnormal or infinite (`e⁻⁸⁷ ≈ 1.6·10⁻³⁸`, where the reference gives ≤ that).
 pub fn exp_fast(x: f32) -> f32 {
     exp_poly::<false>(x)
+}
+
+/// `σ(x) = 1 / (1 + e⁻ˣ)` on [`exp_fast`].
+#[inline(always)]
+pub(crate) fn sigmoid_fast(x: f32) -> f32 {
+    1.0 / (1.0 + exp_fast(-x))
+}
+
+/// `ln(1 + eˣ)`, stable for any `x`: `max(x, 0) + ln(1 + e^{−|x|})` (equal to Burn's
+/// `softplus`, which switches to the identity above 20, to within f32 rounding).
+#[inline(always)]
+pub(crate) fn softplus(x: f32) -> f32 {
+    x.max(0.0) + exp_fast(-x.abs()).ln_1p()
 }
 
 /// `a·b + c`, fused (one rounding, one instruction) where the caller is compiled for FMA.
@@ -178,7 +213,15 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: &mu
     y.par_chunks_mut(l * i)
         .zip(h_last.par_chunks_mut(i * n))
         .enumerate()
-        .for_each(|(row, (y, h))| forward_row(s, &inp, row, h, y, None));
+        .for_each(|(row, (y, h))| {
+            let delta = inp.row_delta(s, row);
+            forward_row(s, &inp, &delta, row, h, y, None);
+            if let Some(z) = inp.z {
+                for (y, &z) in y.iter_mut().zip(&z[row * l * i..(row + 1) * l * i]) {
+                    *y *= z * sigmoid_fast(z);
+                }
+            }
+        });
 }
 
 /// Whether this CPU runs the kernels' AVX2 + FMA builds (std caches the detection).
@@ -195,6 +238,7 @@ type RowStates<'a> = Option<(&'a mut [f32], &'a mut [f32])>;
 fn forward_row(
     s: ScanDims,
     inp: &ScanSlices<'_>,
+    delta: &[f32],
     row: usize,
     h: &mut [f32],
     y: &mut [f32],
@@ -206,26 +250,29 @@ fn forward_row(
         fn avx2(
             s: ScanDims,
             inp: &ScanSlices<'_>,
+            delta: &[f32],
             row: usize,
             h: &mut [f32],
             y: &mut [f32],
             states: RowStates<'_>,
         ) {
-            forward_row_impl::<true>(s, inp, row, h, y, states)
+            forward_row_impl::<true>(s, inp, delta, row, h, y, states)
         }
         // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
         #[allow(unsafe_code)]
-        return unsafe { avx2(s, inp, row, h, y, states) };
+        return unsafe { avx2(s, inp, delta, row, h, y, states) };
     }
-    forward_row_impl::<false>(s, inp, row, h, y, states)
+    forward_row_impl::<false>(s, inp, delta, row, h, y, states)
 }
 
-/// One batch row: `h` holds h₀ on entry and h_{l−1} on exit; when `states` is given it receives
-/// `[h₀, h₁, …, h_{l−1}]` `[l+1, i, n]` and the decays `[l, i, n]` for the backward.
+/// One batch row, Δ given as the row's `[l, i]` (after softplus where that applies), the output
+/// before the gate: `h` holds h₀ on entry and h_{l−1} on exit; when `states` is given it
+/// receives `[h₀, h₁, …, h_{l−1}]` `[l+1, i, n]` and the decays `[l, i, n]` for the backward.
 #[inline(always)]
 fn forward_row_impl<const FMA: bool>(
     s: ScanDims,
     inp: &ScanSlices<'_>,
+    delta: &[f32],
     row: usize,
     h: &mut [f32],
     y: &mut [f32],
@@ -238,7 +285,7 @@ fn forward_row_impl<const FMA: bool>(
     for t in 0..l {
         let at = (row * l + t) * i;
         let x_t = &inp.x[at..at + i];
-        let dt_t = &inp.delta[at..at + i];
+        let dt_t = &delta[t * i..(t + 1) * i];
         let bn = (row * l + t) * n;
         let b_t = &inp.b[bn..bn + n];
         let c_t = &inp.c[bn..bn + n];
@@ -290,6 +337,7 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
         c: Vec::with_capacity(b * l * n),
         d: vec![0.0; i],
         h0: Vec::with_capacity(b * i * n),
+        z: Vec::with_capacity(if inp.z.is_some() { b * l * i } else { 0 }),
     };
     for r in rows {
         grads.x.extend_from_slice(&r.x);
@@ -297,6 +345,7 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
         grads.b.extend_from_slice(&r.b);
         grads.c.extend_from_slice(&r.c);
         grads.h0.extend_from_slice(&r.h0);
+        grads.z.extend_from_slice(&r.z);
         for (acc, v) in grads.a.iter_mut().zip(&r.a) {
             *acc += v;
         }
@@ -343,12 +392,36 @@ fn backward_row_impl<const FMA: bool>(
     dh_last: &[f32],
 ) -> ScanGrads {
     let ScanDims { b: _, l, i, n } = s;
-    // Recompute this row's states h₀ … h_{l−1} and decays.
+    // Recompute this row's Δ, states h₀ … h_{l−1}, decays and pre-gate output.
+    let delta = inp.row_delta(s, row);
     let mut hs = vec![0.0; (l + 1) * i * n];
     let mut es = vec![0.0; l * i * n];
     let mut h = inp.h0[row * i * n..(row + 1) * i * n].to_vec();
     let mut y = vec![0.0; l * i];
-    forward_row_impl::<FMA>(s, inp, row, &mut h, &mut y, Some((&mut hs, &mut es)));
+    forward_row_impl::<FMA>(
+        s,
+        inp,
+        &delta,
+        row,
+        &mut h,
+        &mut y,
+        Some((&mut hs, &mut es)),
+    );
+    // Through the gate: ∂y_pre and ∂z.
+    let rows = row * l * i..(row + 1) * l * i;
+    let (dy, dz) = match inp.z {
+        None => (std::borrow::Cow::Borrowed(&dy[rows]), Vec::new()),
+        Some(z) => {
+            let mut dy_pre = Vec::with_capacity(l * i);
+            let mut dz = Vec::with_capacity(l * i);
+            for ((&g, &z), &y) in dy[rows.clone()].iter().zip(&z[rows]).zip(&y) {
+                let sig = sigmoid_fast(z);
+                dy_pre.push(g * z * sig);
+                dz.push(g * y * sig * (1.0 + z * (1.0 - sig)));
+            }
+            (dy_pre.into(), dz)
+        }
+    };
 
     let mut g = dh_last[row * i * n..(row + 1) * i * n].to_vec();
     let mut q = vec![0.0; n];
@@ -360,16 +433,17 @@ fn backward_row_impl<const FMA: bool>(
         c: vec![0.0; l * n],
         d: vec![0.0; i],
         h0: Vec::new(),
+        z: dz,
     };
     for t in (0..l).rev() {
-        let at = (row * l + t) * i;
+        let at = t * i;
         let bn = (row * l + t) * n;
         let b_t = &inp.b[bn..bn + n];
         let c_t = &inp.c[bn..bn + n];
         let db_t = &mut out.b[t * n..(t + 1) * n];
         let dc_t = &mut out.c[t * n..(t + 1) * n];
         for c in 0..i {
-            let (xv, dt, dyv) = (inp.x[at + c], inp.delta[at + c], dy[at + c]);
+            let (xv, dt, dyv) = (inp.x[row * l * i + at + c], delta[at + c], dy[at + c]);
             let a_c = &inp.a[c * n..(c + 1) * n];
             let e_c = &es[(t * i + c) * n..(t * i + c + 1) * n];
             let h_t = &hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n];
@@ -404,6 +478,16 @@ fn backward_row_impl<const FMA: bool>(
             out.x[t * i + c] = dyv * inp.d[c] + dt * gb;
         }
     }
+    if inp.softplus {
+        // ∂raw = ∂Δ · softplus'(raw) = ∂Δ · σ(raw).
+        for (d, &raw) in out
+            .delta
+            .iter_mut()
+            .zip(&inp.delta[row * l * i..(row + 1) * l * i])
+        {
+            *d *= sigmoid_fast(raw);
+        }
+    }
     out.h0 = g;
     out
 }
@@ -421,7 +505,11 @@ mod tests {
             for t in 0..l {
                 for c in 0..i {
                     let at = (r * l + t) * i + c;
-                    let (dt, xv) = (inp.delta[at] as f64, inp.x[at] as f64);
+                    let (raw, xv) = (inp.delta[at] as f64, inp.x[at] as f64);
+                    let dt = match inp.softplus {
+                        true => raw.exp().ln_1p(),
+                        false => raw,
+                    };
                     let mut acc = 0.0;
                     for k in 0..n {
                         let hk = &mut h[(r * i + c) * n + k];
@@ -431,6 +519,10 @@ mod tests {
                         acc += *hk * inp.c[bn] as f64;
                     }
                     y[at] = acc + inp.d[c] as f64 * xv;
+                    if let Some(z) = inp.z {
+                        let z = z[at] as f64;
+                        y[at] *= z / (1.0 + (-z).exp());
+                    }
                 }
             }
         }
@@ -458,6 +550,8 @@ mod tests {
         c: Vec<f32>,
         d: Vec<f32>,
         h0: Vec<f32>,
+        z: Option<Vec<f32>>,
+        softplus: bool,
     }
 
     impl Owned {
@@ -466,6 +560,8 @@ mod tests {
             Self {
                 x: values(b * l * i, 1, -1.0, 1.0),
                 delta: values(b * l * i, 2, 0.001, 0.5),
+                z: None,
+                softplus: false,
                 a: values(i * n, 3, -4.0, -0.1),
                 b: values(b * l * n, 4, -1.0, 1.0),
                 c: values(b * l * n, 5, -1.0, 1.0),
@@ -483,7 +579,33 @@ mod tests {
                 c: &self.c,
                 d: &self.d,
                 h0: &self.h0,
+                z: self.z.as_deref(),
+                softplus: self.softplus,
             }
+        }
+
+        /// The mixer's case: a raw Δ around the dt bias (softplus inside) and a gate.
+        fn gated(s: ScanDims) -> Self {
+            let mut own = Self::new(s);
+            own.delta = values(s.b * s.l * s.i, 10, -6.0, 1.0);
+            own.z = Some(values(s.b * s.l * s.i, 11, -3.0, 3.0));
+            own.softplus = true;
+            own
+        }
+    }
+
+    #[test]
+    fn softplus_and_sigmoid_match_std() {
+        for k in 0..=4000 {
+            let x = -100.0 + 200.0 * k as f32 / 4000.0;
+            let xd = x as f64;
+            let want = if xd > 30.0 { xd } else { xd.exp().ln_1p() };
+            assert!(
+                ((softplus(x) as f64) - want).abs() <= 1e-6 * (1.0 + want),
+                "softplus({x})"
+            );
+            let sig = 1.0 / (1.0 + (-xd).exp());
+            assert!(((sigmoid_fast(x) as f64) - sig).abs() <= 1e-6, "σ({x})");
         }
     }
 
@@ -523,16 +645,17 @@ mod tests {
                 n: 16,
             },
         ] {
-            let own = Owned::new(s);
-            let mut y = vec![0.0; s.b * s.l * s.i];
-            let mut h = vec![0.0; s.b * s.i * s.n];
-            scan_forward(s, own.slices(), &mut y, &mut h);
-            let (y_ref, h_ref) = reference(s, &own.slices());
-            for (got, want) in y.iter().zip(&y_ref).chain(h.iter().zip(&h_ref)) {
-                assert!(
-                    (*got as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()),
-                    "{s:?}: {got} vs {want}"
-                );
+            for own in [Owned::new(s), Owned::gated(s)] {
+                let mut y = vec![0.0; s.b * s.l * s.i];
+                let mut h = vec![0.0; s.b * s.i * s.n];
+                scan_forward(s, own.slices(), &mut y, &mut h);
+                let (y_ref, h_ref) = reference(s, &own.slices());
+                for (got, want) in y.iter().zip(&y_ref).chain(h.iter().zip(&h_ref)) {
+                    assert!(
+                        (*got as f64 - want).abs() <= 1e-5 * (1.0 + want.abs()),
+                        "{s:?}: {got} vs {want}"
+                    );
+                }
             }
         }
     }
@@ -541,13 +664,23 @@ mod tests {
     /// `Σ w_y ⊙ y + Σ w_h ⊙ h_last` with fixed random weights.
     #[test]
     fn backward_matches_finite_differences() {
+        backward_matches_finite_differences_for(Owned::new);
+    }
+
+    /// The same with softplus(Δ) and the SiLU(z) gate inside the op, ∂z included.
+    #[test]
+    fn gated_backward_matches_finite_differences() {
+        backward_matches_finite_differences_for(Owned::gated);
+    }
+
+    fn backward_matches_finite_differences_for(make: fn(ScanDims) -> Owned) {
         let s = ScanDims {
             b: 2,
             l: 5,
             i: 3,
             n: 4,
         };
-        let own = Owned::new(s);
+        let own = make(s);
         let w_y = values(s.b * s.l * s.i, 8, -1.0, 1.0);
         let w_h = values(s.b * s.i * s.n, 9, -1.0, 1.0);
         let grads = scan_backward(s, own.slices(), &w_y, &w_h);
@@ -558,7 +691,7 @@ mod tests {
             dot(&y, &w_y) + dot(&h, &w_h)
         };
         type Field = fn(&mut Owned) -> &mut Vec<f32>;
-        let fields: [(&str, Field, &[f32]); 7] = [
+        let mut fields: Vec<(&str, Field, &[f32])> = vec![
             ("x", |o| &mut o.x, &grads.x),
             ("delta", |o| &mut o.delta, &grads.delta),
             ("a", |o| &mut o.a, &grads.a),
@@ -567,8 +700,14 @@ mod tests {
             ("d", |o| &mut o.d, &grads.d),
             ("h0", |o| &mut o.h0, &grads.h0),
         ];
+        if own.z.is_some() {
+            fields.push(("z", |o| o.z.as_mut().unwrap(), &grads.z));
+        } else {
+            assert!(grads.z.is_empty());
+        }
         for (name, field, grad) in fields {
-            let mut probe = Owned::new(s);
+            assert_eq!(grad.len(), field(&mut make(s)).len(), "∂{name} length");
+            let mut probe = make(s);
             for (k, &analytic) in grad.iter().enumerate() {
                 let eps = 1e-3f32;
                 let base = field(&mut probe)[k];

@@ -20,4 +20,6 @@ pub mod scan;
 pub use block::{MambaBlock, MambaConfig, MambaLayer, MambaState, ScanKind};
 pub use conv::{CausalConvSiluOps, causal_conv_silu};
 pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};
-pub use fused::{SelectiveScanOps, fused_scan_available, selective_scan_fused};
+pub use fused::{
+    SelectiveScanOps, fused_scan_available, selective_scan_fused, selective_scan_fused_gated,
+};
