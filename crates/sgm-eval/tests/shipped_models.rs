@@ -1,14 +1,15 @@
 //! Every pretrained checkpoint under `models/` (what `sgm-eval --scene S` scores on a fresh
 //! clone) loads, matches its SHA256SUMS, predicts finite trajectories with probabilities that
 //! sum to one, knows the data it was trained on, and says beside it how it was made (README.md:
-//! command, seed, time, scores).
+//! command, seed, time, scores); and the default (fused) Mamba path predicts what the tensor-op
+//! reference, the code these checkpoints were trained with before the fused ops, predicts.
 
 use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
 use sgm_eval::RunDir;
-use sgm_model::SgmInput;
+use sgm_model::{ScanKind, SgmInput};
 
 fn shipped() -> Vec<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
@@ -80,8 +81,37 @@ fn every_shipped_checkpoint_loads_and_predicts_finite_trajectories() {
             .reshape([1, 1, t, 1]);
         let positions = start + vel * steps;
         let mask = Tensor::<2>::ones([b, n], &device).equal_elem(1.0);
-        let out = model.forward(SgmInput::new(positions, mask));
+        let input = SgmInput::new(positions, mask);
+        let out = model.forward(input.clone());
         assert_eq!(out.trajectories.dims(), [b, n, cfg.modes, cfg.t_pred, 2]);
+        // The same weights on the tensor-op scan, conv, softplus and gate: the same forecast.
+        let reference = cfg
+            .clone()
+            .with_scan(ScanKind::Sequential)
+            .init(&device)
+            .load_record(model.clone().into_record())
+            .forward(input);
+        let values = |t: Tensor<3>| t.into_data().try_to_vec::<f32>().unwrap();
+        for (what, got, want) in [
+            (
+                "trajectories",
+                values(out.trajectories.clone().flatten(2, 4)),
+                values(reference.trajectories.flatten(2, 4)),
+            ),
+            (
+                "logits",
+                values(out.logits.clone()),
+                values(reference.logits),
+            ),
+        ] {
+            for (k, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert!(
+                    (g - w).abs() <= 1e-4 * (1.0 + w.abs()),
+                    "{}: {what}[{k}] fused {g} vs tensor-op {w}",
+                    dir.display()
+                );
+            }
+        }
         let traj: Vec<f32> = out.trajectories.clone().into_data().try_to_vec().unwrap();
         assert!(traj.iter().all(|v| v.is_finite()), "{}", dir.display());
         let sums: Vec<f32> = out

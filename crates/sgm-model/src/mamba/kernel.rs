@@ -138,11 +138,26 @@ pub(crate) fn sigmoid_fast(x: f32) -> f32 {
     1.0 / (1.0 + exp_fast(-x))
 }
 
-/// `ln(1 + eˣ)`, stable for any `x`: `max(x, 0) + ln(1 + e^{−|x|})` (equal to Burn's
-/// `softplus`, which switches to the identity above 20, to within f32 rounding).
+/// `ln(1 + eˣ)`, stable for any `x`: `max(x, 0) + ln(1 + u)` with `u = e^{−|x|} ∈ (0, 1]`
+/// (equal to Burn's `softplus`, which switches to the identity above 20, to within f32
+/// rounding). Branch-free, so that a loop over it vectorises: see [`ln_1p_unit`].
 #[inline(always)]
 pub(crate) fn softplus(x: f32) -> f32 {
-    x.max(0.0) + exp_fast(-x.abs()).ln_1p()
+    x.max(0.0) + ln_1p_unit(exp_fast(-x.abs()))
+}
+
+/// `ln(1 + u)` for `u ∈ [0, 1]` without a libm call: `2 atanh(s)` with `s = u / (2 + u) ≤ 1/3`
+/// (exact in `u`, no `1 + u` rounding), as its odd series to `s¹³`; the first dropped term is
+/// `2 s¹⁵ / 15 < 10⁻⁸`, and for small `u` the error shrinks with `s¹⁵`.
+#[inline(always)]
+fn ln_1p_unit(u: f32) -> f32 {
+    let s = u / (2.0 + u);
+    let s2 = s * s;
+    let mut p: f32 = 2.0 / 13.0;
+    for coef in [2.0 / 11.0, 2.0 / 9.0, 2.0 / 7.0, 2.0 / 5.0, 2.0 / 3.0, 2.0] {
+        p = p * s2 + coef;
+    }
+    s * p
 }
 
 /// `a·b + c`, fused (one rounding, one instruction) where the caller is compiled for FMA.
@@ -600,9 +615,12 @@ mod tests {
             let x = -100.0 + 200.0 * k as f32 / 4000.0;
             let xd = x as f64;
             let want = if xd > 30.0 { xd } else { xd.exp().ln_1p() };
+            // Relative, since Δ = softplus(raw) is 10⁻³ and below at the model's init; below
+            // x = −87 exp_fast stops at e⁻⁸⁷ ≈ 1.6·10⁻³⁸.
+            let got = softplus(x) as f64;
             assert!(
-                ((softplus(x) as f64) - want).abs() <= 1e-6 * (1.0 + want),
-                "softplus({x})"
+                (got - want).abs() <= 2e-6 * want + 1e-37,
+                "softplus({x}): {got} vs {want}"
             );
             let sig = 1.0 / (1.0 + (-xd).exp());
             assert!(((sigmoid_fast(x) as f64) - sig).abs() <= 1e-6, "σ({x})");
