@@ -481,6 +481,42 @@ mod tests {
         }
     }
 
+    /// Gradients of `Σ w_y ⊙ y + Σ w_h ⊙ h_last` with respect to every input of `scan` run on
+    /// `base` (and the gate `z`, last, when given); ∂A and ∂D lifted to rank 3.
+    fn input_grads(
+        base: &ScanInput,
+        z: Option<&Tensor<3>>,
+        [w_y, w_h]: [&Tensor<3>; 2],
+        scan: impl FnOnce(ScanInput, Option<Tensor<3>>) -> ScanOutput,
+    ) -> Vec<Tensor<3>> {
+        let input = ScanInput {
+            x_bli: base.x_bli.clone().require_grad(),
+            delta_bli: base.delta_bli.clone().require_grad(),
+            a_in: base.a_in.clone().require_grad(),
+            b_bln: base.b_bln.clone().require_grad(),
+            c_bln: base.c_bln.clone().require_grad(),
+            d_i: base.d_i.clone().require_grad(),
+            h0_bin: base.h0_bin.clone().map(Tensor::require_grad),
+        };
+        let z = z.map(|z| z.clone().require_grad());
+        let leaves = input.clone();
+        let out = scan(input, z.clone());
+        let loss = (out.y_bli * w_y.clone()).sum() + (out.h_bin * w_h.clone()).sum();
+        let grads = loss.backward();
+        let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
+        let mut all = vec![
+            g3(&leaves.x_bli),
+            g3(&leaves.delta_bli),
+            leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
+            g3(&leaves.b_bln),
+            g3(&leaves.c_bln),
+            leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
+            g3(leaves.h0_bin.as_ref().expect("a carried state")),
+        ];
+        all.extend(z.as_ref().map(g3));
+        all
+    }
+
     /// Gradients of `Σ w_y ⊙ y + Σ w_h ⊙ h_last` for every input, fused against the autodiff of
     /// the reference.
     #[test]
@@ -491,33 +527,10 @@ mod tests {
             let base = random_input(b, l, i, n, true, &device);
             let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
             let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
-            let grads_of = |scan: fn(ScanInput) -> ScanOutput| {
-                let input = ScanInput {
-                    x_bli: base.x_bli.clone().require_grad(),
-                    delta_bli: base.delta_bli.clone().require_grad(),
-                    a_in: base.a_in.clone().require_grad(),
-                    b_bln: base.b_bln.clone().require_grad(),
-                    c_bln: base.c_bln.clone().require_grad(),
-                    d_i: base.d_i.clone().require_grad(),
-                    h0_bin: base.h0_bin.clone().map(Tensor::require_grad),
-                };
-                let leaves = input.clone();
-                let out = scan(input);
-                let loss = (out.y_bli * w_y.clone()).sum() + (out.h_bin * w_h.clone()).sum();
-                let grads = loss.backward();
-                let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
-                [
-                    g3(&leaves.x_bli),
-                    g3(&leaves.delta_bli),
-                    leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
-                    g3(&leaves.b_bln),
-                    g3(&leaves.c_bln),
-                    leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
-                    g3(leaves.h0_bin.as_ref().unwrap()),
-                ]
-            };
-            let fused = grads_of(selective_scan_fused);
-            let reference = grads_of(selective_scan_naive);
+            let w = [&w_y, &w_h];
+            let fused = input_grads(&base, None, w, |input, _| selective_scan_fused(input));
+            let reference = input_grads(&base, None, w, |input, _| selective_scan_naive(input));
+            assert_eq!((fused.len(), reference.len()), (7, 7));
             for ((name, f), r) in ["x", "delta", "a", "b", "c", "d", "h0"]
                 .iter()
                 .zip(fused)
@@ -581,35 +594,13 @@ mod tests {
             let (base, base_z) = gated_case(b, l, i, n, &device);
             let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
             let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
-            let grads_of = |scan: fn(ScanInput, Tensor<3>) -> ScanOutput| {
-                let input = ScanInput {
-                    x_bli: base.x_bli.clone().require_grad(),
-                    delta_bli: base.delta_bli.clone().require_grad(),
-                    a_in: base.a_in.clone().require_grad(),
-                    b_bln: base.b_bln.clone().require_grad(),
-                    c_bln: base.c_bln.clone().require_grad(),
-                    d_i: base.d_i.clone().require_grad(),
-                    h0_bin: base.h0_bin.clone().map(Tensor::require_grad),
-                };
-                let z = base_z.clone().require_grad();
-                let leaves = input.clone();
-                let out = scan(input, z.clone());
-                let loss = (out.y_bli * w_y.clone()).sum() + (out.h_bin * w_h.clone()).sum();
-                let grads = loss.backward();
-                let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
-                [
-                    g3(&leaves.x_bli),
-                    g3(&leaves.delta_bli),
-                    leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
-                    g3(&leaves.b_bln),
-                    g3(&leaves.c_bln),
-                    leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
-                    g3(leaves.h0_bin.as_ref().unwrap()),
-                    g3(&z),
-                ]
+            let (w, z) = ([&w_y, &w_h], Some(&base_z));
+            let gated = |scan: fn(ScanInput, Tensor<3>) -> ScanOutput| {
+                move |input, z: Option<Tensor<3>>| scan(input, z.expect("a gate"))
             };
-            let fused = grads_of(selective_scan_fused_gated);
-            let reference = grads_of(gated_reference);
+            let fused = input_grads(&base, z, w, gated(selective_scan_fused_gated));
+            let reference = input_grads(&base, z, w, gated(gated_reference));
+            assert_eq!((fused.len(), reference.len()), (8, 8));
             for ((name, f), r) in ["x", "raw delta", "a", "b", "c", "d", "h0", "z"]
                 .iter()
                 .zip(fused)
