@@ -19,11 +19,15 @@
 //! - `z`: the output is gated, `y ← y ⊙ SiLU(z)`; the backward takes the pre-gate `y` from its
 //!   recompute, `∂y_pre = ∂y ⊙ SiLU(z)` and `∂z = ∂y ⊙ y_pre ⊙ σ(z)(1 + z(1 − σ(z)))`.
 //!
-//! One pass over Δ, x, B, C per batch row, every channel's state in a `[i, n]` buffer that stays
-//! in cache; batch rows run in parallel (rayon). The backward recomputes the forward states of
-//! its row first (`[l+1, i, n]`, a few hundred kB) rather than keeping them from the forward,
-//! so a training step holds no `[b, l, i, n]` tensor at all. `exp` is a branch-free polynomial
-//! ([`exp_fast`], relative error < 2·10⁻⁷) so that the state loops vectorise.
+//! One pass over Δ, x, B, C per batch row, the row's state in a state-major `[n, i]` buffer that
+//! stays in cache, so that the inner loops run over the channels (long and vectorised, with B_t
+//! and C_t broadcast and no horizontal sums but ∂B_t and ∂C_t) rather than over the n = 16
+//! states of one channel; batch rows run in parallel (rayon). The op's tensors keep their
+//! layout (h₀, h_last, A and their gradients `[…, i, n]`; each row transposes its own). The
+//! backward recomputes the forward states of its row first (`[l+1, n, i]`, a few hundred kB)
+//! rather than keeping them from the forward, so a training step holds no `[b, l, i, n]`
+//! tensor at all. `exp` is a branch-free polynomial ([`exp_fast`], relative error < 2·10⁻⁷)
+//! so that those loops vectorise.
 //!
 //! Dimension legend: b batch, l length, i channels (d_inner), n state size.
 
@@ -225,12 +229,15 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: &mu
     assert_eq!(y.len(), s.b * l * i, "fused scan: y");
     assert_eq!(h_last.len(), s.b * i * n, "fused scan: h_last");
     h_last.copy_from_slice(inp.h0);
+    let a_ni = transpose(inp.a, i, n);
     y.par_chunks_mut(l * i)
         .zip(h_last.par_chunks_mut(i * n))
         .enumerate()
         .for_each(|(row, (y, h))| {
             let delta = inp.row_delta(s, row);
-            forward_row(s, &inp, &delta, row, h, y, None);
+            let mut h_ni = transpose(h, i, n);
+            forward_row(s, &inp, &a_ni, &delta, row, &mut h_ni, y, None);
+            h.copy_from_slice(&transpose(&h_ni, n, i));
             if let Some(z) = inp.z {
                 for (y, &z) in y.iter_mut().zip(&z[row * l * i..(row + 1) * l * i]) {
                     *y *= z * sigmoid_fast(z);
@@ -245,14 +252,16 @@ fn avx2_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
-/// States and decays of one row for the backward: `[l+1, i, n]` and `[l, i, n]`.
+/// States and decays of one row for the backward, state-major: `[l+1, n, i]` and `[l, n, i]`.
 type RowStates<'a> = Option<(&'a mut [f32], &'a mut [f32])>;
 
 /// One batch row of the forward, compiled for AVX2 + FMA when the CPU has them (the portable
 /// build targets x86-64 v1, where the state loops get 4-wide SSE and no FMA).
+#[allow(clippy::too_many_arguments)]
 fn forward_row(
     s: ScanDims,
     inp: &ScanSlices<'_>,
+    a_ni: &[f32],
     delta: &[f32],
     row: usize,
     h: &mut [f32],
@@ -262,31 +271,38 @@ fn forward_row(
     #[cfg(target_arch = "x86_64")]
     if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
         fn avx2(
             s: ScanDims,
             inp: &ScanSlices<'_>,
+            a_ni: &[f32],
             delta: &[f32],
             row: usize,
             h: &mut [f32],
             y: &mut [f32],
             states: RowStates<'_>,
         ) {
-            forward_row_impl::<true>(s, inp, delta, row, h, y, states)
+            forward_row_impl::<true>(s, inp, a_ni, delta, row, h, y, states)
         }
         // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
         #[allow(unsafe_code)]
-        return unsafe { avx2(s, inp, delta, row, h, y, states) };
+        return unsafe { avx2(s, inp, a_ni, delta, row, h, y, states) };
     }
-    forward_row_impl::<false>(s, inp, delta, row, h, y, states)
+    forward_row_impl::<false>(s, inp, a_ni, delta, row, h, y, states)
 }
 
-/// One batch row, Δ given as the row's `[l, i]` (after softplus where that applies), the output
-/// before the gate: `h` holds h₀ on entry and h_{l−1} on exit; when `states` is given it
-/// receives `[h₀, h₁, …, h_{l−1}]` `[l+1, i, n]` and the decays `[l, i, n]` for the backward.
+/// One batch row, state-major: the loops run over the i channels (long, vectorised, no
+/// horizontal sums) with B_t and C_t broadcast, rather than over the n = 16 states of each
+/// channel. Δ is the row's `[l, i]` (after softplus where that applies), `a_ni` is Aᵀ `[n, i]`,
+/// the output is the one before the gate: `h` `[n, i]` holds h₀ on entry and h_{l−1} on exit;
+/// when `states` is given it receives `[h₀, h₁, …, h_{l−1}]` `[l+1, n, i]` and the decays
+/// `[l, n, i]` for the backward.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn forward_row_impl<const FMA: bool>(
     s: ScanDims,
     inp: &ScanSlices<'_>,
+    a_ni: &[f32],
     delta: &[f32],
     row: usize,
     h: &mut [f32],
@@ -295,41 +311,73 @@ fn forward_row_impl<const FMA: bool>(
 ) {
     let ScanDims { b: _, l, i, n } = s;
     if let Some((hs, _)) = states.as_mut() {
-        hs[..i * n].copy_from_slice(h);
+        hs[..n * i].copy_from_slice(h);
     }
+    let mut drive = vec![0.0f32; i];
     for t in 0..l {
         let at = (row * l + t) * i;
         let x_t = &inp.x[at..at + i];
         let dt_t = &delta[t * i..(t + 1) * i];
         let bn = (row * l + t) * n;
-        let b_t = &inp.b[bn..bn + n];
-        let c_t = &inp.c[bn..bn + n];
         let y_t = &mut y[t * i..(t + 1) * i];
-        for c in 0..i {
-            let (dt, xv) = (dt_t[c], x_t[c]);
-            let drive = dt * xv;
-            let a_c = &inp.a[c * n..(c + 1) * n];
-            let h_c = &mut h[c * n..(c + 1) * n];
+        for (((dr, yv), &dt), (&xv, &d)) in drive
+            .iter_mut()
+            .zip(y_t.iter_mut())
+            .zip(dt_t)
+            .zip(x_t.iter().zip(inp.d))
+        {
+            *dr = dt * xv;
+            *yv = d * xv;
+        }
+        for k in 0..n {
+            let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
+            let a_k = &a_ni[k * i..(k + 1) * i];
+            let h_k = &mut h[k * i..(k + 1) * i];
             match states.as_mut() {
                 None => {
-                    for ((h, &a), &b) in h_c.iter_mut().zip(a_c).zip(b_t) {
-                        *h = madd::<FMA>(exp_poly::<FMA>(dt * a), *h, drive * b);
+                    for ((((h, yv), &a), &dt), &dr) in h_k
+                        .iter_mut()
+                        .zip(y_t.iter_mut())
+                        .zip(a_k)
+                        .zip(dt_t)
+                        .zip(&drive)
+                    {
+                        *h = madd::<FMA>(exp_poly::<FMA>(dt * a), *h, dr * bk);
+                        *yv = madd::<FMA>(*h, ck, *yv);
                     }
                 }
                 Some((hs, es)) => {
                     // The same update, keeping each decay and the new state for the backward.
-                    let e_c = &mut es[(t * i + c) * n..(t * i + c + 1) * n];
-                    for (((h, e), &a), &b) in h_c.iter_mut().zip(e_c).zip(a_c).zip(b_t) {
+                    let e_k = &mut es[(t * n + k) * i..(t * n + k + 1) * i];
+                    for (((((h, e), yv), &a), &dt), &dr) in h_k
+                        .iter_mut()
+                        .zip(e_k.iter_mut())
+                        .zip(y_t.iter_mut())
+                        .zip(a_k)
+                        .zip(dt_t)
+                        .zip(&drive)
+                    {
                         *e = exp_poly::<FMA>(dt * a);
-                        *h = madd::<FMA>(*e, *h, drive * b);
+                        *h = madd::<FMA>(*e, *h, dr * bk);
+                        *yv = madd::<FMA>(*h, ck, *yv);
                     }
-                    hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n].copy_from_slice(h_c);
+                    hs[((t + 1) * n + k) * i..((t + 1) * n + k + 1) * i].copy_from_slice(h_k);
                 }
             }
-            let acc = dot(h_c, c_t);
-            y_t[c] = inp.d[c] * xv + acc;
         }
     }
+}
+
+/// `v` `[rows, cols]` row-major as `[cols, rows]`.
+fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    debug_assert_eq!(v.len(), rows * cols);
+    let mut out = vec![0.0; v.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            out[c * rows + r] = v[r * cols + c];
+        }
+    }
+    out
 }
 
 /// Backward scan: the gradients of every input given `dy` `[b, l, i]` and `dh_last` `[b, i, n]`
@@ -340,9 +388,10 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
     assert_eq!(dy.len(), b * l * i, "fused scan: dy");
     assert_eq!(dh_last.len(), b * i * n, "fused scan: dh_last");
     // Each row's gradients, laid out as ScanGrads for one row; its A and D are partial sums.
+    let a_ni = transpose(inp.a, i, n);
     let rows: Vec<ScanGrads> = (0..b)
         .into_par_iter()
-        .map(|row| backward_row(s, &inp, row, dy, dh_last))
+        .map(|row| backward_row(s, &inp, &a_ni, row, dy, dh_last))
         .collect();
     let mut grads = ScanGrads {
         x: Vec::with_capacity(b * l * i),
@@ -375,6 +424,7 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
 fn backward_row(
     s: ScanDims,
     inp: &ScanSlices<'_>,
+    a_ni: &[f32],
     row: usize,
     dy: &[f32],
     dh_last: &[f32],
@@ -385,23 +435,28 @@ fn backward_row(
         fn avx2(
             s: ScanDims,
             inp: &ScanSlices<'_>,
+            a_ni: &[f32],
             row: usize,
             dy: &[f32],
             dh_last: &[f32],
         ) -> ScanGrads {
-            backward_row_impl::<true>(s, inp, row, dy, dh_last)
+            backward_row_impl::<true>(s, inp, a_ni, row, dy, dh_last)
         }
         // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
         #[allow(unsafe_code)]
-        return unsafe { avx2(s, inp, row, dy, dh_last) };
+        return unsafe { avx2(s, inp, a_ni, row, dy, dh_last) };
     }
-    backward_row_impl::<false>(s, inp, row, dy, dh_last)
+    backward_row_impl::<false>(s, inp, a_ni, row, dy, dh_last)
 }
 
+/// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state
+/// k one vectorised pass over the channels, and the two sums over channels (∂B_t, ∂C_t) as dot
+/// products.
 #[inline(always)]
 fn backward_row_impl<const FMA: bool>(
     s: ScanDims,
     inp: &ScanSlices<'_>,
+    a_ni: &[f32],
     row: usize,
     dy: &[f32],
     dh_last: &[f32],
@@ -409,13 +464,14 @@ fn backward_row_impl<const FMA: bool>(
     let ScanDims { b: _, l, i, n } = s;
     // Recompute this row's Δ, states h₀ … h_{l−1}, decays and pre-gate output.
     let delta = inp.row_delta(s, row);
-    let mut hs = vec![0.0; (l + 1) * i * n];
-    let mut es = vec![0.0; l * i * n];
-    let mut h = inp.h0[row * i * n..(row + 1) * i * n].to_vec();
+    let mut hs = vec![0.0; (l + 1) * n * i];
+    let mut es = vec![0.0; l * n * i];
+    let mut h = transpose(&inp.h0[row * i * n..(row + 1) * i * n], i, n);
     let mut y = vec![0.0; l * i];
     forward_row_impl::<FMA>(
         s,
         inp,
+        a_ni,
         &delta,
         row,
         &mut h,
@@ -438,59 +494,68 @@ fn backward_row_impl<const FMA: bool>(
         }
     };
 
-    let mut g = dh_last[row * i * n..(row + 1) * i * n].to_vec();
-    let mut q = vec![0.0; n];
+    // g = ∂L/∂h, state-major [n, i]; ∂A accumulated as [n, i].
+    let mut g = transpose(&dh_last[row * i * n..(row + 1) * i * n], i, n);
+    let mut da_ni = vec![0.0; n * i];
     let mut out = ScanGrads {
         x: vec![0.0; l * i],
         delta: vec![0.0; l * i],
-        a: vec![0.0; i * n],
+        a: Vec::new(),
         b: vec![0.0; l * n],
         c: vec![0.0; l * n],
         d: vec![0.0; i],
         h0: Vec::new(),
         z: dz,
     };
+    let (mut dtx, mut qa, mut gb) = (vec![0.0f32; i], vec![0.0f32; i], vec![0.0f32; i]);
     for t in (0..l).rev() {
         let at = t * i;
+        let x_t = &inp.x[row * l * i + at..row * l * i + at + i];
+        let dt_t = &delta[at..at + i];
+        let dy_t = &dy[at..at + i];
         let bn = (row * l + t) * n;
-        let b_t = &inp.b[bn..bn + n];
-        let c_t = &inp.c[bn..bn + n];
-        let db_t = &mut out.b[t * n..(t + 1) * n];
-        let dc_t = &mut out.c[t * n..(t + 1) * n];
-        for c in 0..i {
-            let (xv, dt, dyv) = (inp.x[row * l * i + at + c], delta[at + c], dy[at + c]);
-            let a_c = &inp.a[c * n..(c + 1) * n];
-            let e_c = &es[(t * i + c) * n..(t * i + c + 1) * n];
-            let h_t = &hs[((t + 1) * i + c) * n..((t + 1) * i + c + 1) * n];
-            let h_prev = &hs[(t * i + c) * n..(t * i + c + 1) * n];
-            let g_c = &mut g[c * n..(c + 1) * n];
-            let da_c = &mut out.a[c * n..(c + 1) * n];
-            out.d[c] += dyv * xv;
-            let dtx = dt * xv;
-            // g ← ∂L/∂h_t; then q = g ⊙ e_t ⊙ h_{t−1} and the per-state accumulations, each a
-            // separate loop over n so that it vectorises.
-            for (g, &cc) in g_c.iter_mut().zip(c_t) {
-                *g += dyv * cc;
+        for ((d, &x), &dt) in dtx.iter_mut().zip(x_t).zip(dt_t) {
+            *d = dt * x;
+        }
+        qa.fill(0.0);
+        gb.fill(0.0);
+        for k in 0..n {
+            let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
+            let off = (t * n + k) * i;
+            let e_k = &es[off..off + i];
+            let h_prev = &hs[off..off + i];
+            let h_t = &hs[off + n * i..off + n * i + i];
+            let a_k = &a_ni[k * i..(k + 1) * i];
+            let g_k = &mut g[k * i..(k + 1) * i];
+            let da_k = &mut da_ni[k * i..(k + 1) * i];
+            // g ← ∂L/∂h_t; q = g ⊙ e_t ⊙ h_{t−1}; the per-channel accumulations.
+            for (((((((g, da), qa), gb), &dyv), &e), &hp), (&a, &dt)) in g_k
+                .iter_mut()
+                .zip(da_k.iter_mut())
+                .zip(qa.iter_mut())
+                .zip(gb.iter_mut())
+                .zip(dy_t)
+                .zip(e_k)
+                .zip(h_prev)
+                .zip(a_k.iter().zip(dt_t))
+            {
+                let gv = madd::<FMA>(dyv, ck, *g);
+                *g = gv;
+                let q = gv * e * hp;
+                *da = madd::<FMA>(dt, q, *da);
+                *qa = madd::<FMA>(q, a, *qa);
+                *gb = madd::<FMA>(gv, bk, *gb);
             }
-            for (dc, &ht) in dc_t.iter_mut().zip(h_t) {
-                *dc += dyv * ht;
-            }
-            for (((qv, &g), &e), &hp) in q.iter_mut().zip(g_c.iter()).zip(e_c).zip(h_prev) {
-                *qv = g * e * hp;
-            }
-            for (da, &qv) in da_c.iter_mut().zip(q.iter()) {
-                *da += dt * qv;
-            }
-            for (db, &g) in db_t.iter_mut().zip(g_c.iter()) {
-                *db += dtx * g;
-            }
-            let qa = dot(&q, a_c);
-            let gb = dot(g_c, b_t);
-            for (g, &e) in g_c.iter_mut().zip(e_c) {
+            out.b[t * n + k] += dot(&dtx, g_k);
+            out.c[t * n + k] += dot(dy_t, h_t);
+            for (g, &e) in g_k.iter_mut().zip(e_k) {
                 *g *= e;
             }
-            out.delta[t * i + c] = xv * gb + qa;
-            out.x[t * i + c] = dyv * inp.d[c] + dt * gb;
+        }
+        for c in 0..i {
+            out.delta[at + c] = x_t[c] * gb[c] + qa[c];
+            out.x[at + c] = dy_t[c] * inp.d[c] + dt_t[c] * gb[c];
+            out.d[c] += dy_t[c] * x_t[c];
         }
     }
     if inp.softplus {
@@ -503,7 +568,8 @@ fn backward_row_impl<const FMA: bool>(
             *d *= sigmoid_fast(raw);
         }
     }
-    out.h0 = g;
+    out.a = transpose(&da_ni, n, i);
+    out.h0 = transpose(&g, n, i);
     out
 }
 
