@@ -34,7 +34,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::fused::{HostWriter, fused_scan_available, read_f32};
-use super::kernel::sigmoid_fast as sigmoid;
+use super::kernel::{sigmoid_fast as sigmoid, transpose};
 
 /// Sizes of one conv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,8 +94,7 @@ impl ConvSlices<'_> {
 
     /// The weights transposed to `[k, i]`, so that every inner loop runs over channels.
     fn weights_ki(&self, dims: ConvDims) -> Vec<f32> {
-        let ConvDims { i, k, .. } = dims;
-        (0..k * i).map(|v| self.w[(v % i) * k + v / i]).collect()
+        transpose(self.w, dims.i, dims.k)
     }
 
     /// The pre-activations of one row `[l, i]` into `p`, given [`weights_ki`](Self::weights_ki).

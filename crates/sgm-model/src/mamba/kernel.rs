@@ -369,7 +369,7 @@ fn forward_row_impl<const FMA: bool>(
 }
 
 /// `v` `[rows, cols]` row-major as `[cols, rows]`.
-fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+pub(crate) fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     debug_assert_eq!(v.len(), rows * cols);
     let mut out = vec![0.0; v.len()];
     for r in 0..rows {
