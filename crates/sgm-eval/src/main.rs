@@ -297,12 +297,17 @@ fn run() -> Result<()> {
         &args.compare
     };
     let mut baselines: Vec<Report> = Vec::new();
-    let mut method = String::new();
+    // Each scene's forecaster label: with `--scene all` and no --checkpoint every scene scores
+    // its own run or shipped checkpoint, and the table names them all.
+    let mut methods: Vec<String> = Vec::new();
     let mut unit = "m".to_string();
     let mut k_used = args.k;
     for scene in scenes(&args)? {
         let (mut f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
-        method = f.name();
+        let method = f.name();
+        if !methods.contains(&method) {
+            methods.push(method.clone());
+        }
         unit = dataset.unit().suffix().to_string();
         let windows = load_windows(&dataset, &data, split)?;
         if let Some(cfg) = &model_cfg {
@@ -363,6 +368,10 @@ fn run() -> Result<()> {
     if let Some(mut out) = export {
         out.flush()?;
     }
+    let method = match methods.as_slice() {
+        [one] => one.clone(),
+        many => format!("SGM, one checkpoint per scene ({})", many.join(", ")),
+    };
     let report = Report {
         method,
         unit,
