@@ -51,6 +51,7 @@ pub fn model_input(batch: &SceneBatch) -> SgmInput {
         mask: batch.mask.clone(),
         ego: Some(batch.ego.clone()),
         dt: Some(batch.dt.clone()),
+        noise_seed: None,
     }
 }
 

@@ -151,6 +151,50 @@ pub fn best_of_k(
     }
 }
 
+/// L = L_reg + λ_prob·L_prob + λ_top·L_top + λ_comm·L_comm; with `shares` (a, c), the shard
+/// objective a·(L_reg + λ_prob·L_prob + λ_top·L_top) + c·λ_comm·L_comm of
+/// [`LossTerms::shard_objective`].
+fn combine(
+    regression: Tensor<1>,
+    probability: Tensor<1>,
+    top: Tensor<1>,
+    community: Tensor<1>,
+    config: &LossConfig,
+    shares: Option<(f64, f64)>,
+) -> Tensor<1> {
+    let agent_terms = regression + probability * config.lambda_prob + top * config.lambda_top;
+    match shares {
+        None => agent_terms + community * config.lambda_comm,
+        Some((a, c)) => agent_terms * a + community * (config.lambda_comm * c),
+    }
+}
+
+impl LossTerms {
+    /// This shard's part of the loss of a batch split into shards of scenes, for data-parallel
+    /// gradients: L_reg, L_prob and L_top are means over the shard's real agents and L_comm a
+    /// mean over its scenes, so with `agent_share` = M_s / M (its real agents over the batch's)
+    /// and `scene_share` = B_s / B, the shards' objectives sum to the batch's L exactly, and so
+    /// do their gradients.
+    ///
+    /// # Shapes
+    /// `[1]`
+    pub fn shard_objective(
+        &self,
+        agent_share: f64,
+        scene_share: f64,
+        config: &LossConfig,
+    ) -> Tensor<1> {
+        combine(
+            self.regression.clone(),
+            self.probability.clone(),
+            self.top.clone(),
+            self.community.clone(),
+            config,
+            Some((agent_share, scene_share)),
+        )
+    }
+}
+
 /// The total loss L of Eq. 24.
 ///
 /// # Shapes
@@ -169,10 +213,14 @@ pub fn total_loss(
         top,
         best_mode,
     } = best_of_k(trajectories, logits, target, mask, config);
-    let total = regression.clone()
-        + probability.clone() * config.lambda_prob
-        + top.clone() * config.lambda_top
-        + community_loss.clone() * config.lambda_comm;
+    let total = combine(
+        regression.clone(),
+        probability.clone(),
+        top.clone(),
+        community_loss.clone(),
+        config,
+        None,
+    );
     LossTerms {
         total,
         regression,
@@ -187,6 +235,7 @@ pub fn total_loss(
 mod tests {
     use super::*;
     use crate::mamba::scan::tests::device;
+    use burn::tensor::Distribution;
 
     #[test]
     fn picks_the_best_mode_per_agent_and_ignores_padding() {
@@ -253,6 +302,57 @@ mod tests {
         );
         // ADE = FDE = 5, L_prob = 0 (one mode), L_comm = −0.5: L = 10 − 0.025.
         assert!((terms.total.into_scalar::<f32>() - 9.975).abs() < 1e-5);
+    }
+
+    #[test]
+    fn shard_objectives_sum_to_the_batch_loss() {
+        let device = device();
+        device.seed(3);
+        // Three scenes with 3, 1 and 2 real agents of N = 3, K = 4, T' = 5; shards {0, 1}, {2}.
+        let traj = Tensor::<5>::random([3, 3, 4, 5, 2], Distribution::Normal(0.0, 1.0), &device);
+        let target = Tensor::<4>::random([3, 3, 5, 2], Distribution::Normal(0.0, 1.0), &device);
+        let logits = Tensor::<3>::random([3, 3, 4], Distribution::Normal(0.0, 1.0), &device);
+        let real = [3usize, 1, 2];
+        let flags: Vec<bool> = real
+            .iter()
+            .flat_map(|&r| (0..3).map(move |i| i < r))
+            .collect();
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(flags, [3, 3]), &device);
+        let per_scene = [-0.9f32, -0.2, -0.6];
+        let comm = |r: std::ops::Range<usize>| {
+            let v = &per_scene[r];
+            Tensor::<1>::from_floats([v.iter().sum::<f32>() / v.len() as f32], &device)
+        };
+        let cfg = LossConfig::new().with_lambda_top(0.3);
+        let whole = total_loss(
+            traj.clone(),
+            logits.clone(),
+            comm(0..3),
+            target.clone(),
+            mask.clone(),
+            &cfg,
+        )
+        .total
+        .into_scalar::<f32>();
+        let (mut sum, mut naive) = (0.0, 0.0);
+        for r in [0..2, 2..3] {
+            let terms = total_loss(
+                traj.clone().slice(r.clone()),
+                logits.clone().slice(r.clone()),
+                comm(r.clone()),
+                target.clone().slice(r.clone()),
+                mask.clone().slice(r.clone()),
+                &cfg,
+            );
+            let agents: usize = real[r.clone()].iter().sum();
+            naive += terms.total.clone().into_scalar::<f32>() / 2.0;
+            sum += terms
+                .shard_objective(agents as f64 / 6.0, r.len() as f64 / 3.0, &cfg)
+                .into_scalar::<f32>();
+        }
+        assert!((sum - whole).abs() < 1e-5 * whole.abs(), "{sum} vs {whole}");
+        // The plain mean of the shards' losses is not the batch loss (4 and 2 agents).
+        assert!((naive - whole).abs() > 1e-2, "{naive} vs {whole}");
     }
 
     #[test]

@@ -90,6 +90,11 @@ pub struct SgmInput {
     pub ego: Option<Tensor<1, Int>>,
     /// Seconds per step per scene `[B]`; `None` uses the config's `dt`.
     pub dt: Option<Tensor<1>>,
+    /// Seed of this forward's permutation noise (training, or averaged eval orderings); `None`
+    /// draws it from the device's generator. A data-parallel trainer gives each thread's shard
+    /// its own seed: the device's generator is shared, and threads drawing from it would take
+    /// their numbers in whatever order they ran.
+    pub noise_seed: Option<u64>,
 }
 
 impl SgmInput {
@@ -100,6 +105,7 @@ impl SgmInput {
             mask,
             ego: None,
             dt: None,
+            noise_seed: None,
         }
     }
 }
@@ -147,6 +153,7 @@ impl Sgm {
             mask,
             ego,
             dt,
+            noise_seed,
         } = input;
         let [b, n, t, _] = positions.dims();
         assert_shape!(mask, [b, n]);
@@ -211,10 +218,11 @@ impl Sgm {
                 let averaged = !self.prioritizer.is_training(&device) && self.eval_orderings > 1;
                 let runs = if averaged { self.eval_orderings } else { 1 };
                 let mut total: Option<Tensor<4>> = None;
-                for _ in 0..runs {
+                for run in 0..runs {
+                    let seed = noise_seed.map(|s| s.wrapping_add(run as u64));
                     let s = self
                         .prioritizer
-                        .perturb(scores.clone(), mask.clone(), averaged);
+                        .perturb(scores.clone(), mask.clone(), averaged, seed);
                     let ordering = self.prioritizer.order(s, mask.clone(), assignments.clone());
                     let y = scan.forward(fused.clone(), &ordering);
                     total = Some(match total {
@@ -510,6 +518,7 @@ mod tests {
             mask: all_real(2, 4, &device),
             ego: Some(ego),
             dt: None,
+            noise_seed: None,
         });
         let used: Vec<i64> = out
             .ego

@@ -17,6 +17,9 @@
 use burn::module::{Flag, Param};
 use burn::prelude::*;
 use burn::tensor::Distribution;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use rand_distr::StandardNormal;
 
 /// Configuration of the [`NodePrioritizer`].
 #[derive(Config, Debug)]
@@ -87,10 +90,18 @@ impl NodePrioritizer {
     }
 
     /// Adds the training noise (no-op in eval). Std is per scene over real agents and steps.
+    /// The N(0, 1) draws come from `seed` where given (a host generator, the same numbers on
+    /// every backend and thread), else from the device's generator.
     ///
     /// # Shapes
     /// - `scores`: `[B, T, N]`, `mask`: `[B, N]` → `[B, T, N]`
-    pub fn perturb(&self, scores: Tensor<3>, mask: Tensor<2, Bool>, force: bool) -> Tensor<3> {
+    pub fn perturb(
+        &self,
+        scores: Tensor<3>,
+        mask: Tensor<2, Bool>,
+        force: bool,
+        seed: Option<u64>,
+    ) -> Tensor<3> {
         if !force && !self.is_training(&scores.device()) {
             return scores;
         }
@@ -100,7 +111,17 @@ impl NodePrioritizer {
         let mean = (scores.clone() * m.clone()).sum_dims(&[1, 2]) / count.clone();
         let var = ((scores.clone() - mean).powi_scalar(2) * m).sum_dims(&[1, 2]) / count;
         let std = var.sqrt().clamp_min(1e-6);
-        let noise = Tensor::random([b, t, n], Distribution::Normal(0.0, 1.0), &scores.device());
+        let device = scores.device();
+        let noise = match seed {
+            None => Tensor::random([b, t, n], Distribution::Normal(0.0, 1.0), &device),
+            Some(seed) => {
+                let mut rng = StdRng::seed_from_u64(seed);
+                let draws: Vec<f32> = (0..b * t * n)
+                    .map(|_| rng.sample::<f32, _>(StandardNormal))
+                    .collect();
+                Tensor::from_data(TensorData::new(draws, [b, t, n]), &device)
+            }
+        };
         scores + noise * std * self.perm_noise
     }
 
@@ -230,17 +251,41 @@ mod tests {
             Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 1, 3]), &device);
         let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &device);
         // A plain (non-autodiff) device is evaluation: scores untouched.
-        p.perturb(scores.clone(), mask.clone(), false)
+        p.perturb(scores.clone(), mask.clone(), false, None)
             .into_data()
             .assert_eq(&scores.clone().into_data(), true);
         let ad = device.autodiff();
         ad.seed(3);
         let s_ad = Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 1, 3]), &ad);
         let m_ad = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &ad);
-        let noisy = p.perturb(s_ad.clone(), m_ad, false);
+        let noisy = p.perturb(s_ad.clone(), m_ad, false, None);
         let diff = (noisy - s_ad).abs().max().into_scalar::<f32>();
         // std of scores is 0.816, noise std 0.08: non-zero but small.
         assert!(diff > 0.0 && diff < 0.5, "{diff}");
         assert!(!p.valid().is_training(&ad));
+    }
+
+    #[test]
+    fn seeded_noise_ignores_the_device_generator() {
+        let ad = device().autodiff();
+        let p = NodePrioritizerConfig::new().init();
+        let scores = Tensor::<3>::from_data(
+            TensorData::new(vec![1.0f32, 2.0, 3.0, 5.0, 4.0, 0.0], [1, 2, 3]),
+            &ad,
+        );
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &ad);
+        let draw = |device_seed: u64, seed: u64| {
+            ad.seed(device_seed);
+            p.perturb(scores.clone(), mask.clone(), false, Some(seed))
+                .into_data()
+                .convert::<f32>()
+                .try_to_vec::<f32>()
+                .unwrap()
+        };
+        let a = draw(1, 7);
+        assert_eq!(a, draw(2, 7), "the device's generator must not matter");
+        assert_ne!(a, draw(1, 8), "another seed, other noise");
+        let plain: Vec<f32> = scores.into_data().convert::<f32>().try_to_vec().unwrap();
+        assert_ne!(a, plain);
     }
 }

@@ -51,6 +51,9 @@ struct Args {
     /// Timed training steps (after one untimed); 0 skips the training rows.
     #[arg(long, default_value_t = 5)]
     train_steps: usize,
+    /// Data-parallel shards of the training batch (default: the config's `train.shards`).
+    #[arg(long)]
+    train_shards: Option<usize>,
     /// Passed by `cargo bench`.
     #[arg(long, hide = true)]
     bench: bool,
@@ -112,8 +115,8 @@ fn synthetic_batch(
 }
 
 /// Training throughput of the quick eth config: (agent-windows per second, ms per step, scenes
-/// per batch).
-fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize)> {
+/// per batch, shards).
+fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize, usize)> {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/quick/eth.toml");
     let file = TrainFile::load(std::path::Path::new(path))?;
     let sgm_data::dataset::DatasetConfig::EthUcy(data) = &file.data else {
@@ -130,12 +133,23 @@ fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize)> {
         lr: file.train.lr,
         clip_norm: file.train.clip_norm,
         precision: file.train.precision,
+        seed: file.train.seed,
     };
     let scenes = file.train.batch_size;
-    let batch = synthetic_batch(scenes, args.train_agents, t_obs, t_pred, &device);
+    let shards = args
+        .train_shards
+        .unwrap_or(file.train.shards)
+        .clamp(1, scenes);
+    // Split as the trainer's `shard_batches` splits: contiguous, nearly equal scene counts.
+    let batches: Vec<SceneBatch> = (0..shards)
+        .map(|p| {
+            let len = scenes / shards + usize::from(p < scenes % shards);
+            synthetic_batch(len, args.train_agents, t_obs, t_pred, &device)
+        })
+        .collect();
     let mut scale = LossScale::default();
     let mut step = |model: Sgm| -> Result<Sgm> {
-        let (model, _) = train_step(model, &mut optim, &batch, &step_cfg, &mut scale)
+        let (model, _) = train_step(model, &mut optim, &batches, &step_cfg, &mut scale)
             .map_err(|e| anyhow::anyhow!("training step: {e}"))?;
         Ok(model)
     };
@@ -151,6 +165,7 @@ fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize)> {
         windows / secs,
         secs * 1000.0 / args.train_steps as f64,
         scenes,
+        shards,
     ))
 }
 
@@ -222,9 +237,9 @@ fn main() -> Result<()> {
         println!("\nlog-log slope of the median: {}", slopes.join("; "));
     }
     if args.train_steps > 0 {
-        let (rate, ms, scenes) = train_throughput(&args, &device)?;
+        let (rate, ms, scenes, shards) = train_throughput(&args, &device)?;
         println!(
-            "\ntraining, configs/quick/eth.toml (cpu preset), {scenes} scenes x {} agents per batch, {} timed steps: {ms:.0} ms per step, {rate:.0} agent-windows/s",
+            "\ntraining, configs/quick/eth.toml (cpu preset), {scenes} scenes x {} agents per batch in {shards} shard(s), {} timed steps: {ms:.0} ms per step, {rate:.0} agent-windows/s",
             args.train_agents, args.train_steps
         );
     }

@@ -240,6 +240,12 @@ pub struct TrainConfig {
     pub max_val_windows: usize,
     /// Backend, unless `--device` says otherwise.
     pub device: String,
+    /// Data-parallel shards on the CPU backends (ndarray, flex): each batch's scenes are split
+    /// into this many parts whose losses and gradients run in parallel threads and are summed
+    /// with each part's exact share of the loss's means, so the step is the whole batch's up to
+    /// float rounding (default 2, this project's two-core machines; set it to the core count).
+    /// A GPU device always runs one.
+    pub shards: usize,
     /// `f32` (default) or `mixed_f16` (f16 forward/backward with f32 master weights and
     /// dynamic loss scaling; needs a backend with f16 arithmetic, e.g. wgpu on a GPU).
     pub precision: crate::step::Precision,
@@ -275,6 +281,7 @@ impl Default for TrainConfig {
             max_train_windows: 0,
             max_val_windows: 0,
             device: "ndarray".into(),
+            shards: 2,
             precision: crate::step::Precision::F32,
             evaluate_test: false,
         }
@@ -289,6 +296,9 @@ impl TrainConfig {
         }
         if self.batch_size == 0 {
             bail!("train.batch_size must be at least 1");
+        }
+        if self.shards == 0 {
+            bail!("train.shards must be at least 1 (1: no data parallelism)");
         }
         for (name, v) in [("lr", self.lr), ("clip_norm", self.clip_norm)] {
             if !(v.is_finite() && v > 0.0) {

@@ -16,14 +16,14 @@
 //! [`Precision::check`] is an error that says so.
 
 use anyhow::{Result, bail};
-use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::{DType, FloatDType};
 use serde::{Deserialize, Serialize};
-use sgm_data::SceneBatch;
+use sgm_data::{SceneBatch, Window};
 pub use sgm_eval::forecast::model_input;
 use sgm_model::precision::half_mixers;
-use sgm_model::{LossConfig, LossTerms, Sgm, total_loss};
+use sgm_model::{LossConfig, LossTerms, Sgm, SgmInput, total_loss};
 
 use crate::clip::{clip_global_norm, scale_grads};
 
@@ -161,11 +161,32 @@ pub struct StepConfig {
     pub clip_norm: f64,
     /// Arithmetic.
     pub precision: Precision,
+    /// This step's seed: shard s draws its permutation noise from a seed derived from it and s
+    /// (so a step draws the same noise whichever thread runs first).
+    pub seed: u64,
 }
 
-/// The training loss of `model` on `batch` (DECISIONS 8).
-pub fn batch_loss(model: &Sgm, batch: &SceneBatch, loss: &LossConfig) -> LossTerms {
-    let out = model.forward(model_input(batch));
+/// The noise seed of shard `s` of a step seeded `seed` (SplitMix64's finaliser, so nearby
+/// steps and shards get unrelated streams).
+pub fn shard_seed(seed: u64, s: usize) -> u64 {
+    let mut z = seed ^ (s as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The training loss of `model` on `batch` (DECISIONS 8); `noise_seed` seeds the permutation
+/// noise (`None`: the device's generator).
+pub fn batch_loss(
+    model: &Sgm,
+    batch: &SceneBatch,
+    loss: &LossConfig,
+    noise_seed: Option<u64>,
+) -> LossTerms {
+    let out = model.forward(SgmInput {
+        noise_seed,
+        ..model_input(batch)
+    });
     total_loss(
         out.trajectories,
         out.logits,
@@ -193,33 +214,160 @@ pub fn flat_losses(terms: &LossTerms) -> Result<Vec<f32>, String> {
     .map_err(|e| format!("{e:?}"))
 }
 
-/// Runs one step on `batch` (a batch on the autodiff device) and returns the updated model.
-/// `scale` is used and updated in mixed precision only. On an error the model is dropped: the
-/// caller's last checkpoint is the state to go back to.
+/// The batch of `windows` split into at most `shards` contiguous parts of nearly equal scene
+/// counts (each padded to its own largest scene), for [`train_step`].
+pub fn shard_batches(
+    windows: &[Window],
+    shards: usize,
+    device: &Device,
+) -> sgm_data::Result<Vec<SceneBatch>> {
+    let parts = shards.clamp(1, windows.len().max(1));
+    let (base, extra) = (windows.len() / parts, windows.len() % parts);
+    let mut start = 0;
+    (0..parts)
+        .map(|p| {
+            let len = base + usize::from(p < extra);
+            let part = &windows[start..start + len];
+            start += len;
+            SceneBatch::from_windows(part, device)
+        })
+        .collect()
+}
+
+/// One shard's contribution to a step: its share-weighted loss values and its gradients.
+struct ShardGrads {
+    /// Total, regression, probability and community loss, each weighted by its share, so that
+    /// the shards' values sum to the batch's.
+    losses: [f64; 4],
+    grads: GradientsParams,
+}
+
+/// The real agents and the scenes of each shard, and of the batch.
+fn shares(shards: &[SceneBatch]) -> Vec<(f64, f64)> {
+    let agents = |b: &SceneBatch| b.num_agents.iter().sum::<usize>().max(1) as f64;
+    let all_agents: f64 = shards.iter().map(agents).sum();
+    let all_scenes: usize = shards.iter().map(|b| b.num_agents.len()).sum();
+    shards
+        .iter()
+        .map(|b| {
+            (
+                agents(b) / all_agents,
+                b.num_agents.len() as f64 / all_scenes as f64,
+            )
+        })
+        .collect()
+}
+
+/// Loss and gradients of `model` on shard `index`; `share` is (agent share, scene share),
+/// (1, 1) for an unsplit batch.
+fn shard_grads(
+    model: &Sgm,
+    batch: &SceneBatch,
+    (index, share): (usize, (f64, f64)),
+    cfg: &StepConfig,
+    scale: f64,
+) -> Result<ShardGrads, StepError> {
+    let working = cfg.precision.working(model.clone());
+    let terms = batch_loss(
+        &working,
+        batch,
+        &cfg.loss,
+        Some(shard_seed(cfg.seed, index)),
+    );
+    let read = flat_losses(&terms).map_err(StepError::Read)?;
+    if read.iter().any(|v| !v.is_finite()) {
+        return Err(StepError::NonFiniteLoss([
+            read[0], read[1], read[2], read[3],
+        ]));
+    }
+    let (a, c) = share;
+    let objective = if share == (1.0, 1.0) {
+        terms.total
+    } else {
+        terms.shard_objective(a, c, &cfg.loss)
+    };
+    let objective = if cfg.precision == Precision::MixedF16 {
+        objective.cast(FloatDType::F32) * scale
+    } else {
+        objective
+    };
+    let l = cfg.loss.lambda_comm;
+    let total = a * (read[0] as f64 - l * read[3] as f64) + c * l * read[3] as f64;
+    Ok(ShardGrads {
+        losses: [
+            total,
+            a * read[1] as f64,
+            a * read[2] as f64,
+            c * read[3] as f64,
+        ],
+        grads: GradientsParams::from_grads(objective.backward(), model),
+    })
+}
+
+/// The batch's losses (total, regression, probability, community) and its gradient, the sum
+/// of its shards'. Several shards run in parallel, one thread each on its own fork of the
+/// model (Burn merges autodiff graphs that share parameter nodes under one lock), weighted by
+/// [`LossTerms::shard_objective`] so that the summed gradient is the whole batch's; the sum
+/// runs in shard order and each shard's noise has its own seed, so the result is deterministic
+/// for a given split. In mixed precision the gradient is still multiplied by `scale`.
+///
+/// [`LossTerms::shard_objective`]: sgm_model::LossTerms::shard_objective
+pub fn gradients(
+    model: &Sgm,
+    shards: &[SceneBatch],
+    cfg: &StepConfig,
+    scale: f64,
+) -> Result<([f32; 4], GradientsParams), StepError> {
+    assert!(!shards.is_empty(), "gradients: no shard");
+    let results: Vec<Result<ShardGrads, StepError>> = if shards.len() == 1 {
+        vec![shard_grads(model, &shards[0], (0, (1.0, 1.0)), cfg, scale)]
+    } else {
+        let device = shards[0].positions.device();
+        let forks: Vec<Sgm> = shards.iter().map(|_| model.clone().fork(&device)).collect();
+        std::thread::scope(|scope| {
+            let handles: Vec<_> = forks
+                .into_iter()
+                .zip(shards)
+                .zip(shares(shards).into_iter().enumerate())
+                .map(|((fork, batch), share)| {
+                    scope.spawn(move || shard_grads(&fork, batch, share, cfg, scale))
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|e| std::panic::resume_unwind(e)))
+                .collect()
+        })
+    };
+    let mut losses = [0.0f64; 4];
+    let mut sum = GradientsAccumulator::<Sgm>::new();
+    for r in results {
+        let shard = r?;
+        for (l, v) in losses.iter_mut().zip(shard.losses) {
+            *l += v;
+        }
+        sum.accumulate(model, shard.grads);
+    }
+    Ok((losses.map(|v| v as f32), sum.grads()))
+}
+
+/// Runs one step on a batch given as one or more shards of its scenes (batches on the
+/// autodiff device; see [`gradients`]) and returns the updated model. `scale` is used and
+/// updated in mixed precision only. On an error the model is dropped: the caller's last
+/// checkpoint is the state to go back to.
 pub fn train_step(
     model: Sgm,
     optim: &mut ModuleOptimizer,
-    batch: &SceneBatch,
+    shards: &[SceneBatch],
     cfg: &StepConfig,
     scale: &mut LossScale,
 ) -> Result<(Sgm, StepStats), StepError> {
-    let working = cfg.precision.working(model.clone());
-    let terms = batch_loss(&working, batch, &cfg.loss);
-    let read = flat_losses(&terms).map_err(StepError::Read)?;
-    let losses = [read[0], read[1], read[2], read[3]];
-    if losses.iter().any(|v| !v.is_finite()) {
-        return Err(StepError::NonFiniteLoss(losses));
-    }
+    let loss_scale = scale.scale;
+    let (losses, mut grads) = gradients(&model, shards, cfg, loss_scale)?;
 
     let mixed = cfg.precision == Precision::MixedF16;
-    let objective = if mixed {
-        terms.total.cast(FloatDType::F32) * scale.scale
-    } else {
-        terms.total
-    };
-    let mut grads = GradientsParams::from_grads(objective.backward(), &model);
     if mixed {
-        scale_grads(&model, &mut grads, 1.0 / scale.scale);
+        scale_grads(&model, &mut grads, 1.0 / loss_scale);
     }
     let norm = clip_global_norm(&model, &mut grads, cfg.clip_norm);
     if !mixed && !norm.is_finite() {

@@ -30,7 +30,7 @@ use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
-use sgm_data::{DatasetConfig, RandomRotation, SceneBatch, Split, Window};
+use sgm_data::{DatasetConfig, RandomRotation, Split, Window};
 use sgm_eval::{Metrics, ModelForecaster, evaluate};
 use sgm_model::checkpoint::write_atomic;
 use sgm_model::load_model;
@@ -42,7 +42,7 @@ use crate::config::TrainFile;
 use crate::fault;
 use crate::progress::Progress;
 use crate::schedule::WarmupCosine;
-use crate::step::{LossScale, StepConfig, train_step};
+use crate::step::{LossScale, StepConfig, shard_batches, train_step};
 
 /// What to train, where.
 #[derive(Debug, Clone)]
@@ -177,11 +177,12 @@ fn check_resumable(saved: &TrainFile, now: &TrainFile) -> Result<()> {
     let mut b = now.train.clone();
     a.device.clear();
     b.device.clear();
+    (a.shards, b.shards) = (1, 1);
     a.precision = Default::default();
     b.precision = Default::default();
     if a != b {
         bail!(
-            "--resume: [train] differs from the run's config.toml (epochs, seed and the schedule must stay the same; only the device and the precision may change)"
+            "--resume: [train] differs from the run's config.toml (epochs, seed and the schedule must stay the same; only the device, the shards and the precision may change)"
         );
     }
     Ok(())
@@ -323,15 +324,18 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         (model, optimizer(tc)?, state, Vec::new())
     };
 
+    let shard_count = if tc.device == "wgpu" { 1 } else { tc.shards };
     let progress = Progress::new(tc.epochs, state.epochs_done, opts.quiet);
     progress.note(&format!(
-        "{}: {} train / {} val windows, {} parameters, {} steps per epoch, device {}",
+        "{}: {} train / {} val windows, {} parameters, {} steps per epoch, device {} ({} shard{} per batch)",
         paths.root.display(),
         train_windows.len(),
         val_windows.len(),
         model.num_params(),
         steps_per_epoch,
-        tc.device
+        tc.device,
+        shard_count,
+        if shard_count == 1 { "" } else { "s" }
     ));
     let rotation = RandomRotation {
         seed: tc.seed,
@@ -368,7 +372,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
                     }
                 })
                 .collect();
-            let batch = SceneBatch::from_windows(&windows, &ad)?;
+            let shards = shard_batches(&windows, shard_count, &ad)?;
             ad.seed(step_seed(tc.seed, state.step));
             lr = schedule.at(state.step);
             let step_cfg = StepConfig {
@@ -376,9 +380,10 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
                 lr,
                 clip_norm: tc.clip_norm,
                 precision: tc.precision,
+                seed: step_seed(tc.seed, state.step),
             };
             let (next, stats) =
-                train_step(model, &mut optim, &batch, &step_cfg, &mut state.loss_scale).map_err(
+                train_step(model, &mut optim, &shards, &step_cfg, &mut state.loss_scale).map_err(
                     |e| {
                         anyhow!(
                             "epoch {} step {}: {e}; stopped. The last good checkpoint is {}",

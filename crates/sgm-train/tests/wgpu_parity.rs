@@ -23,11 +23,11 @@
 
 mod common;
 
-use burn::module::{Module, ModuleVisitor, Param};
+use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::prelude::*;
 use burn::tensor::{DType, DeviceType};
-use common::{flat, max_abs_diff, model_config, params, windows, worst};
+use common::{flat, grads_by_param, max_abs_diff, model_config, params, windows, worst};
 use sgm_data::SceneBatch;
 use sgm_model::{Sgm, SgmInput, load_model, save_model};
 use sgm_train::step::{batch_loss, flat_losses, model_input};
@@ -72,25 +72,13 @@ fn forward(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<f32>) {
     (flat(out.trajectories), flat(out.logits))
 }
 
-struct GradOf<'a>(&'a GradientsParams, Vec<Vec<f32>>);
-
-impl ModuleVisitor for GradOf<'_> {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        let n = param.val().shape().num_elements();
-        self.1
-            .push(self.0.get::<D>(param.id).map_or(vec![0.0; n], flat));
-    }
-}
-
 /// Loss terms and every parameter's gradient on the training batch.
 fn gradients(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<Vec<f32>>) {
     let batch = SceneBatch::from_windows(&windows(), device).unwrap();
-    let terms = batch_loss(model, &batch, &TrainConfig::default().loss());
+    let terms = batch_loss(model, &batch, &TrainConfig::default().loss(), None);
     let losses = flat_losses(&terms).unwrap();
     let grads = GradientsParams::from_grads(terms.total.backward(), model);
-    let mut v = GradOf(&grads, Vec::new());
-    model.visit(&mut v);
-    (losses, v.1)
+    (losses, grads_by_param(model, &grads))
 }
 
 #[test]
@@ -152,11 +140,19 @@ fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
         lr: 1e-3,
         clip_norm: tc.clip_norm,
         precision: Precision::F32,
+        seed: 1,
     };
     let run = |model: Sgm, device: &Device| {
         let batch = SceneBatch::from_windows(&windows(), device).unwrap();
         let mut optim = optimizer(&tc).unwrap();
-        train_step(model, &mut optim, &batch, &step, &mut LossScale::default()).unwrap()
+        train_step(
+            model,
+            &mut optim,
+            &[batch],
+            &step,
+            &mut LossScale::default(),
+        )
+        .unwrap()
     };
     let (after_c, stats_c) = run(reference, &cpu.clone().autodiff());
     let (after_g, stats_g) = run(on_gpu, &gpu.clone().autodiff());
@@ -235,6 +231,7 @@ fn mixed_f16_matches_f32_and_trains() {
         lr: 3e-3,
         clip_norm: tc.clip_norm,
         precision: Precision::MixedF16,
+        seed: 1,
     };
     let batch = SceneBatch::from_windows(&windows(), &ad).unwrap();
     let mut optim = optimizer(&tc).unwrap();
@@ -242,7 +239,14 @@ fn mixed_f16_matches_f32_and_trains() {
     let mut model = master;
     let mut losses = Vec::new();
     for _ in 0..8 {
-        let (next, stats) = train_step(model, &mut optim, &batch, &step, &mut scale).unwrap();
+        let (next, stats) = train_step(
+            model,
+            &mut optim,
+            std::slice::from_ref(&batch),
+            &step,
+            &mut scale,
+        )
+        .unwrap();
         model = next;
         if !stats.skipped {
             assert!(stats.grad_norm.is_finite() && stats.grad_norm > 0.0);

@@ -7,6 +7,7 @@
 use std::path::{Path, PathBuf};
 
 use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
 use burn::prelude::*;
 use sgm_data::{AgentInfo, CoordScale, Unit, Window};
 use sgm_model::SgmConfig;
@@ -193,6 +194,24 @@ impl ModuleVisitor for Collect {
             .unwrap();
         self.0.push((self.1.join("."), v));
     }
+}
+
+struct GradOf<'a>(&'a GradientsParams, Vec<Vec<f32>>);
+
+impl ModuleVisitor for GradOf<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let n = param.val().shape().num_elements();
+        self.1
+            .push(self.0.get::<D>(param.id).map_or(vec![0.0; n], flat));
+    }
+}
+
+/// The gradient of every float parameter of `module`, in [`params`]' order (zeros where
+/// `grads` has none).
+pub fn grads_by_param<M: Module>(module: &M, grads: &GradientsParams) -> Vec<Vec<f32>> {
+    let mut v = GradOf(grads, Vec::new());
+    module.visit(&mut v);
+    v.1
 }
 
 /// Every float parameter of `module`, by path, as f32.
