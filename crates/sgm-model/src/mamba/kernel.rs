@@ -97,12 +97,15 @@ impl ScanSlices<'_> {
         }
     }
 
-    /// This row's Δ `[l, i]`: the input's slice, or softplus of it.
-    fn row_delta(&self, s: ScanDims, row: usize) -> std::borrow::Cow<'_, [f32]> {
-        let raw = &self.delta[row * s.l * s.i..(row + 1) * s.l * s.i];
-        match self.softplus {
-            false => raw.into(),
-            true => raw.iter().map(|&v| softplus(v)).collect::<Vec<_>>().into(),
+    /// This row's Δ `[l, i]` into `out`: the input's slice, or softplus of it.
+    fn row_delta_into(&self, s: ScanDims, row: usize, out: &mut [f32]) {
+        let raw = &self.delta[rows_of(s, row)];
+        if self.softplus {
+            for (o, &v) in out.iter_mut().zip(raw) {
+                *o = softplus(v);
+            }
+        } else {
+            out.copy_from_slice(raw);
         }
     }
 }
@@ -228,16 +231,17 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: &mu
     let ScanDims { b: _, l, i, n } = s;
     assert_eq!(y.len(), s.b * l * i, "fused scan: y");
     assert_eq!(h_last.len(), s.b * i * n, "fused scan: h_last");
-    h_last.copy_from_slice(inp.h0);
     let a_ni = transpose(inp.a, i, n);
     y.par_chunks_mut(l * i)
         .zip(h_last.par_chunks_mut(i * n))
         .enumerate()
         .for_each(|(row, (y, h))| {
-            let delta = inp.row_delta(s, row);
-            let mut h_ni = transpose(h, i, n);
+            let mut delta = vec![0.0; l * i];
+            inp.row_delta_into(s, row, &mut delta);
+            let mut h_ni = vec![0.0; n * i];
+            state_major_into(&inp.h0[row * i * n..(row + 1) * i * n], i, n, &mut h_ni);
             forward_row(s, &inp, &a_ni, &delta, row, &mut h_ni, y, None);
-            h.copy_from_slice(&transpose(&h_ni, n, i));
+            transpose_into(&h_ni, n, i, h);
             if let Some(z) = inp.z {
                 for (y, &z) in y.iter_mut().zip(&z[row * l * i..(row + 1) * l * i]) {
                     *y *= z * sigmoid_fast(z);
@@ -370,53 +374,164 @@ fn forward_row_impl<const FMA: bool>(
 
 /// `v` `[rows, cols]` row-major as `[cols, rows]`.
 pub(crate) fn transpose(v: &[f32], rows: usize, cols: usize) -> Vec<f32> {
-    debug_assert_eq!(v.len(), rows * cols);
     let mut out = vec![0.0; v.len()];
+    transpose_into(v, rows, cols, &mut out);
+    out
+}
+
+/// `v` `[rows, cols]` row-major written as `[cols, rows]` into `out`.
+fn transpose_into(v: &[f32], rows: usize, cols: usize, out: &mut [f32]) {
+    debug_assert_eq!(v.len(), rows * cols);
+    debug_assert_eq!(out.len(), rows * cols);
     for r in 0..rows {
         for c in 0..cols {
             out[c * rows + r] = v[r * cols + c];
         }
     }
-    out
+}
+
+/// A row's state `[i, n]` as `[n, i]` into `out`; an all-zero state (the usual h₀, and ∂h_last
+/// when the final state is unused) is a fill rather than a transpose.
+fn state_major_into(v: &[f32], i: usize, n: usize, out: &mut [f32]) {
+    if v.iter().all(|&x| x == 0.0) {
+        out.fill(0.0);
+    } else {
+        transpose_into(v, i, n, out);
+    }
+}
+
+/// Rows per block of the backward: at most 64 blocks, each summing its rows' ∂A and ∂D in one
+/// partial, and the partials summed in block order, so that the result does not depend on the
+/// thread count.
+fn rows_per_block(b: usize) -> usize {
+    b.div_ceil(64).max(1)
+}
+
+/// One row's part of the backward's outputs.
+struct RowOut<'a> {
+    x: &'a mut [f32],
+    delta: &'a mut [f32],
+    b: &'a mut [f32],
+    c: &'a mut [f32],
+    h0: &'a mut [f32],
+    z: Option<&'a mut [f32]>,
+}
+
+/// The gradients flowing into the scan: ∂y `[b, l, i]` and ∂h_last `[b, i, n]`.
+#[derive(Clone, Copy)]
+struct Upstream<'a> {
+    dy: &'a [f32],
+    dh_last: &'a [f32],
+}
+
+/// A block's scratch, reused by its rows, and its partial sums of ∂A (state-major) and ∂D.
+struct BlockState {
+    /// States `[l+1, n, i]` and decays `[l, n, i]` of the row's recompute.
+    hs: Vec<f32>,
+    es: Vec<f32>,
+    /// The state `[n, i]` and ∂L/∂h `[n, i]`.
+    h: Vec<f32>,
+    g: Vec<f32>,
+    /// Δ, the pre-gate output and ∂y_pre, `[l, i]`.
+    delta: Vec<f32>,
+    y: Vec<f32>,
+    dy_pre: Vec<f32>,
+    /// Per-channel temporaries `[i]`.
+    dtx: Vec<f32>,
+    qa: Vec<f32>,
+    gb: Vec<f32>,
+    /// ∂A `[n, i]` and ∂D `[i]` of the block's rows.
+    da_ni: Vec<f32>,
+    dd: Vec<f32>,
+}
+
+impl BlockState {
+    fn new(s: ScanDims) -> Self {
+        let ScanDims { l, i, n, .. } = s;
+        Self {
+            hs: vec![0.0; (l + 1) * n * i],
+            es: vec![0.0; l * n * i],
+            h: vec![0.0; n * i],
+            g: vec![0.0; n * i],
+            delta: vec![0.0; l * i],
+            y: vec![0.0; l * i],
+            dy_pre: vec![0.0; l * i],
+            dtx: vec![0.0; i],
+            qa: vec![0.0; i],
+            gb: vec![0.0; i],
+            da_ni: vec![0.0; n * i],
+            dd: vec![0.0; i],
+        }
+    }
 }
 
 /// Backward scan: the gradients of every input given `dy` `[b, l, i]` and `dh_last` `[b, i, n]`
-/// (the gradient of the final state output; zeros when it is unused).
+/// (the gradient of the final state output; zeros when it is unused). Rows run in parallel in
+/// blocks ([`rows_per_block`]), each row writing its part of the outputs in place.
 pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f32]) -> ScanGrads {
     inp.check(s);
     let ScanDims { b, l, i, n } = s;
     assert_eq!(dy.len(), b * l * i, "fused scan: dy");
     assert_eq!(dh_last.len(), b * i * n, "fused scan: dh_last");
-    // Each row's gradients, laid out as ScanGrads for one row; its A and D are partial sums.
     let a_ni = transpose(inp.a, i, n);
-    let rows: Vec<ScanGrads> = (0..b)
-        .into_par_iter()
-        .map(|row| backward_row(s, &inp, &a_ni, row, dy, dh_last))
-        .collect();
+    let up = Upstream { dy, dh_last };
     let mut grads = ScanGrads {
-        x: Vec::with_capacity(b * l * i),
-        delta: Vec::with_capacity(b * l * i),
-        a: vec![0.0; i * n],
-        b: Vec::with_capacity(b * l * n),
-        c: Vec::with_capacity(b * l * n),
-        d: vec![0.0; i],
-        h0: Vec::with_capacity(b * i * n),
-        z: Vec::with_capacity(if inp.z.is_some() { b * l * i } else { 0 }),
+        x: vec![0.0; b * l * i],
+        delta: vec![0.0; b * l * i],
+        a: Vec::new(),
+        b: vec![0.0; b * l * n],
+        c: vec![0.0; b * l * n],
+        d: Vec::new(),
+        h0: vec![0.0; b * i * n],
+        z: vec![0.0; if inp.z.is_some() { b * l * i } else { 0 }],
     };
-    for r in rows {
-        grads.x.extend_from_slice(&r.x);
-        grads.delta.extend_from_slice(&r.delta);
-        grads.b.extend_from_slice(&r.b);
-        grads.c.extend_from_slice(&r.c);
-        grads.h0.extend_from_slice(&r.h0);
-        grads.z.extend_from_slice(&r.z);
-        for (acc, v) in grads.a.iter_mut().zip(&r.a) {
+    let per = rows_per_block(b);
+    let mut blocks: Vec<Vec<RowOut<'_>>> = Vec::with_capacity(b.div_ceil(per));
+    {
+        let mut xs = grads.x.chunks_mut(l * i);
+        let mut ds = grads.delta.chunks_mut(l * i);
+        let mut bs = grads.b.chunks_mut(l * n);
+        let mut cs = grads.c.chunks_mut(l * n);
+        let mut hs = grads.h0.chunks_mut(i * n);
+        let mut zs = grads.z.chunks_mut(l * i);
+        for row in 0..b {
+            if row % per == 0 {
+                blocks.push(Vec::with_capacity(per));
+            }
+            let out = RowOut {
+                x: xs.next().expect("x rows"),
+                delta: ds.next().expect("delta rows"),
+                b: bs.next().expect("b rows"),
+                c: cs.next().expect("c rows"),
+                h0: hs.next().expect("h0 rows"),
+                z: zs.next(),
+            };
+            blocks.last_mut().expect("a block").push(out);
+        }
+    }
+    let partials: Vec<(Vec<f32>, Vec<f32>)> = blocks
+        .into_par_iter()
+        .enumerate()
+        .map(|(block, rows)| {
+            let mut st = BlockState::new(s);
+            for (k, out) in rows.into_iter().enumerate() {
+                backward_row(s, &inp, &a_ni, block * per + k, up, out, &mut st);
+            }
+            (st.da_ni, st.dd)
+        })
+        .collect();
+    let mut da_ni = vec![0.0; n * i];
+    let mut dd = vec![0.0; i];
+    for (pa, pd) in partials {
+        for (acc, v) in da_ni.iter_mut().zip(&pa) {
             *acc += v;
         }
-        for (acc, v) in grads.d.iter_mut().zip(&r.d) {
+        for (acc, v) in dd.iter_mut().zip(&pd) {
             *acc += v;
         }
     }
+    grads.a = transpose(&da_ni, n, i);
+    grads.d = dd;
     grads
 }
 
@@ -426,9 +541,10 @@ fn backward_row(
     inp: &ScanSlices<'_>,
     a_ni: &[f32],
     row: usize,
-    dy: &[f32],
-    dh_last: &[f32],
-) -> ScanGrads {
+    up: Upstream<'_>,
+    out: RowOut<'_>,
+    st: &mut BlockState,
+) {
     #[cfg(target_arch = "x86_64")]
     if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]
@@ -437,77 +553,73 @@ fn backward_row(
             inp: &ScanSlices<'_>,
             a_ni: &[f32],
             row: usize,
-            dy: &[f32],
-            dh_last: &[f32],
-        ) -> ScanGrads {
-            backward_row_impl::<true>(s, inp, a_ni, row, dy, dh_last)
+            up: Upstream<'_>,
+            out: RowOut<'_>,
+            st: &mut BlockState,
+        ) {
+            backward_row_impl::<true>(s, inp, a_ni, row, up, out, st)
         }
         // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
         #[allow(unsafe_code)]
-        return unsafe { avx2(s, inp, a_ni, row, dy, dh_last) };
+        return unsafe { avx2(s, inp, a_ni, row, up, out, st) };
     }
-    backward_row_impl::<false>(s, inp, a_ni, row, dy, dh_last)
+    backward_row_impl::<false>(s, inp, a_ni, row, up, out, st)
 }
 
 /// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state
 /// k one vectorised pass over the channels, and the two sums over channels (∂B_t, ∂C_t) as dot
-/// products.
+/// products. Writes the row's ∂x, ∂Δ, ∂B, ∂C, ∂h₀ (and ∂z) into `out` and adds its ∂A, ∂D to
+/// the block's.
 #[inline(always)]
 fn backward_row_impl<const FMA: bool>(
     s: ScanDims,
     inp: &ScanSlices<'_>,
     a_ni: &[f32],
     row: usize,
-    dy: &[f32],
-    dh_last: &[f32],
-) -> ScanGrads {
+    up: Upstream<'_>,
+    out: RowOut<'_>,
+    st: &mut BlockState,
+) {
     let ScanDims { b: _, l, i, n } = s;
+    let BlockState {
+        hs,
+        es,
+        h,
+        g,
+        delta,
+        y,
+        dy_pre,
+        dtx,
+        qa,
+        gb,
+        da_ni,
+        dd,
+    } = st;
     // Recompute this row's Δ, states h₀ … h_{l−1}, decays and pre-gate output.
-    let delta = inp.row_delta(s, row);
-    let mut hs = vec![0.0; (l + 1) * n * i];
-    let mut es = vec![0.0; l * n * i];
-    let mut h = transpose(&inp.h0[row * i * n..(row + 1) * i * n], i, n);
-    let mut y = vec![0.0; l * i];
-    forward_row_impl::<FMA>(
-        s,
-        inp,
-        a_ni,
-        &delta,
-        row,
-        &mut h,
-        &mut y,
-        Some((&mut hs, &mut es)),
-    );
+    inp.row_delta_into(s, row, delta);
+    state_major_into(&inp.h0[row * i * n..(row + 1) * i * n], i, n, h);
+    forward_row_impl::<FMA>(s, inp, a_ni, delta, row, h, y, Some((hs, es)));
     // Through the gate: ∂y_pre and ∂z.
     let rows = row * l * i..(row + 1) * l * i;
-    let (dy, dz) = match inp.z {
-        None => (std::borrow::Cow::Borrowed(&dy[rows]), Vec::new()),
-        Some(z) => {
-            let mut dy_pre = Vec::with_capacity(l * i);
-            let mut dz = Vec::with_capacity(l * i);
-            for ((&g, &z), &y) in dy[rows.clone()].iter().zip(&z[rows]).zip(&y) {
-                let sig = sigmoid_fast(z);
-                dy_pre.push(g * z * sig);
-                dz.push(g * y * sig * (1.0 + z * (1.0 - sig)));
+    let dy: &[f32] = match (inp.z, out.z) {
+        (Some(z), Some(dz)) => {
+            for (((p, dz), (&gv, &zv)), &yv) in dy_pre
+                .iter_mut()
+                .zip(dz.iter_mut())
+                .zip(up.dy[rows.clone()].iter().zip(&z[rows]))
+                .zip(y.iter())
+            {
+                let sig = sigmoid_fast(zv);
+                *p = gv * zv * sig;
+                *dz = gv * yv * sig * (1.0 + zv * (1.0 - sig));
             }
-            (dy_pre.into(), dz)
+            dy_pre
         }
+        _ => &up.dy[rows],
     };
 
     // g = ∂L/∂h, state-major [n, i]; ∂A accumulated as [n, i].
-    let mut g = transpose(&dh_last[row * i * n..(row + 1) * i * n], i, n);
-    let mut da_ni = vec![0.0; n * i];
-    let mut out = ScanGrads {
-        x: vec![0.0; l * i],
-        delta: vec![0.0; l * i],
-        a: Vec::new(),
-        b: vec![0.0; l * n],
-        c: vec![0.0; l * n],
-        d: vec![0.0; i],
-        h0: Vec::new(),
-        z: dz,
-    };
-    let (mut dtx, mut qa, mut gb) = (vec![0.0f32; i], vec![0.0f32; i], vec![0.0f32; i]);
+    state_major_into(&up.dh_last[row * i * n..(row + 1) * i * n], i, n, g);
     for t in (0..l).rev() {
         let at = t * i;
         let x_t = &inp.x[row * l * i + at..row * l * i + at + i];
@@ -546,8 +658,8 @@ fn backward_row_impl<const FMA: bool>(
                 *qa = madd::<FMA>(q, a, *qa);
                 *gb = madd::<FMA>(gv, bk, *gb);
             }
-            out.b[t * n + k] += dot(&dtx, g_k);
-            out.c[t * n + k] += dot(dy_t, h_t);
+            out.b[t * n + k] = dot(dtx, g_k);
+            out.c[t * n + k] = dot(dy_t, h_t);
             for (g, &e) in g_k.iter_mut().zip(e_k) {
                 *g *= e;
             }
@@ -555,22 +667,21 @@ fn backward_row_impl<const FMA: bool>(
         for c in 0..i {
             out.delta[at + c] = x_t[c] * gb[c] + qa[c];
             out.x[at + c] = dy_t[c] * inp.d[c] + dt_t[c] * gb[c];
-            out.d[c] += dy_t[c] * x_t[c];
+            dd[c] += dy_t[c] * x_t[c];
         }
     }
     if inp.softplus {
         // ∂raw = ∂Δ · softplus'(raw) = ∂Δ · σ(raw).
-        for (d, &raw) in out
-            .delta
-            .iter_mut()
-            .zip(&inp.delta[row * l * i..(row + 1) * l * i])
-        {
+        for (d, &raw) in out.delta.iter_mut().zip(&inp.delta[rows_of(s, row)]) {
             *d *= sigmoid_fast(raw);
         }
     }
-    out.a = transpose(&da_ni, n, i);
-    out.h0 = transpose(&g, n, i);
-    out
+    transpose_into(g, n, i, out.h0);
+}
+
+/// The element range of batch row `row` in a `[b, l, i]` tensor.
+fn rows_of(s: ScanDims, row: usize) -> std::ops::Range<usize> {
+    row * s.l * s.i..(row + 1) * s.l * s.i
 }
 
 #[cfg(test)]
