@@ -27,7 +27,9 @@ use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{DType, Distribution};
 
 use super::conv::causal_conv_silu;
-use super::fused::{fused_scan_available, selective_scan_fused_gated};
+use super::fused::{
+    fused_scan_available, selective_scan_fused_gated, selective_scan_fused_gated_stateless,
+};
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
 /// How the selective scan is evaluated (same result, different cost).
@@ -247,7 +249,7 @@ impl MambaBlock {
     /// - `x`: `[b, l, d]`
     /// - output: `[b, l, d]`
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        self.forward_with_state(x, None).0
+        self.mix(x, None, false).0
     }
 
     /// The conv state after `x`: the last k − 1 steps of `[history ; x]` (history: zeros when
@@ -305,6 +307,19 @@ impl MambaBlock {
         x: Tensor<3>,
         state: Option<MambaState>,
     ) -> (Tensor<3>, MambaState) {
+        let (y, state) = self.mix(x, state, true);
+        (y, state.expect("the state was asked for"))
+    }
+
+    /// [`forward_with_state`](Self::forward_with_state), the state after the sequence only
+    /// when `want_state`: without it (and without a state to continue), the fused scan runs
+    /// stateless and no conv state is cut.
+    fn mix(
+        &self,
+        x: Tensor<3>,
+        state: Option<MambaState>,
+        want_state: bool,
+    ) -> (Tensor<3>, Option<MambaState>) {
         let [b, l, _] = x.dims();
         let (i, n, r) = (self.d_inner(), self.d_state, self.dt_rank);
         // Mixed precision (crate::precision): projections in their type, the scan in A's.
@@ -315,7 +330,7 @@ impl MambaBlock {
 
         let fused = self.scan == ScanKind::Fused && fused_scan_available(&x_bli.device());
         let history_bik = state.as_ref().map(|s| s.conv_bik.clone().cast(proj));
-        let conv_state = self.next_conv_state(&x_bli, history_bik.as_ref());
+        let conv_state = want_state.then(|| self.next_conv_state(&x_bli, history_bik.as_ref()));
         let u_bli = self.conv_silu(x_bli, history_bik, fused);
         assert_shape!(u_bli, [b, l, i]);
 
@@ -325,6 +340,7 @@ impl MambaBlock {
         let c_bln = dbc.narrow(2, r + n, n);
         let dt_raw_bli = self.dt_proj.forward(dt_blr);
 
+        let stateless = !want_state && state.is_none();
         let input = |delta_bli: Tensor<3>| ScanInput {
             x_bli: u_bli.cast(sd),
             delta_bli: delta_bli.cast(sd),
@@ -334,21 +350,25 @@ impl MambaBlock {
             d_i: self.d.val(),
             h0_bin: state.map(|s| s.ssm_bin.cast(sd)),
         };
-        let (y_bli, h_bin) = if fused {
-            // softplus(Δ), the scan and the SiLU(z) gate in one op.
+        let (y_bli, h_bin) = if fused && stateless {
+            // softplus(Δ), the scan and the SiLU(z) gate in one op, from the zero state and
+            // keeping no last state.
+            let y = selective_scan_fused_gated_stateless(input(dt_raw_bli), z_bli.cast(sd));
+            (y.cast(proj), None)
+        } else if fused {
             let out = selective_scan_fused_gated(input(dt_raw_bli), z_bli.cast(sd));
-            (out.y_bli.cast(proj), out.h_bin)
+            (out.y_bli.cast(proj), Some(out.h_bin))
         } else {
             let input = input(softplus(dt_raw_bli, 1.0));
             let out = match self.scan {
                 ScanKind::Prefix => selective_scan(input),
                 _ => selective_scan_naive(input),
             };
-            (out.y_bli.cast(proj) * silu(z_bli), out.h_bin)
+            (out.y_bli.cast(proj) * silu(z_bli), Some(out.h_bin))
         };
-        let state = MambaState {
-            conv_bik: conv_state,
-            ssm_bin: h_bin,
+        let state = match (conv_state, h_bin) {
+            (Some(conv_bik), Some(ssm_bin)) => Some(MambaState { conv_bik, ssm_bin }),
+            _ => None,
         };
         (self.out_proj.forward(y_bli).cast(io), state)
     }

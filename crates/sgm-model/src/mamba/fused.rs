@@ -30,7 +30,7 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::try_read_sync;
 use burn::backend::{
-    Autodiff, Backend, Dispatch, DispatchDevice, TensorMetadata, backend_extension,
+    Autodiff, AutodiffBackend, Backend, Dispatch, DispatchDevice, TensorMetadata, backend_extension,
 };
 use burn::prelude::*;
 use burn::tensor::{DType, Slice, TensorData};
@@ -45,6 +45,10 @@ use super::scan::{ScanInput, ScanOutput};
 /// `softplus` (the Δ input is the raw `dt_proj` output) and, with `gate`, the gate `z` (the
 /// output is `y ⊙ SiLU(z)`). Without `gate`, `z` is not read (any tensor will do; the callers
 /// pass `x`) and gets no gradient: Burn's extension routing takes tensors, not optional ones.
+/// Likewise `state`: with it, h₀ is read and the last state returned; without it the scan
+/// starts from zeros, `h0` is not read and gets no gradient, the second output is a
+/// one-element placeholder and `dh` is not read, so that a plain forward (training) carries no
+/// `[b, i, n]` tensor in or out.
 #[backend_extension(
     NdArray: cfg(feature = "ndarray"),
     Flex: cfg(feature = "flex"),
@@ -56,7 +60,7 @@ pub trait SelectiveScanOps: Backend {
     /// # Shapes
     /// - `x`, `delta`: `[b, l, i]`; `a`: `[i, n]`; `b`, `c`: `[b, l, n]`; `d`: `[i]`;
     ///   `h0`: `[b, i, n]`; `z`: `[b, l, i]`
-    /// - output: `y` `[b, l, i]` and the last state `[b, i, n]`
+    /// - output: `y` `[b, l, i]` and the last state `[b, i, n]` (`[1]` without `state`)
     #[allow(clippy::too_many_arguments)]
     fn selective_scan_fused(
         x: FloatTensor<Self>,
@@ -68,14 +72,19 @@ pub trait SelectiveScanOps: Backend {
         h0: FloatTensor<Self>,
         z: FloatTensor<Self>,
         gate: bool,
+        state: bool,
         softplus: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        host_forward::<Self>([x, delta, a, b, c, d, h0], gate.then_some(z), softplus)
+        let opt = Optional {
+            h0: state.then_some(h0),
+            z: gate.then_some(z),
+        };
+        host_forward::<Self>([x, delta, a, b, c, d], opt, softplus)
     }
 
     /// Gradients of the inputs of [`selective_scan_fused`](Self::selective_scan_fused) given
     /// those of its outputs, `dy` `[b, l, i]` and `dh` `[b, i, n]`; returned in input order
-    /// (x, Δ, A, B, C, D, h₀, and z with `gate`).
+    /// (x, Δ, A, B, C, D, h₀ with `state`, and z with `gate`).
     #[allow(clippy::too_many_arguments)]
     fn selective_scan_fused_backward(
         x: FloatTensor<Self>,
@@ -87,17 +96,16 @@ pub trait SelectiveScanOps: Backend {
         h0: FloatTensor<Self>,
         z: FloatTensor<Self>,
         gate: bool,
+        state: bool,
         softplus: bool,
         dy: FloatTensor<Self>,
         dh: FloatTensor<Self>,
     ) -> Vec<FloatTensor<Self>> {
-        host_backward::<Self>(
-            [x, delta, a, b, c, d, h0],
-            gate.then_some(z),
-            softplus,
-            dy,
-            dh,
-        )
+        let opt = Optional {
+            h0: state.then_some(h0),
+            z: gate.then_some(z),
+        };
+        host_backward::<Self>([x, delta, a, b, c, d], opt, softplus, dy, dh)
     }
 }
 
@@ -107,35 +115,42 @@ impl SelectiveScanOps for burn::backend::NdArray {}
 #[cfg(feature = "flex")]
 impl SelectiveScanOps for burn::backend::Flex {}
 
+/// The op's optional inputs: h₀ (with `state`) and z (with `gate`).
+struct Optional<T> {
+    h0: Option<T>,
+    z: Option<T>,
+}
+
 fn host_forward<B: Backend>(
-    inputs: [FloatTensor<B>; 7],
-    z: Option<FloatTensor<B>>,
+    inputs: [FloatTensor<B>; 6],
+    opt: Optional<FloatTensor<B>>,
     softplus: bool,
 ) -> (FloatTensor<B>, FloatTensor<B>) {
-    let host = HostScan::<B>::read(inputs, z, softplus);
+    let host = HostScan::<B>::read(inputs, opt, softplus);
     let ScanDims { b, l, i, n } = host.dims;
     let mut y = vec![0.0; b * l * i];
-    let mut h = vec![0.0; b * i * n];
-    scan_forward(host.dims, host.slices(), &mut y, &mut h);
-    (host.write(y, [b, l, i]), host.write(h, [b, i, n]))
+    if host.h0.is_some() {
+        let mut h = vec![0.0; b * i * n];
+        scan_forward(host.dims, host.slices(), &mut y, Some(&mut h));
+        (host.write(y, [b, l, i]), host.write(h, [b, i, n]))
+    } else {
+        scan_forward(host.dims, host.slices(), &mut y, None);
+        (host.write(y, [b, l, i]), host.write(vec![0.0], [1]))
+    }
 }
 
 fn host_backward<B: Backend>(
-    inputs: [FloatTensor<B>; 7],
-    z: Option<FloatTensor<B>>,
+    inputs: [FloatTensor<B>; 6],
+    opt: Optional<FloatTensor<B>>,
     softplus: bool,
     dy: FloatTensor<B>,
     dh: FloatTensor<B>,
 ) -> Vec<FloatTensor<B>> {
-    let host = HostScan::<B>::read(inputs, z, softplus);
+    let host = HostScan::<B>::read(inputs, opt, softplus);
     let ScanDims { b, l, i, n } = host.dims;
-    let g = scan_backward(
-        host.dims,
-        host.slices(),
-        &read_f32::<B>(dy),
-        &read_f32::<B>(dh),
-    );
-    let gated = host.z.is_some();
+    let state = host.h0.is_some();
+    let dh = state.then(|| read_f32::<B>(dh));
+    let g = scan_backward(host.dims, host.slices(), &read_f32::<B>(dy), dh.as_deref());
     let mut out = vec![
         host.write(g.x, [b, l, i]),
         host.write(g.delta, [b, l, i]),
@@ -143,9 +158,11 @@ fn host_backward<B: Backend>(
         host.write(g.b, [b, l, n]),
         host.write(g.c, [b, l, n]),
         host.write(g.d, [i]),
-        host.write(g.h0, [b, i, n]),
     ];
-    if gated {
+    if state {
+        out.push(host.write(g.h0, [b, i, n]));
+    }
+    if host.z.is_some() {
         out.push(host.write(g.z, [b, l, i]));
     }
     out
@@ -154,7 +171,8 @@ fn host_backward<B: Backend>(
 /// The inputs on the host as `f32`, with the device and type to write results back in.
 struct HostScan<B: Backend> {
     dims: ScanDims,
-    data: [Vec<f32>; 7],
+    data: [Vec<f32>; 6],
+    h0: Option<Vec<f32>>,
     z: Option<Vec<f32>>,
     softplus: bool,
     out: HostWriter<B>,
@@ -188,21 +206,22 @@ impl<B: Backend> HostWriter<B> {
 }
 
 impl<B: Backend> HostScan<B> {
-    fn read(inputs: [FloatTensor<B>; 7], z: Option<FloatTensor<B>>, softplus: bool) -> Self {
+    fn read(inputs: [FloatTensor<B>; 6], opt: Optional<FloatTensor<B>>, softplus: bool) -> Self {
         let [b, l, i] = dims3(&inputs[0].shape());
         let n = inputs[2].shape()[1];
         let out = HostWriter::like(&inputs[0]);
         Self {
             dims: ScanDims { b, l, i, n },
             data: inputs.map(read_f32::<B>),
-            z: z.map(read_f32::<B>),
+            h0: opt.h0.map(read_f32::<B>),
+            z: opt.z.map(read_f32::<B>),
             softplus,
             out,
         }
     }
 
     fn slices(&self) -> ScanSlices<'_> {
-        let [x, delta, a, b, c, d, h0] = &self.data;
+        let [x, delta, a, b, c, d] = &self.data;
         ScanSlices {
             x,
             delta,
@@ -210,7 +229,7 @@ impl<B: Backend> HostScan<B> {
             b,
             c,
             d,
-            h0,
+            h0: self.h0.as_deref(),
             z: self.z.as_deref(),
             softplus: self.softplus,
         }
@@ -268,33 +287,71 @@ impl<B: Backend + SelectiveScanOps, C: CheckpointStrategy> SelectiveScanOps for 
         h0: FloatTensor<Self>,
         z: FloatTensor<Self>,
         gate: bool,
+        state: bool,
         softplus: bool,
     ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        match gate {
-            false => record::<B, C, 7>([x, delta, a, b, c, d, h0], softplus),
-            true => record::<B, C, 8>([x, delta, a, b, c, d, h0, z], softplus),
+        let flags = Flags {
+            gate,
+            state,
+            softplus,
+        };
+        match (state, gate) {
+            (false, false) => record::<B, C, 6>([x, delta, a, b, c, d], flags),
+            (true, false) => record::<B, C, 7>([x, delta, a, b, c, d, h0], flags),
+            (false, true) => record::<B, C, 7>([x, delta, a, b, c, d, z], flags),
+            (true, true) => record::<B, C, 8>([x, delta, a, b, c, d, h0, z], flags),
         }
     }
 }
 
-/// Backward node of the fused scan over its `N` inputs (x, Δ, A, B, C, D, h₀, and z when
-/// gated); its single output is `[y.flatten(), h.flatten()]`.
+/// The op's switches.
+#[derive(Debug, Clone, Copy)]
+struct Flags {
+    gate: bool,
+    state: bool,
+    softplus: bool,
+}
+
+/// Backward node of the fused scan over its `N` inputs (x, Δ, A, B, C, D, then h₀ with
+/// `state` and z with `gate`); its single output is `[y.flatten(), h.flatten()]` with `state`,
+/// `y` without.
 #[derive(Debug)]
 struct FusedScanBackward<const N: usize>;
 
 impl<B: Backend + SelectiveScanOps, const N: usize> Backward<B, N> for FusedScanBackward<N> {
-    /// The inputs, the softplus switch, and the shapes of y and h.
-    type State = (Vec<FloatTensor<B>>, bool, Shape, Shape);
+    /// The inputs, the switches, and the shapes of y and h.
+    type State = (Vec<FloatTensor<B>>, Flags, Shape, Shape);
 
     fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _: &mut Checkpointer) {
-        let (inputs, softplus, y_shape, h_shape) = ops.state;
+        let (inputs, flags, y_shape, h_shape) = ops.state;
         let grad = grads.consume::<B>(&ops.node);
         let (ny, nh) = (y_shape.num_elements(), h_shape.num_elements());
-        let dy = B::float_reshape(B::float_slice(grad.clone(), &[Slice::from(0..ny)]), y_shape);
-        let dh = B::float_reshape(B::float_slice(grad, &[Slice::from(ny..ny + nh)]), h_shape);
-        let ([x, delta, a, b, c, d, h0], z, gate) = split_inputs(inputs);
-        let gradients =
-            B::selective_scan_fused_backward(x, delta, a, b, c, d, h0, z, gate, softplus, dy, dh);
+        let (dy, dh) = if flags.state {
+            let dy = B::float_slice(grad.clone(), &[Slice::from(0..ny)]);
+            let dh = B::float_slice(grad, &[Slice::from(ny..ny + nh)]);
+            (dy, B::float_reshape(dh, h_shape))
+        } else {
+            // No state: `dh` is not read; `grad` stands in.
+            (grad.clone(), grad)
+        };
+        let dy = B::float_reshape(dy, y_shape);
+        let ([x, delta, a, b, c, d], opt) = split_inputs(inputs, flags);
+        let standin = x.clone();
+        let gradients = B::selective_scan_fused_backward(
+            x,
+            delta,
+            a,
+            b,
+            c,
+            d,
+            opt.h0.unwrap_or_else(|| standin.clone()),
+            opt.z.unwrap_or(standin),
+            flags.gate,
+            flags.state,
+            flags.softplus,
+            dy,
+            dh,
+        );
         for (parent, g) in ops.parents.into_iter().zip(gradients) {
             if let Some(node) = parent {
                 grads.register::<B>(node.id, g);
@@ -306,50 +363,74 @@ impl<B: Backend + SelectiveScanOps, const N: usize> Backward<B, N> for FusedScan
 /// A float tensor of the autodiff backend over `B`.
 type AdTensor<B, C> = FloatTensor<Autodiff<B, C>>;
 
-/// The op's inputs in order, x, Δ, A, B, C, D, h₀ and z when gated, as the seven, the z argument
-/// (`x` standing in when there is no gate) and the gate switch.
-fn split_inputs<T: Clone>(inputs: Vec<T>) -> ([T; 7], T, bool) {
+/// The op's inputs in order, x, Δ, A, B, C, D, then h₀ with `state` and z with `gate`, as the
+/// six and the optional two.
+fn split_inputs<T>(inputs: Vec<T>, flags: Flags) -> ([T; 6], Optional<T>) {
     let mut it = inputs.into_iter();
-    let seven: [T; 7] = std::array::from_fn(|_| it.next().expect("seven scan inputs"));
-    match it.next() {
-        Some(z) => (seven, z, true),
-        None => {
-            let x = seven[0].clone();
-            (seven, x, false)
-        }
-    }
+    let six: [T; 6] = std::array::from_fn(|_| it.next().expect("six scan inputs"));
+    let h0 = if flags.state { it.next() } else { None };
+    let z = if flags.gate { it.next() } else { None };
+    assert_eq!(
+        (h0.is_some(), z.is_some()),
+        (flags.state, flags.gate),
+        "fused scan: inputs do not match the switches"
+    );
+    (six, Optional { h0, z })
 }
 
 /// The Autodiff forward over `N` inputs: the inner backend's fused scan, recorded with a
 /// [`FusedScanBackward`] node.
 fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
     inputs: [AdTensor<B, C>; N],
-    softplus: bool,
+    flags: Flags,
 ) -> (AdTensor<B, C>, AdTensor<B, C>) {
     type Ad<B, C> = Autodiff<B, C>;
     let nodes = inputs.each_ref().map(|t| t.node());
     let prims: Vec<FloatTensor<B>> = inputs.into_iter().map(|t| t.into_primitive()).collect();
-    let ([x, delta, a, b, c, d, h0], z, gate) = split_inputs(prims.clone());
-    let (y, h) = B::selective_scan_fused(x, delta, a, b, c, d, h0, z, gate, softplus);
+    let ([x, delta, a, b, c, d], opt) = split_inputs(prims.clone(), flags);
+    let standin = x.clone();
+    let (y, h) = B::selective_scan_fused(
+        x,
+        delta,
+        a,
+        b,
+        c,
+        d,
+        opt.h0.unwrap_or_else(|| standin.clone()),
+        opt.z.unwrap_or(standin),
+        flags.gate,
+        flags.state,
+        flags.softplus,
+    );
     let (y_shape, h_shape) = (y.shape(), h.shape());
     let (ny, nh) = (y_shape.num_elements(), h_shape.num_elements());
-    let flat = B::float_cat(
-        vec![
-            B::float_reshape(y, Shape::new([ny])),
-            B::float_reshape(h, Shape::new([nh])),
-        ],
-        0,
-    );
+    // With a state both outputs go through one node (as one flat tensor); without, y alone,
+    // and the placeholder h is a constant.
+    let (flat, placeholder) = if flags.state {
+        let flat = B::float_cat(
+            vec![
+                B::float_reshape(y, Shape::new([ny])),
+                B::float_reshape(h, Shape::new([nh])),
+            ],
+            0,
+        );
+        (flat, None)
+    } else {
+        (y, Some(h))
+    };
     let out = match FusedScanBackward::<N>
         .prepare::<C>(nodes)
         .compute_bound()
         .stateful()
     {
         OpsKind::Tracked(prep) => {
-            prep.finish((prims, softplus, y_shape.clone(), h_shape.clone()), flat)
+            prep.finish((prims, flags, y_shape.clone(), h_shape.clone()), flat)
         }
         OpsKind::UnTracked(prep) => prep.finish(flat),
     };
+    if let Some(h) = placeholder {
+        return (out, <Ad<B, C> as AutodiffBackend>::from_inner(h));
+    }
     let y = Ad::<B, C>::float_reshape(
         Ad::<B, C>::float_slice(out.clone(), &[Slice::from(0..ny)]),
         y_shape,
@@ -387,7 +468,11 @@ pub fn fused_scan_available(device: &Device) -> bool {
 /// # Panics
 /// On a device without a route (see [`fused_scan_available`]).
 pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
-    fused_call(input, None, false)
+    let (y_bli, h_bin) = fused_call(input, None, true, false);
+    ScanOutput {
+        y_bli,
+        h_bin: h_bin.expect("a state"),
+    }
 }
 
 /// The mixer's scan stage in one op: `Δ = softplus(raw)` on entry and `y ⊙ SiLU(z)` on exit,
@@ -399,26 +484,59 @@ pub fn selective_scan_fused(input: ScanInput) -> ScanOutput {
 /// `[b, i, n]`.
 ///
 /// # Panics
-/// On a device without a route (see [`fused_scan_available`]).
+/// On a device without a route, or a `z_bli` of another shape than `x`.
 pub fn selective_scan_fused_gated(input: ScanInput, z_bli: Tensor<3>) -> ScanOutput {
-    assert_eq!(
-        z_bli.dims(),
-        input.x_bli.dims(),
-        "fused scan: z must be [b, l, i]"
-    );
-    fused_call(input, Some(z_bli), true)
+    let (y_bli, h_bin) = fused_call(input, Some(z_bli), true, true);
+    ScanOutput {
+        y_bli,
+        h_bin: h_bin.expect("a state"),
+    }
 }
 
-fn fused_call(input: ScanInput, z_bli: Option<Tensor<3>>, softplus: bool) -> ScanOutput {
+/// [`selective_scan_fused_gated`] for a sequence that starts from zeros and whose last state
+/// is not needed (a mixer's plain forward, as in training): no `[b, i, n]` tensor is made,
+/// read, or differentiated.
+///
+/// # Shapes
+/// See [`ScanInput`] (`h0_bin` must be `None`); `z_bli` `[b, l, i]`; returns the gated `y`
+/// `[b, l, i]`.
+///
+/// # Panics
+/// As [`selective_scan_fused_gated`], and on a given `h0_bin`.
+pub fn selective_scan_fused_gated_stateless(input: ScanInput, z_bli: Tensor<3>) -> Tensor<3> {
+    assert!(
+        input.h0_bin.is_none(),
+        "fused scan: a stateless scan starts from zeros (h0_bin must be None)"
+    );
+    fused_call(input, Some(z_bli), false, true).0
+}
+
+/// The op on `input`; `state`: read `h0_bin` (zeros when `None`) and return the last state.
+fn fused_call(
+    input: ScanInput,
+    z_bli: Option<Tensor<3>>,
+    state: bool,
+    softplus: bool,
+) -> (Tensor<3>, Option<Tensor<3>>) {
     let [b, _, i, n] = input.dims();
     let device = input.x_bli.device();
     assert!(
         fused_scan_available(&device),
         "the fused selective scan has no route for {device:?}; use ScanKind::Sequential"
     );
-    let h0 = input
-        .h0_bin
-        .unwrap_or_else(|| Tensor::zeros([b, i, n], (&device, input.x_bli.dtype())));
+    if let Some(z) = &z_bli {
+        assert_eq!(
+            z.dims(),
+            input.x_bli.dims(),
+            "fused scan: z must be [b, l, i]"
+        );
+    }
+    let h0 = match (state, input.h0_bin) {
+        (true, h0) => {
+            h0.unwrap_or_else(|| Tensor::zeros([b, i, n], (&device, input.x_bli.dtype())))
+        }
+        (false, _) => input.x_bli.clone(),
+    };
     let gate = z_bli.is_some();
     let z_bli = z_bli.unwrap_or_else(|| input.x_bli.clone());
     let (y, h) = <Dispatch as SelectiveScanOps>::selective_scan_fused(
@@ -431,12 +549,13 @@ fn fused_call(input: ScanInput, z_bli: Option<Tensor<3>>, softplus: bool) -> Sca
         h0.into_dispatch(),
         z_bli.into_dispatch(),
         gate,
+        state,
         softplus,
     );
-    ScanOutput {
-        y_bli: Tensor::from_dispatch(y),
-        h_bin: Tensor::from_dispatch(h),
-    }
+    (
+        Tensor::from_dispatch(y),
+        state.then(|| Tensor::from_dispatch(h)),
+    )
 }
 
 #[cfg(test)]
@@ -607,6 +726,56 @@ mod tests {
                 .zip(reference)
             {
                 close(f, r, &format!("gated ∂{name} [{b}, {l}, {i}] n {n}"));
+            }
+        }
+    }
+
+    /// The stateless gated op (the mixer's plain forward: zero h₀, no last state): its values
+    /// and the seven gradients (x, raw Δ, A, B, C, D, z) against the reference from zeros.
+    #[test]
+    fn stateless_gated_op_equals_the_reference_from_zeros() {
+        let device = device().autodiff();
+        for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
+            let (mut base, base_z) = gated_case(b, l, i, n, &device);
+            base.h0_bin = None;
+            let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
+            let run = |stateless: bool| {
+                let input = ScanInput {
+                    x_bli: base.x_bli.clone().require_grad(),
+                    delta_bli: base.delta_bli.clone().require_grad(),
+                    a_in: base.a_in.clone().require_grad(),
+                    b_bln: base.b_bln.clone().require_grad(),
+                    c_bln: base.c_bln.clone().require_grad(),
+                    d_i: base.d_i.clone().require_grad(),
+                    h0_bin: None,
+                };
+                let z = base_z.clone().require_grad();
+                let leaves = input.clone();
+                let y = if stateless {
+                    selective_scan_fused_gated_stateless(input, z.clone())
+                } else {
+                    gated_reference(input, z.clone()).y_bli
+                };
+                let grads = (y.clone() * w_y.clone()).sum().backward();
+                let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
+                let all = vec![
+                    y.inner(),
+                    g3(&leaves.x_bli),
+                    g3(&leaves.delta_bli),
+                    leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
+                    g3(&leaves.b_bln),
+                    g3(&leaves.c_bln),
+                    leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
+                    g3(&z),
+                ];
+                all
+            };
+            for ((name, f), r) in ["y", "x", "raw delta", "a", "b", "c", "d", "z"]
+                .iter()
+                .zip(run(true))
+                .zip(run(false))
+            {
+                close(f, r, &format!("stateless ∂{name} [{b}, {l}, {i}] n {n}"));
             }
         }
     }

@@ -69,8 +69,8 @@ pub struct ScanSlices<'a> {
     pub c: &'a [f32],
     /// D `[i]`.
     pub d: &'a [f32],
-    /// h₀ `[b, i, n]`.
-    pub h0: &'a [f32],
+    /// h₀ `[b, i, n]`; `None`: zeros, and no last state or ∂h₀ is made.
+    pub h0: Option<&'a [f32]>,
     /// The gate z `[b, l, i]`: when given, the output is `y ⊙ SiLU(z)`.
     pub z: Option<&'a [f32]>,
     /// Whether `delta` is the raw pre-activation and Δ = softplus(delta).
@@ -87,7 +87,7 @@ impl ScanSlices<'_> {
             ("b", self.b.len(), b * l * n),
             ("c", self.c.len(), b * l * n),
             ("d", self.d.len(), i),
-            ("h0", self.h0.len(), b * i * n),
+            ("h0", self.h0.map_or(b * i * n, <[f32]>::len), b * i * n),
             ("z", self.z.map_or(b * l * i, <[f32]>::len), b * l * i),
         ] {
             assert_eq!(
@@ -125,7 +125,7 @@ pub struct ScanGrads {
     pub c: Vec<f32>,
     /// ∂D `[i]`.
     pub d: Vec<f32>,
-    /// ∂h₀ `[b, i, n]`.
+    /// ∂h₀ `[b, i, n]`; empty without h₀.
     pub h0: Vec<f32>,
     /// ∂z `[b, l, i]`; empty without a gate.
     pub z: Vec<f32>,
@@ -225,23 +225,34 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
     acc.iter().sum::<f32>() + tail
 }
 
-/// Forward scan: writes `y` `[b, l, i]` and the last states `h_last` `[b, i, n]`.
-pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: &mut [f32]) {
+/// Forward scan: writes `y` `[b, l, i]` and, when given, the last states `h_last`
+/// `[b, i, n]`.
+pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Option<&mut [f32]>) {
     inp.check(s);
-    let ScanDims { b: _, l, i, n } = s;
-    assert_eq!(y.len(), s.b * l * i, "fused scan: y");
-    assert_eq!(h_last.len(), s.b * i * n, "fused scan: h_last");
+    let ScanDims { b, l, i, n } = s;
+    assert_eq!(y.len(), b * l * i, "fused scan: y");
+    let h_rows: Vec<Option<&mut [f32]>> = match h_last {
+        Some(h) => {
+            assert_eq!(h.len(), b * i * n, "fused scan: h_last");
+            h.chunks_mut(i * n).map(Some).collect()
+        }
+        None => (0..b).map(|_| None).collect(),
+    };
     let a_ni = transpose(inp.a, i, n);
     y.par_chunks_mut(l * i)
-        .zip(h_last.par_chunks_mut(i * n))
+        .zip(h_rows)
         .enumerate()
         .for_each(|(row, (y, h))| {
             let mut delta = vec![0.0; l * i];
             inp.row_delta_into(s, row, &mut delta);
             let mut h_ni = vec![0.0; n * i];
-            state_major_into(&inp.h0[row * i * n..(row + 1) * i * n], i, n, &mut h_ni);
+            if let Some(h0) = inp.h0 {
+                state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, &mut h_ni);
+            }
             forward_row(s, &inp, &a_ni, &delta, row, &mut h_ni, y, None);
-            transpose_into(&h_ni, n, i, h);
+            if let Some(h) = h {
+                transpose_into(&h_ni, n, i, h);
+            }
             if let Some(z) = inp.z {
                 for (y, &z) in y.iter_mut().zip(&z[row * l * i..(row + 1) * l * i]) {
                     *y *= z * sigmoid_fast(z);
@@ -413,15 +424,16 @@ struct RowOut<'a> {
     delta: &'a mut [f32],
     b: &'a mut [f32],
     c: &'a mut [f32],
-    h0: &'a mut [f32],
+    h0: Option<&'a mut [f32]>,
     z: Option<&'a mut [f32]>,
 }
 
-/// The gradients flowing into the scan: ∂y `[b, l, i]` and ∂h_last `[b, i, n]`.
+/// The gradients flowing into the scan: ∂y `[b, l, i]` and ∂h_last `[b, i, n]` (`None`:
+/// zeros).
 #[derive(Clone, Copy)]
 struct Upstream<'a> {
     dy: &'a [f32],
-    dh_last: &'a [f32],
+    dh_last: Option<&'a [f32]>,
 }
 
 /// A block's scratch, reused by its rows, and its partial sums of ∂A (state-major) and ∂D.
@@ -466,13 +478,21 @@ impl BlockState {
 }
 
 /// Backward scan: the gradients of every input given `dy` `[b, l, i]` and `dh_last` `[b, i, n]`
-/// (the gradient of the final state output; zeros when it is unused). Rows run in parallel in
-/// blocks ([`rows_per_block`]), each row writing its part of the outputs in place.
-pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f32]) -> ScanGrads {
+/// (the gradient of the final state output; `None` when it is unused). ∂h₀ is computed when
+/// the scan has an h₀. Rows run in parallel in blocks ([`rows_per_block`]), each row writing
+/// its part of the outputs in place.
+pub fn scan_backward(
+    s: ScanDims,
+    inp: ScanSlices<'_>,
+    dy: &[f32],
+    dh_last: Option<&[f32]>,
+) -> ScanGrads {
     inp.check(s);
     let ScanDims { b, l, i, n } = s;
     assert_eq!(dy.len(), b * l * i, "fused scan: dy");
-    assert_eq!(dh_last.len(), b * i * n, "fused scan: dh_last");
+    if let Some(dh) = dh_last {
+        assert_eq!(dh.len(), b * i * n, "fused scan: dh_last");
+    }
     let a_ni = transpose(inp.a, i, n);
     let up = Upstream { dy, dh_last };
     let mut grads = ScanGrads {
@@ -482,7 +502,7 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
         b: vec![0.0; b * l * n],
         c: vec![0.0; b * l * n],
         d: Vec::new(),
-        h0: vec![0.0; b * i * n],
+        h0: vec![0.0; if inp.h0.is_some() { b * i * n } else { 0 }],
         z: vec![0.0; if inp.z.is_some() { b * l * i } else { 0 }],
     };
     let per = rows_per_block(b);
@@ -503,7 +523,7 @@ pub fn scan_backward(s: ScanDims, inp: ScanSlices<'_>, dy: &[f32], dh_last: &[f3
                 delta: ds.next().expect("delta rows"),
                 b: bs.next().expect("b rows"),
                 c: cs.next().expect("c rows"),
-                h0: hs.next().expect("h0 rows"),
+                h0: hs.next(),
                 z: zs.next(),
             };
             blocks.last_mut().expect("a block").push(out);
@@ -597,7 +617,10 @@ fn backward_row_impl<const FMA: bool>(
     } = st;
     // Recompute this row's Δ, states h₀ … h_{l−1}, decays and pre-gate output.
     inp.row_delta_into(s, row, delta);
-    state_major_into(&inp.h0[row * i * n..(row + 1) * i * n], i, n, h);
+    match inp.h0 {
+        Some(h0) => state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, h),
+        None => h.fill(0.0),
+    }
     forward_row_impl::<FMA>(s, inp, a_ni, delta, row, h, y, Some((hs, es)));
     // Through the gate: ∂y_pre and ∂z.
     let rows = row * l * i..(row + 1) * l * i;
@@ -619,7 +642,10 @@ fn backward_row_impl<const FMA: bool>(
     };
 
     // g = ∂L/∂h, state-major [n, i]; ∂A accumulated as [n, i].
-    state_major_into(&up.dh_last[row * i * n..(row + 1) * i * n], i, n, g);
+    match up.dh_last {
+        Some(dh) => state_major_into(&dh[row * i * n..(row + 1) * i * n], i, n, g),
+        None => g.fill(0.0),
+    }
     for t in (0..l).rev() {
         let at = t * i;
         let x_t = &inp.x[row * l * i + at..row * l * i + at + i];
@@ -676,7 +702,9 @@ fn backward_row_impl<const FMA: bool>(
             *d *= sigmoid_fast(raw);
         }
     }
-    transpose_into(g, n, i, out.h0);
+    if let Some(dh0) = out.h0 {
+        transpose_into(g, n, i, dh0);
+    }
 }
 
 /// The element range of batch row `row` in a `[b, l, i]` tensor.
@@ -692,7 +720,10 @@ mod tests {
     fn reference(s: ScanDims, inp: &ScanSlices<'_>) -> (Vec<f64>, Vec<f64>) {
         let ScanDims { b, l, i, n } = s;
         let mut y = vec![0.0; b * l * i];
-        let mut h: Vec<f64> = inp.h0.iter().map(|&v| v as f64).collect();
+        let mut h: Vec<f64> = match inp.h0 {
+            Some(h0) => h0.iter().map(|&v| v as f64).collect(),
+            None => vec![0.0; b * i * n],
+        };
         for r in 0..b {
             for t in 0..l {
                 for c in 0..i {
@@ -770,7 +801,7 @@ mod tests {
                 b: &self.b,
                 c: &self.c,
                 d: &self.d,
-                h0: &self.h0,
+                h0: Some(&self.h0),
                 z: self.z.as_deref(),
                 softplus: self.softplus,
             }
@@ -843,7 +874,7 @@ mod tests {
             for own in [Owned::new(s), Owned::gated(s)] {
                 let mut y = vec![0.0; s.b * s.l * s.i];
                 let mut h = vec![0.0; s.b * s.i * s.n];
-                scan_forward(s, own.slices(), &mut y, &mut h);
+                scan_forward(s, own.slices(), &mut y, Some(&mut h));
                 let (y_ref, h_ref) = reference(s, &own.slices());
                 for (got, want) in y.iter().zip(&y_ref).chain(h.iter().zip(&h_ref)) {
                     assert!(
@@ -852,6 +883,44 @@ mod tests {
                     );
                 }
             }
+        }
+    }
+
+    /// Without h₀ and ∂h_last (the mixer's plain forward) the kernels give what they give with
+    /// both zero, and make no last state or ∂h₀.
+    #[test]
+    fn a_stateless_scan_equals_one_from_a_zero_state() {
+        let s = ScanDims {
+            b: 3,
+            l: 6,
+            i: 9,
+            n: 4,
+        };
+        for mut own in [Owned::new(s), Owned::gated(s)] {
+            own.h0.fill(0.0);
+            let zero_dh = vec![0.0; s.b * s.i * s.n];
+            let w_y = values(s.b * s.l * s.i, 8, -1.0, 1.0);
+            let mut y = vec![0.0; s.b * s.l * s.i];
+            let mut h = vec![0.0; s.b * s.i * s.n];
+            scan_forward(s, own.slices(), &mut y, Some(&mut h));
+            let with = scan_backward(s, own.slices(), &w_y, Some(&zero_dh));
+            let stateless = ScanSlices {
+                h0: None,
+                ..own.slices()
+            };
+            let mut y0 = vec![0.0; s.b * s.l * s.i];
+            scan_forward(s, stateless, &mut y0, None);
+            let without = scan_backward(s, stateless, &w_y, None);
+            assert_eq!(y0, y);
+            assert!(without.h0.is_empty() && with.h0.len() == s.b * s.i * s.n);
+            assert_eq!(
+                ScanGrads {
+                    h0: Vec::new(),
+                    ..with
+                },
+                without
+            );
+            assert!(y.iter().any(|v| *v != 0.0));
         }
     }
 
@@ -878,7 +947,7 @@ mod tests {
         let own = make(s);
         let w_y = values(s.b * s.l * s.i, 8, -1.0, 1.0);
         let w_h = values(s.b * s.i * s.n, 9, -1.0, 1.0);
-        let grads = scan_backward(s, own.slices(), &w_y, &w_h);
+        let grads = scan_backward(s, own.slices(), &w_y, Some(&w_h));
         let loss = |o: &Owned| {
             let (y, h) = reference(s, &o.slices());
             let dot =

@@ -22,4 +22,5 @@ pub use conv::{CausalConvSiluOps, causal_conv_silu};
 pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};
 pub use fused::{
     SelectiveScanOps, fused_scan_available, selective_scan_fused, selective_scan_fused_gated,
+    selective_scan_fused_gated_stateless,
 };
