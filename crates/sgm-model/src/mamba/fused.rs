@@ -335,8 +335,7 @@ impl<B: Backend + SelectiveScanOps, const N: usize> Backward<B, N> for FusedScan
             (grad.clone(), grad)
         };
         let dy = B::float_reshape(dy, y_shape);
-        let ([x, delta, a, b, c, d], opt) = split_inputs(inputs, flags);
-        let standin = x.clone();
+        let [x, delta, a, b, c, d, h0, z] = op_arguments(inputs, flags);
         let gradients = B::selective_scan_fused_backward(
             x,
             delta,
@@ -344,8 +343,8 @@ impl<B: Backend + SelectiveScanOps, const N: usize> Backward<B, N> for FusedScan
             b,
             c,
             d,
-            opt.h0.unwrap_or_else(|| standin.clone()),
-            opt.z.unwrap_or(standin),
+            h0,
+            z,
             flags.gate,
             flags.state,
             flags.softplus,
@@ -378,6 +377,14 @@ fn split_inputs<T>(inputs: Vec<T>, flags: Flags) -> ([T; 6], Optional<T>) {
     (six, Optional { h0, z })
 }
 
+/// The node's inputs as the op's eight arguments, `x` standing in for an absent h₀ or z.
+fn op_arguments<T: Clone>(inputs: Vec<T>, flags: Flags) -> [T; 8] {
+    let ([x, delta, a, b, c, d], opt) = split_inputs(inputs, flags);
+    let h0 = opt.h0.unwrap_or_else(|| x.clone());
+    let z = opt.z.unwrap_or_else(|| x.clone());
+    [x, delta, a, b, c, d, h0, z]
+}
+
 /// The Autodiff forward over `N` inputs: the inner backend's fused scan, recorded with a
 /// [`FusedScanBackward`] node.
 fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
@@ -387,8 +394,7 @@ fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
     type Ad<B, C> = Autodiff<B, C>;
     let nodes = inputs.each_ref().map(|t| t.node());
     let prims: Vec<FloatTensor<B>> = inputs.into_iter().map(|t| t.into_primitive()).collect();
-    let ([x, delta, a, b, c, d], opt) = split_inputs(prims.clone(), flags);
-    let standin = x.clone();
+    let [x, delta, a, b, c, d, h0, z] = op_arguments(prims.clone(), flags);
     let (y, h) = B::selective_scan_fused(
         x,
         delta,
@@ -396,8 +402,8 @@ fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
         b,
         c,
         d,
-        opt.h0.unwrap_or_else(|| standin.clone()),
-        opt.z.unwrap_or(standin),
+        h0,
+        z,
         flags.gate,
         flags.state,
         flags.softplus,
