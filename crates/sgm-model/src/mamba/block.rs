@@ -324,9 +324,12 @@ impl MambaBlock {
         let (i, n, r) = (self.d_inner(), self.d_state, self.dt_rank);
         // Mixed precision (crate::precision): projections in their type, the scan in A's.
         let (io, proj, sd) = (x.dtype(), self.proj_dtype(), self.scan_dtype());
-        let xz_bl2i = self.in_proj.forward(x.cast(proj));
-        let x_bli = xz_bl2i.clone().narrow(2, 0, i);
-        let z_bli = xz_bl2i.narrow(2, i, i);
+        // in_proj as its two column halves: the same values as narrowing its output, while
+        // the backward of a narrow of the activation builds a zero tensor of the whole
+        // [b, l, 2i] output per half (the weight's narrow builds one of [d, 2i]).
+        let x = x.cast(proj);
+        let x_bli = linear_columns(&self.in_proj, x.clone(), 0, i);
+        let z_bli = linear_columns(&self.in_proj, x, i, i);
 
         let fused = self.scan == ScanKind::Fused && fused_scan_available(&x_bli.device());
         let history_bik = state.as_ref().map(|s| s.conv_bik.clone().cast(proj));
@@ -452,6 +455,22 @@ impl MambaLayer {
     }
 }
 
+/// Output columns `start..start + len` of `layer` on `x`: `layer.forward(x)` narrowed to them,
+/// computed from the weight's (and bias's) columns.
+///
+/// # Shapes
+/// - `x`: `[.., d_in]` → `[.., len]`
+fn linear_columns<const D: usize>(
+    layer: &Linear,
+    x: Tensor<D>,
+    start: usize,
+    len: usize,
+) -> Tensor<D> {
+    let weight = layer.weight.val().narrow(1, start, len);
+    let bias = layer.bias.as_ref().map(|b| b.val().narrow(0, start, len));
+    burn::tensor::module::linear(x, weight, bias)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -481,6 +500,37 @@ mod tests {
             "{dt:?}"
         );
         assert_eq!(block.conv1d.weight.dims(), [64, 1, 4]);
+    }
+
+    #[test]
+    fn linear_columns_equal_a_narrow_of_the_whole_output_with_its_gradients() {
+        let device = device().autodiff();
+        device.seed(12);
+        let layer = LinearConfig::new(6, 10).with_bias(true).init(&device);
+        let x = Tensor::<3>::random([2, 3, 6], Distribution::Normal(0.0, 1.0), &device);
+        let w = Tensor::<3>::random([2, 3, 4], Distribution::Normal(0.0, 1.0), &device);
+        let run = |split: bool| {
+            let x = x.clone().require_grad();
+            let y = if split {
+                linear_columns(&layer, x.clone(), 5, 4)
+            } else {
+                layer.forward(x.clone()).narrow(2, 5, 4)
+            };
+            let grads = (y.clone() * w.clone()).sum().backward();
+            let gw = layer.weight.grad(&grads).unwrap();
+            let gb = layer.bias.as_ref().unwrap().grad(&grads).unwrap();
+            (y.inner(), x.grad(&grads).unwrap(), gw, gb)
+        };
+        let (a, b) = (run(true), run(false));
+        let tol = burn::tensor::Tolerance::<f32>::rel_abs(1e-6, 1e-6);
+        a.0.into_data()
+            .assert_approx_eq::<f32>(&b.0.into_data(), tol);
+        a.1.into_data()
+            .assert_approx_eq::<f32>(&b.1.into_data(), tol);
+        a.2.into_data()
+            .assert_approx_eq::<f32>(&b.2.into_data(), tol);
+        a.3.into_data()
+            .assert_approx_eq::<f32>(&b.3.into_data(), tol);
     }
 
     #[test]
