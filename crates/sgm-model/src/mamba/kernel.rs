@@ -101,9 +101,7 @@ impl ScanSlices<'_> {
     fn row_delta_into(&self, s: ScanDims, row: usize, out: &mut [f32]) {
         let raw = &self.delta[rows_of(s, row)];
         if self.softplus {
-            for (o, &v) in out.iter_mut().zip(raw) {
-                *o = softplus(v);
-            }
+            softplus_into(raw, out);
         } else {
             out.copy_from_slice(raw);
         }
@@ -145,12 +143,29 @@ pub(crate) fn sigmoid_fast(x: f32) -> f32 {
     1.0 / (1.0 + exp_fast(-x))
 }
 
-/// `ln(1 + eˣ)`, stable for any `x`: `max(x, 0) + ln(1 + u)` with `u = e^{−|x|} ∈ (0, 1]`
-/// (equal to Burn's `softplus`, which switches to the identity above 20, to within f32
-/// rounding). Branch-free, so that a loop over it vectorises: see [`ln_1p_unit`].
-#[inline(always)]
-pub(crate) fn softplus(x: f32) -> f32 {
-    x.max(0.0) + ln_1p_unit(exp_fast(-x.abs()))
+/// `out = softplus(raw) = ln(1 + e^raw)` element-wise, stable for any value: `max(x, 0) +
+/// ln(1 + u)` with `u = e^{−|x|} ∈ (0, 1]` (equal to Burn's `softplus`, which switches to the
+/// identity above 20, to within f32 rounding). Branch-free ([`ln_1p_unit`]), and compiled for
+/// AVX2 + FMA where the CPU has them, so that it runs 8 lanes wide; the forward and the
+/// backward's recompute call it alike.
+fn softplus_into(raw: &[f32], out: &mut [f32]) {
+    #[inline(always)]
+    fn body<const FMA: bool>(raw: &[f32], out: &mut [f32]) {
+        for (o, &v) in out.iter_mut().zip(raw) {
+            *o = v.max(0.0) + ln_1p_unit(exp_poly::<FMA>(-v.abs()));
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if avx2_fma() {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(raw: &[f32], out: &mut [f32]) {
+            body::<true>(raw, out)
+        }
+        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+        #[allow(unsafe_code)]
+        return unsafe { avx2(raw, out) };
+    }
+    body::<false>(raw, out)
 }
 
 /// `ln(1 + u)` for `u ∈ [0, 1]` without a libm call: `2 atanh(s)` with `s = u / (2 + u) ≤ 1/3`
@@ -819,17 +834,26 @@ mod tests {
 
     #[test]
     fn softplus_and_sigmoid_match_std() {
-        for k in 0..=4000 {
-            let x = -100.0 + 200.0 * k as f32 / 4000.0;
+        let xs: Vec<f32> = (0..=4000)
+            .map(|k| -100.0 + 200.0 * k as f32 / 4000.0)
+            .collect();
+        // The row version (AVX2 + FMA where the CPU has them), on a length that is no multiple
+        // of 8.
+        let mut row = vec![0.0; xs.len()];
+        softplus_into(&xs, &mut row);
+        for (&x, &from_row) in xs.iter().zip(&row) {
             let xd = x as f64;
             let want = if xd > 30.0 { xd } else { xd.exp().ln_1p() };
             // Relative, since Δ = softplus(raw) is 10⁻³ and below at the model's init; below
             // x = −87 exp_fast stops at e⁻⁸⁷ ≈ 1.6·10⁻³⁸.
-            let got = softplus(x) as f64;
-            assert!(
-                (got - want).abs() <= 2e-6 * want + 1e-37,
-                "softplus({x}): {got} vs {want}"
-            );
+            let mut one = [0.0f32];
+            softplus_into(&[x], &mut one);
+            for (got, what) in [(one[0] as f64, "one"), (from_row as f64, "row")] {
+                assert!(
+                    (got - want).abs() <= 2e-6 * want + 1e-37,
+                    "{what}({x}): {got} vs {want}"
+                );
+            }
             let sig = 1.0 / (1.0 + (-xd).exp());
             assert!(((sigmoid_fast(x) as f64) - sig).abs() <= 1e-6, "σ({x})");
         }
