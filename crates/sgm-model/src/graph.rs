@@ -191,12 +191,134 @@ impl InteractionGraph {
 
     /// The pruned graph of every observed step.
     ///
+    /// On the CPU backends (those with the fused scan's routes) this is one pass over the pairs
+    /// on the host ([`Self::forward_host`]): the graph is data, so nothing is differentiated,
+    /// and the ≈ 40 tensor ops over `[B, T, N, N]` and the sort of Burn's `topk` become one loop
+    /// and a selection per row. Other backends (wgpu) run the tensor ops
+    /// ([`Self::forward_tensor`]), the reference the host pass is tested against.
+    ///
     /// # Shapes
     /// - `positions`: `[B, N, T, 2]` (model units ≈ m)
     /// - `velocities`: `[B, N, T, 2]` (m/s)
     /// - `mask`: `[B, N]` real agents
     /// - output: weights `[B, T, N, N]`, degree `[B, T, N]`
     pub fn forward(
+        &self,
+        positions: Tensor<4>,
+        velocities: Tensor<4>,
+        mask: Tensor<2, Bool>,
+    ) -> GraphOutput {
+        if crate::mamba::fused_scan_available(&positions.device()) {
+            self.forward_host(positions, velocities, mask)
+        } else {
+            self.forward_tensor(positions, velocities, mask)
+        }
+    }
+
+    /// [`Self::forward`] as one host pass over the pairs, with the tensor ops' arithmetic in
+    /// the same order (so the weights agree to the last bit or so).
+    ///
+    /// # Shapes
+    /// As [`Self::forward`].
+    pub fn forward_host(
+        &self,
+        positions: Tensor<4>,
+        velocities: Tensor<4>,
+        mask: Tensor<2, Bool>,
+    ) -> GraphOutput {
+        let [b, n, t, _] = positions.dims();
+        assert_shape!(velocities, [b, n, t, 2]);
+        assert_shape!(mask, [b, n]);
+        let device = positions.device();
+        let host = |x: Tensor<4>| -> Vec<f32> {
+            x.detach()
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .expect("graph: f32 positions")
+        };
+        let (p, v) = (host(positions), host(velocities));
+        let real: Vec<bool> = mask
+            .into_data()
+            .try_into_vec::<bool>()
+            .expect("graph: bool mask");
+        let (alpha, sigma, beta) = (self.alpha as f32, self.sigma_p as f32, self.beta as f32);
+        let (gamma, ttc_eps, cap) = (self.gamma as f32, self.ttc_eps as f32, self.ttc_cap as f32);
+        let (d_max, eps) = (self.d_max as f32, self.speed_eps as f32);
+        let prune = self.top_k < n.saturating_sub(1);
+        let mut w = vec![0.0f32; b * t * n * n];
+        let mut degree = vec![0.0f32; b * t * n];
+        let mut sorted = vec![0.0f32; n];
+        for s in 0..b {
+            for step in 0..t {
+                // Agent a's position and velocity at this step ([B, N, T, 2] layout).
+                let at = |a: usize| ((s * n + a) * t + step) * 2;
+                let base = (s * t + step) * n * n;
+                for i in 0..n {
+                    let row = &mut w[base + i * n..base + (i + 1) * n];
+                    if !real[s * n + i] {
+                        continue;
+                    }
+                    let (pi, vi) = (at(i), at(i));
+                    let speed_i = (v[vi] * v[vi] + v[vi + 1] * v[vi + 1]).sqrt();
+                    for (j, wij) in row.iter_mut().enumerate() {
+                        if j == i || !real[s * n + j] {
+                            continue;
+                        }
+                        let pj = at(j);
+                        let (dpx, dpy) = (p[pj] - p[pi], p[pj + 1] - p[pi + 1]);
+                        let (dvx, dvy) = (v[pj] - v[vi], v[pj + 1] - v[vi + 1]);
+                        let dist2 = dpx * dpx + dpy * dpy;
+                        let dist = dist2.sqrt();
+                        if dist.is_nan() || dist >= d_max {
+                            continue;
+                        }
+                        let w_dist = (dist2 / -sigma).exp() * alpha;
+                        let speed_j = (v[pj] * v[pj] + v[pj + 1] * v[pj + 1]).sqrt();
+                        let dot = v[vi] * v[pj] + v[vi + 1] * v[pj + 1];
+                        let cos = dot / (speed_i * speed_j).max(eps * eps);
+                        let w_vel = if speed_i > eps && speed_j > eps {
+                            cos.max(0.0) * beta
+                        } else {
+                            0.0
+                        };
+                        let rel_speed = (dvx * dvx + dvy * dvy).sqrt();
+                        let w_ttc = if dpx * dvx + dpy * dvy < 0.0 {
+                            let ttc = dist / rel_speed.max(eps);
+                            ((ttc + ttc_eps).recip() * gamma).min(cap)
+                        } else {
+                            0.0
+                        };
+                        *wij = w_dist + w_vel + w_ttc;
+                    }
+                    if prune {
+                        // The k-th largest of the row (zeros included, as `topk` sees it);
+                        // everything below it goes.
+                        sorted.copy_from_slice(row);
+                        let k = self.top_k - 1;
+                        let (_, kth, _) = sorted.select_nth_unstable_by(k, |a, c| c.total_cmp(a));
+                        let kth = *kth;
+                        for wij in row.iter_mut() {
+                            if *wij < kth {
+                                *wij = 0.0;
+                            }
+                        }
+                    }
+                    degree[(s * t + step) * n + i] = row.iter().sum();
+                }
+            }
+        }
+        GraphOutput {
+            weights: Tensor::from_data(TensorData::new(w, [b, t, n, n]), &device),
+            degree: Tensor::from_data(TensorData::new(degree, [b, t, n]), &device),
+        }
+    }
+
+    /// [`Self::forward`] as tensor ops (any backend; the reference of the host pass).
+    ///
+    /// # Shapes
+    /// As [`Self::forward`].
+    pub fn forward_tensor(
         &self,
         positions: Tensor<4>,
         velocities: Tensor<4>,
@@ -236,6 +358,41 @@ impl InteractionGraph {
 mod tests {
     use super::*;
     use crate::mamba::scan::tests::device;
+    use burn::tensor::Distribution;
+
+    /// The host pass against the tensor ops: random scenes with padded agents, standing
+    /// agents (zero velocity), pairs beyond d_max, and top-k pruning on and off.
+    #[test]
+    fn the_host_pass_equals_the_tensor_ops() {
+        let device = device();
+        device.seed(21);
+        let (b, n, t) = (3, 9, 4);
+        let mut positions =
+            Tensor::<4>::random([b, n, t, 2], Distribution::Uniform(-6.0, 6.0), &device);
+        // Agent 2 of scene 0 stands still (the same position at every step).
+        let still = positions.clone().slice([0..1, 2..3, 0..1, 0..2]);
+        positions = positions.slice_assign([0..1, 2..3, 0..t, 0..2], still.expand([1, 1, t, 2]));
+        let dt = Tensor::<1>::from_floats([0.4, 0.4, 0.4], &device);
+        let velocities = velocities(positions.clone(), dt);
+        let real: Vec<bool> = (0..b * n).map(|k| k % n < [9, 6, 1][k / n]).collect();
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(real, [b, n]), &device);
+        for top_k in [3, 20] {
+            let graph = InteractionGraphConfig::new()
+                .with_top_k(top_k)
+                .with_d_max(8.0)
+                .init();
+            let host = graph.forward_host(positions.clone(), velocities.clone(), mask.clone());
+            let tensor = graph.forward_tensor(positions.clone(), velocities.clone(), mask.clone());
+            let tol = burn::tensor::Tolerance::<f32>::rel_abs(1e-6, 1e-6);
+            let (wh, wt) = (host.weights.into_data(), tensor.weights.into_data());
+            let nonzero = wt.iter::<f32>().filter(|v| *v != 0.0).count();
+            assert!(nonzero > 20, "top_k {top_k}: only {nonzero} edges");
+            wh.assert_approx_eq::<f32>(&wt, tol);
+            host.degree
+                .into_data()
+                .assert_approx_eq::<f32>(&tensor.degree.into_data(), tol);
+        }
+    }
 
     /// One step, agents given as (x, y, vx, vy).
     fn graph_of(agents: &[[f32; 4]], top_k: usize) -> Vec<f32> {
