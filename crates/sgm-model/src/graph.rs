@@ -249,33 +249,38 @@ impl InteractionGraph {
         let mut w = vec![0.0f32; b * t * n * n];
         let mut degree = vec![0.0f32; b * t * n];
         let mut sorted = vec![0.0f32; n];
+        let mut speed = vec![0.0f32; n];
         for s in 0..b {
             for step in 0..t {
                 // Agent a's position and velocity at this step ([B, N, T, 2] layout).
                 let at = |a: usize| ((s * n + a) * t + step) * 2;
+                for (a, sp) in speed.iter_mut().enumerate() {
+                    let k = at(a);
+                    *sp = (v[k] * v[k] + v[k + 1] * v[k + 1]).sqrt();
+                }
                 let base = (s * t + step) * n * n;
                 for i in 0..n {
                     let row = &mut w[base + i * n..base + (i + 1) * n];
                     if !real[s * n + i] {
                         continue;
                     }
-                    let (pi, vi) = (at(i), at(i));
-                    let speed_i = (v[vi] * v[vi] + v[vi + 1] * v[vi + 1]).sqrt();
+                    let ki = at(i);
+                    let speed_i = speed[i];
                     for (j, wij) in row.iter_mut().enumerate() {
                         if j == i || !real[s * n + j] {
                             continue;
                         }
-                        let pj = at(j);
-                        let (dpx, dpy) = (p[pj] - p[pi], p[pj + 1] - p[pi + 1]);
-                        let (dvx, dvy) = (v[pj] - v[vi], v[pj + 1] - v[vi + 1]);
+                        let kj = at(j);
+                        let (dpx, dpy) = (p[kj] - p[ki], p[kj + 1] - p[ki + 1]);
+                        let (dvx, dvy) = (v[kj] - v[ki], v[kj + 1] - v[ki + 1]);
                         let dist2 = dpx * dpx + dpy * dpy;
                         let dist = dist2.sqrt();
                         if dist.is_nan() || dist >= d_max {
                             continue;
                         }
                         let w_dist = (dist2 / -sigma).exp() * alpha;
-                        let speed_j = (v[pj] * v[pj] + v[pj + 1] * v[pj + 1]).sqrt();
-                        let dot = v[vi] * v[pj] + v[vi + 1] * v[pj + 1];
+                        let speed_j = speed[j];
+                        let dot = v[ki] * v[kj] + v[ki + 1] * v[kj + 1];
                         let cos = dot / (speed_i * speed_j).max(eps * eps);
                         let w_vel = if speed_i > eps && speed_j > eps {
                             cos.max(0.0) * beta

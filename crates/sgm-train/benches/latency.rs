@@ -25,6 +25,7 @@ use burn::tensor::Distribution;
 use clap::Parser;
 use sgm_data::SceneBatch;
 use sgm_model::{GlobalInteraction, Sgm, SgmConfig, SgmInput};
+use sgm_train::step::shard_sizes;
 use sgm_train::{LossScale, StepConfig, TrainFile, train_step};
 
 #[derive(Debug, Parser)]
@@ -136,16 +137,12 @@ fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize, us
         seed: file.train.seed,
     };
     let scenes = file.train.batch_size;
-    let shards = args
-        .train_shards
-        .unwrap_or(file.train.shards)
-        .clamp(1, scenes);
-    // Split as the trainer's `shard_batches` splits: contiguous, nearly equal scene counts.
-    let batches: Vec<SceneBatch> = (0..shards)
-        .map(|p| {
-            let len = scenes / shards + usize::from(p < scenes % shards);
-            synthetic_batch(len, args.train_agents, t_obs, t_pred, &device)
-        })
+    // Split as the trainer's `shard_batches` splits.
+    let sizes = shard_sizes(scenes, args.train_shards.unwrap_or(file.train.shards));
+    let shards = sizes.len();
+    let batches: Vec<SceneBatch> = sizes
+        .into_iter()
+        .map(|len| synthetic_batch(len, args.train_agents, t_obs, t_pred, &device))
         .collect();
     let mut scale = LossScale::default();
     let mut step = |model: Sgm| -> Result<Sgm> {

@@ -221,16 +221,23 @@ pub fn shard_batches(
     shards: usize,
     device: &Device,
 ) -> sgm_data::Result<Vec<SceneBatch>> {
-    let parts = shards.clamp(1, windows.len().max(1));
-    let (base, extra) = (windows.len() / parts, windows.len() % parts);
     let mut start = 0;
-    (0..parts)
-        .map(|p| {
-            let len = base + usize::from(p < extra);
+    shard_sizes(windows.len(), shards)
+        .into_iter()
+        .map(|len| {
             let part = &windows[start..start + len];
             start += len;
             SceneBatch::from_windows(part, device)
         })
+        .collect()
+}
+
+/// The scene counts of the contiguous parts [`shard_batches`] splits `scenes` scenes into: at
+/// most `shards` parts (at least one), the first `scenes % parts` one scene larger.
+pub fn shard_sizes(scenes: usize, shards: usize) -> Vec<usize> {
+    let parts = shards.clamp(1, scenes.max(1));
+    (0..parts)
+        .map(|p| scenes / parts + usize::from(p < scenes % parts))
         .collect()
 }
 
@@ -268,34 +275,31 @@ fn shard_grads(
     scale: f64,
 ) -> Result<ShardGrads, StepError> {
     let working = cfg.precision.working(model.clone());
-    let terms = batch_loss(
+    let mut terms = batch_loss(
         &working,
         batch,
         &cfg.loss,
         Some(shard_seed(cfg.seed, index)),
     );
+    let (a, c) = share;
+    if share != (1.0, 1.0) {
+        // The shard's part of the batch's L, read back and differentiated below.
+        terms.total = terms.shard_objective(a, c, &cfg.loss);
+    }
     let read = flat_losses(&terms).map_err(StepError::Read)?;
     if read.iter().any(|v| !v.is_finite()) {
         return Err(StepError::NonFiniteLoss([
             read[0], read[1], read[2], read[3],
         ]));
     }
-    let (a, c) = share;
-    let objective = if share == (1.0, 1.0) {
-        terms.total
-    } else {
-        terms.shard_objective(a, c, &cfg.loss)
-    };
     let objective = if cfg.precision == Precision::MixedF16 {
-        objective.cast(FloatDType::F32) * scale
+        terms.total.cast(FloatDType::F32) * scale
     } else {
-        objective
+        terms.total
     };
-    let l = cfg.loss.lambda_comm;
-    let total = a * (read[0] as f64 - l * read[3] as f64) + c * l * read[3] as f64;
     Ok(ShardGrads {
         losses: [
-            total,
+            read[0] as f64,
             a * read[1] as f64,
             a * read[2] as f64,
             c * read[3] as f64,

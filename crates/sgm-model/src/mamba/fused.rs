@@ -606,6 +606,19 @@ mod tests {
         }
     }
 
+    /// `base` with every input (h₀ where given) a leaf that records its gradient.
+    fn tracked(base: &ScanInput) -> ScanInput {
+        ScanInput {
+            x_bli: base.x_bli.clone().require_grad(),
+            delta_bli: base.delta_bli.clone().require_grad(),
+            a_in: base.a_in.clone().require_grad(),
+            b_bln: base.b_bln.clone().require_grad(),
+            c_bln: base.c_bln.clone().require_grad(),
+            d_i: base.d_i.clone().require_grad(),
+            h0_bin: base.h0_bin.clone().map(Tensor::require_grad),
+        }
+    }
+
     /// Gradients of `Σ w_y ⊙ y + Σ w_h ⊙ h_last` with respect to every input of `scan` run on
     /// `base` (and the gate `z`, last, when given); ∂A and ∂D lifted to rank 3.
     fn input_grads(
@@ -614,15 +627,7 @@ mod tests {
         [w_y, w_h]: [&Tensor<3>; 2],
         scan: impl FnOnce(ScanInput, Option<Tensor<3>>) -> ScanOutput,
     ) -> Vec<Tensor<3>> {
-        let input = ScanInput {
-            x_bli: base.x_bli.clone().require_grad(),
-            delta_bli: base.delta_bli.clone().require_grad(),
-            a_in: base.a_in.clone().require_grad(),
-            b_bln: base.b_bln.clone().require_grad(),
-            c_bln: base.c_bln.clone().require_grad(),
-            d_i: base.d_i.clone().require_grad(),
-            h0_bin: base.h0_bin.clone().map(Tensor::require_grad),
-        };
+        let input = tracked(base);
         let z = z.map(|z| z.clone().require_grad());
         let leaves = input.clone();
         let out = scan(input, z.clone());
@@ -746,15 +751,7 @@ mod tests {
             base.h0_bin = None;
             let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
             let run = |stateless: bool| {
-                let input = ScanInput {
-                    x_bli: base.x_bli.clone().require_grad(),
-                    delta_bli: base.delta_bli.clone().require_grad(),
-                    a_in: base.a_in.clone().require_grad(),
-                    b_bln: base.b_bln.clone().require_grad(),
-                    c_bln: base.c_bln.clone().require_grad(),
-                    d_i: base.d_i.clone().require_grad(),
-                    h0_bin: None,
-                };
+                let input = tracked(&base);
                 let z = base_z.clone().require_grad();
                 let leaves = input.clone();
                 let y = if stateless {

@@ -269,7 +269,7 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Opt
                 transpose_into(&h_ni, n, i, h);
             }
             if let Some(z) = inp.z {
-                for (y, &z) in y.iter_mut().zip(&z[row * l * i..(row + 1) * l * i]) {
+                for (y, &z) in y.iter_mut().zip(&z[rows_of(s, row)]) {
                     *y *= z * sigmoid_fast(z);
                 }
             }
@@ -638,7 +638,7 @@ fn backward_row_impl<const FMA: bool>(
     }
     forward_row_impl::<FMA>(s, inp, a_ni, delta, row, h, y, Some((hs, es)));
     // Through the gate: ∂y_pre and ∂z.
-    let rows = row * l * i..(row + 1) * l * i;
+    let rows = rows_of(s, row);
     let dy: &[f32] = match (inp.z, out.z) {
         (Some(z), Some(dz)) => {
             for (((p, dz), (&gv, &zv)), &yv) in dy_pre
