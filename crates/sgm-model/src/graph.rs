@@ -191,7 +191,7 @@ impl InteractionGraph {
 
     /// The pruned graph of every observed step.
     ///
-    /// On the CPU backends (those with the fused scan's routes) this is one pass over the pairs
+    /// On the CPU backends ([`host_kernels_available`](crate::mamba::host_kernels_available)) this is one pass over the pairs
     /// on the host ([`Self::forward_host`]): the graph is data, so nothing is differentiated,
     /// and the ≈ 40 tensor ops over `[B, T, N, N]` and the sort of Burn's `topk` become one loop
     /// and a selection per row. Other backends (wgpu) run the tensor ops
@@ -208,7 +208,7 @@ impl InteractionGraph {
         velocities: Tensor<4>,
         mask: Tensor<2, Bool>,
     ) -> GraphOutput {
-        if crate::mamba::fused_scan_available(&positions.device()) {
+        if crate::mamba::host_kernels_available(&positions.device()) {
             self.forward_host(positions, velocities, mask)
         } else {
             self.forward_tensor(positions, velocities, mask)

@@ -28,7 +28,8 @@ use burn::tensor::{DType, Distribution};
 
 use super::conv::causal_conv_silu;
 use super::fused::{
-    fused_scan_available, selective_scan_fused_gated, selective_scan_fused_gated_stateless,
+    fused_scan_available, host_kernels_available, selective_scan_fused_gated,
+    selective_scan_fused_gated_stateless,
 };
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
@@ -40,9 +41,10 @@ pub enum ScanKind {
     /// One step at a time, the reference recurrence.
     Sequential,
     /// One fused op with a hand-written backward (`crate::mamba::fused`), and the causal conv +
-    /// SiLU as another (`crate::mamba::conv`), the default: on
-    /// backends with a route (NdArray, Flex, autodiff over them; see
-    /// [`fused_scan_available`]); elsewhere (wgpu) the same as `Sequential`.
+    /// SiLU as another (`crate::mamba::conv`), the default: the scan on backends with a route
+    /// (NdArray, Flex, CubeCL/wgpu with the `wgpu` feature, autodiff over them; see
+    /// [`fused_scan_available`]), the conv on the CPU ones ([`host_kernels_available`]);
+    /// elsewhere the same as `Sequential`.
     Fused,
 }
 
@@ -331,10 +333,14 @@ impl MambaBlock {
         let x_bli = linear_columns(&self.in_proj, x.clone(), 0, i);
         let z_bli = linear_columns(&self.in_proj, x, i, i);
 
-        let fused = self.scan == ScanKind::Fused && fused_scan_available(&x_bli.device());
+        // The fused scan runs on the CPU backends and on CubeCL (wgpu); the fused conv, a
+        // host kernel, on the CPU backends only.
+        let device = x_bli.device();
+        let fused = self.scan == ScanKind::Fused && fused_scan_available(&device);
+        let fused_conv = self.scan == ScanKind::Fused && host_kernels_available(&device);
         let history_bik = state.as_ref().map(|s| s.conv_bik.clone().cast(proj));
         let conv_state = want_state.then(|| self.next_conv_state(&x_bli, history_bik.as_ref()));
-        let u_bli = self.conv_silu(x_bli, history_bik, fused);
+        let u_bli = self.conv_silu(x_bli, history_bik, fused_conv);
         assert_shape!(u_bli, [b, l, i]);
 
         let dbc = self.x_proj.forward(u_bli.clone()); // [b, l, r + 2n]

@@ -16,8 +16,9 @@
 //! so the inner loops vectorise), the pre-activation is never stored (the backward recomputes
 //! it), and σ uses the scan's polynomial `exp` ([`exp_fast`](super::kernel::exp_fast)). Batch rows run in parallel.
 //!
-//! Routes as the fused scan's ([`super::fused`]): NdArray, Flex and Autodiff over either;
-//! [`fused_scan_available`](super::fused_scan_available) says whether a device has them.
+//! Routes: NdArray, Flex and Autodiff over either (the host routes of [`super::fused`]; no CubeCL
+//! kernel: on wgpu the block runs Burn's `Conv1d`);
+//! [`host_kernels_available`](super::host_kernels_available) says whether a device has them.
 //!
 //! Dimension legend: b batch rows, l length, i channels (d_inner), k conv width.
 
@@ -33,7 +34,7 @@ use burn::backend::{Autodiff, Backend, Dispatch, TensorMetadata, backend_extensi
 use burn::prelude::*;
 use rayon::prelude::*;
 
-use super::fused::{HostWriter, fused_scan_available, read_f32};
+use super::fused::{HostWriter, host_kernels_available, read_f32};
 use super::kernel::{sigmoid_fast as sigmoid, transpose};
 
 /// Sizes of one conv.
@@ -349,7 +350,7 @@ impl<B: Backend + CausalConvSiluOps, C: CheckpointStrategy> CausalConvSiluOps fo
 /// - output: `[b, l, i]`
 ///
 /// # Panics
-/// On a device without a route (see [`fused_scan_available`]).
+/// On a device without a route (see [`host_kernels_available`]).
 pub fn causal_conv_silu(
     x: Tensor<3>,
     weight: Tensor<3>,
@@ -360,7 +361,7 @@ pub fn causal_conv_silu(
     let k = weight.dims()[2];
     let device = x.device();
     assert!(
-        fused_scan_available(&device),
+        host_kernels_available(&device),
         "the fused conv has no route for {device:?}; use ScanKind::Sequential"
     );
     let dtype = x.dtype();

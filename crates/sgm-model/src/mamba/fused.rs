@@ -13,9 +13,10 @@
 //! - `Autodiff` over either: the forward above, and a backward node that calls the host
 //!   backward kernel (reverse-time scan) for the gradients of all seven inputs. Second-order
 //!   gradients through the scan are not supported.
-//! - Everything else (wgpu and the other CubeCL runtimes): no route. [`fused_scan_available`]
-//!   says so and [`MambaBlock`](super::MambaBlock) falls back to the tensor-op scan, which on a
-//!   GPU runs as a handful of kernels per step. A CubeCL kernel is future work.
+//! - `Cube` (feature `wgpu`: wgpu and any other CubeCL runtime compiled in): two CubeCL
+//!   kernels, forward and backward, one thread per (batch row, channel) (`cube.rs`).
+//! - Everything else (LibTorch, Remote): no route. [`fused_scan_available`] says so and
+//!   [`MambaBlock`](super::MambaBlock) falls back to the tensor-op scan.
 //!
 //! Dimension legend: b batch, l length, i channels (d_inner), n state size.
 
@@ -52,6 +53,7 @@ use super::scan::{ScanInput, ScanOutput};
 #[backend_extension(
     NdArray: cfg(feature = "ndarray"),
     Flex: cfg(feature = "flex"),
+    Cube: cfg(feature = "wgpu"),
     Autodiff,
 )]
 pub trait SelectiveScanOps: Backend {
@@ -449,20 +451,38 @@ fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
 }
 
 /// Whether `device` has a fused-scan route in this build: NdArray with the `ndarray` feature,
-/// Flex with `flex`, and autodiff over either.
+/// Flex with `flex`, the CubeCL runtimes (wgpu) with `wgpu` ([`super::cube`]), and autodiff
+/// over any of them.
 pub fn fused_scan_available(device: &Device) -> bool {
     fn routed(device: &DispatchDevice) -> bool {
         #[allow(unreachable_patterns)]
         match device {
-            #[cfg(feature = "ndarray")]
-            DispatchDevice::NdArray(_) => true,
-            #[cfg(feature = "flex")]
-            DispatchDevice::Flex(_) => true,
+            #[cfg(feature = "wgpu")]
+            DispatchDevice::Cube(_) => true,
             DispatchDevice::Autodiff(inner) => routed(inner),
-            _ => false,
+            other => host_route(other),
         }
     }
     routed(device.as_dispatch())
+}
+
+/// Whether `device` is a CPU backend with the host kernels in this build (NdArray with the
+/// `ndarray` feature, Flex with `flex`, autodiff over either): where the fused conv and the
+/// interaction graph's host pass run, which read their tensors back to the host.
+pub fn host_kernels_available(device: &Device) -> bool {
+    host_route(device.as_dispatch())
+}
+
+fn host_route(device: &DispatchDevice) -> bool {
+    #[allow(unreachable_patterns)]
+    match device {
+        #[cfg(feature = "ndarray")]
+        DispatchDevice::NdArray(_) => true,
+        #[cfg(feature = "flex")]
+        DispatchDevice::Flex(_) => true,
+        DispatchDevice::Autodiff(inner) => host_route(inner),
+        _ => false,
+    }
 }
 
 /// The selective scan through [`SelectiveScanOps`]: same contract as
@@ -565,13 +585,45 @@ fn fused_call(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::mamba::scan::selective_scan_naive;
     use crate::mamba::scan::tests::{device, random_input};
     use burn::tensor::Distribution;
 
     const TOL: f64 = 1e-4;
+
+    /// The routes under test, each on its own device (wrapped in autodiff with `autodiff`):
+    /// ndarray's host kernels, and with the `wgpu` feature the CubeCL kernels on wgpu's adapter
+    /// (lavapipe in CI), always against the tensor-op scan on the same device.
+    fn routes(autodiff: bool) -> Vec<Device> {
+        #[allow(unused_mut)]
+        let mut all = vec![device()];
+        #[cfg(feature = "wgpu")]
+        all.extend(wgpu_device());
+        all.into_iter()
+            .map(|d| {
+                println!("fused scan route on {d:?}");
+                if autodiff { d.autodiff() } else { d }
+            })
+            .collect()
+    }
+
+    /// wgpu's adapter, or `None` (SKIPPED) where there is none, unless `SGM_REQUIRE_WGPU` is set
+    /// (`.ci/run` sets it after installing lavapipe, so CI cannot skip).
+    #[cfg(feature = "wgpu")]
+    pub(crate) fn wgpu_device() -> Option<Device> {
+        use burn::tensor::DeviceType;
+        if Device::enumerate(DeviceType::Wgpu).into_vec().is_empty() {
+            assert!(
+                std::env::var_os("SGM_REQUIRE_WGPU").is_none(),
+                "SGM_REQUIRE_WGPU is set but wgpu finds no adapter (Debian: apt-get install mesa-vulkan-drivers)"
+            );
+            println!("SKIPPED on wgpu: no adapter (Debian: apt-get install mesa-vulkan-drivers)");
+            return None;
+        }
+        Some(Device::wgpu(DeviceKind::DefaultDevice))
+    }
 
     fn close(got: Tensor<3>, want: Tensor<3>, what: &str) {
         assert_eq!(got.dims(), want.dims(), "{what}: shape");
@@ -587,22 +639,23 @@ mod tests {
 
     #[test]
     fn values_equal_the_reference_scan() {
-        let device = device();
-        assert!(fused_scan_available(&device));
-        // Length 1, odd sizes, a carried state, and the model's shape.
-        for (b, l, i, n, h0) in [
-            (1, 1, 1, 1, false),
-            (1, 1, 4, 3, true),
-            (3, 7, 5, 3, false),
-            (2, 17, 33, 16, true),
-            (4, 16, 64, 16, false),
-        ] {
-            let input = random_input(b, l, i, n, h0, &device);
-            let fused = selective_scan_fused(input.clone());
-            let reference = selective_scan_naive(input);
-            let what = format!("[{b}, {l}, {i}] n {n} h0 {h0}");
-            close(fused.y_bli, reference.y_bli, &format!("y {what}"));
-            close(fused.h_bin, reference.h_bin, &format!("h {what}"));
+        for device in routes(false) {
+            assert!(fused_scan_available(&device));
+            // Length 1, odd sizes, a carried state, and the model's shape.
+            for (b, l, i, n, h0) in [
+                (1, 1, 1, 1, false),
+                (1, 1, 4, 3, true),
+                (3, 7, 5, 3, false),
+                (2, 17, 33, 16, true),
+                (4, 16, 64, 16, false),
+            ] {
+                let input = random_input(b, l, i, n, h0, &device);
+                let fused = selective_scan_fused(input.clone());
+                let reference = selective_scan_naive(input);
+                let what = format!("[{b}, {l}, {i}] n {n} h0 {h0}");
+                close(fused.y_bli, reference.y_bli, &format!("y {what}"));
+                close(fused.h_bin, reference.h_bin, &format!("h {what}"));
+            }
         }
     }
 
@@ -651,22 +704,23 @@ mod tests {
     /// the reference.
     #[test]
     fn gradients_equal_the_reference_scan() {
-        let device = device().autodiff();
-        assert!(fused_scan_available(&device));
-        for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
-            let base = random_input(b, l, i, n, true, &device);
-            let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
-            let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
-            let w = [&w_y, &w_h];
-            let fused = input_grads(&base, None, w, |input, _| selective_scan_fused(input));
-            let reference = input_grads(&base, None, w, |input, _| selective_scan_naive(input));
-            assert_eq!((fused.len(), reference.len()), (7, 7));
-            for ((name, f), r) in ["x", "delta", "a", "b", "c", "d", "h0"]
-                .iter()
-                .zip(fused)
-                .zip(reference)
-            {
-                close(f, r, &format!("∂{name} [{b}, {l}, {i}] n {n}"));
+        for device in routes(true) {
+            assert!(fused_scan_available(&device));
+            for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
+                let base = random_input(b, l, i, n, true, &device);
+                let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
+                let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
+                let w = [&w_y, &w_h];
+                let fused = input_grads(&base, None, w, |input, _| selective_scan_fused(input));
+                let reference = input_grads(&base, None, w, |input, _| selective_scan_naive(input));
+                assert_eq!((fused.len(), reference.len()), (7, 7));
+                for ((name, f), r) in ["x", "delta", "a", "b", "c", "d", "h0"]
+                    .iter()
+                    .zip(fused)
+                    .zip(reference)
+                {
+                    close(f, r, &format!("∂{name} [{b}, {l}, {i}] n {n}"));
+                }
             }
         }
     }
@@ -704,14 +758,15 @@ mod tests {
 
     #[test]
     fn gated_values_equal_softplus_scan_and_silu_gate() {
-        let device = device();
-        for (b, l, i, n) in [(1, 1, 1, 1), (3, 7, 5, 3), (2, 17, 33, 16)] {
-            let (input, z) = gated_case(b, l, i, n, &device);
-            let fused = selective_scan_fused_gated(input.clone(), z.clone());
-            let reference = gated_reference(input, z);
-            let what = format!("[{b}, {l}, {i}] n {n}");
-            close(fused.y_bli, reference.y_bli, &format!("gated y {what}"));
-            close(fused.h_bin, reference.h_bin, &format!("gated h {what}"));
+        for device in routes(false) {
+            for (b, l, i, n) in [(1, 1, 1, 1), (3, 7, 5, 3), (2, 17, 33, 16)] {
+                let (input, z) = gated_case(b, l, i, n, &device);
+                let fused = selective_scan_fused_gated(input.clone(), z.clone());
+                let reference = gated_reference(input, z);
+                let what = format!("[{b}, {l}, {i}] n {n}");
+                close(fused.y_bli, reference.y_bli, &format!("gated y {what}"));
+                close(fused.h_bin, reference.h_bin, &format!("gated h {what}"));
+            }
         }
     }
 
@@ -719,24 +774,25 @@ mod tests {
     /// softplus + tensor-op scan + SiLU gate.
     #[test]
     fn gated_gradients_equal_the_reference() {
-        let device = device().autodiff();
-        for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
-            let (base, base_z) = gated_case(b, l, i, n, &device);
-            let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
-            let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
-            let (w, z) = ([&w_y, &w_h], Some(&base_z));
-            let gated = |scan: fn(ScanInput, Tensor<3>) -> ScanOutput| {
-                move |input, z: Option<Tensor<3>>| scan(input, z.expect("a gate"))
-            };
-            let fused = input_grads(&base, z, w, gated(selective_scan_fused_gated));
-            let reference = input_grads(&base, z, w, gated(gated_reference));
-            assert_eq!((fused.len(), reference.len()), (8, 8));
-            for ((name, f), r) in ["x", "raw delta", "a", "b", "c", "d", "h0", "z"]
-                .iter()
-                .zip(fused)
-                .zip(reference)
-            {
-                close(f, r, &format!("gated ∂{name} [{b}, {l}, {i}] n {n}"));
+        for device in routes(true) {
+            for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
+                let (base, base_z) = gated_case(b, l, i, n, &device);
+                let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
+                let w_h = Tensor::<3>::random([b, i, n], Distribution::Normal(0.0, 1.0), &device);
+                let (w, z) = ([&w_y, &w_h], Some(&base_z));
+                let gated = |scan: fn(ScanInput, Tensor<3>) -> ScanOutput| {
+                    move |input, z: Option<Tensor<3>>| scan(input, z.expect("a gate"))
+                };
+                let fused = input_grads(&base, z, w, gated(selective_scan_fused_gated));
+                let reference = input_grads(&base, z, w, gated(gated_reference));
+                assert_eq!((fused.len(), reference.len()), (8, 8));
+                for ((name, f), r) in ["x", "raw delta", "a", "b", "c", "d", "h0", "z"]
+                    .iter()
+                    .zip(fused)
+                    .zip(reference)
+                {
+                    close(f, r, &format!("gated ∂{name} [{b}, {l}, {i}] n {n}"));
+                }
             }
         }
     }
@@ -745,40 +801,41 @@ mod tests {
     /// and the seven gradients (x, raw Δ, A, B, C, D, z) against the reference from zeros.
     #[test]
     fn stateless_gated_op_equals_the_reference_from_zeros() {
-        let device = device().autodiff();
-        for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
-            let (mut base, base_z) = gated_case(b, l, i, n, &device);
-            base.h0_bin = None;
-            let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
-            let run = |stateless: bool| {
-                let input = tracked(&base);
-                let z = base_z.clone().require_grad();
-                let leaves = input.clone();
-                let y = if stateless {
-                    selective_scan_fused_gated_stateless(input, z.clone())
-                } else {
-                    gated_reference(input, z.clone()).y_bli
+        for device in routes(true) {
+            for (b, l, i, n) in [(1, 1, 2, 1), (2, 5, 3, 4), (3, 9, 17, 16)] {
+                let (mut base, base_z) = gated_case(b, l, i, n, &device);
+                base.h0_bin = None;
+                let w_y = Tensor::<3>::random([b, l, i], Distribution::Normal(0.0, 1.0), &device);
+                let run = |stateless: bool| {
+                    let input = tracked(&base);
+                    let z = base_z.clone().require_grad();
+                    let leaves = input.clone();
+                    let y = if stateless {
+                        selective_scan_fused_gated_stateless(input, z.clone())
+                    } else {
+                        gated_reference(input, z.clone()).y_bli
+                    };
+                    let grads = (y.clone() * w_y.clone()).sum().backward();
+                    let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
+                    let all = vec![
+                        y.inner(),
+                        g3(&leaves.x_bli),
+                        g3(&leaves.delta_bli),
+                        leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
+                        g3(&leaves.b_bln),
+                        g3(&leaves.c_bln),
+                        leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
+                        g3(&z),
+                    ];
+                    all
                 };
-                let grads = (y.clone() * w_y.clone()).sum().backward();
-                let g3 = |t: &Tensor<3>| t.grad(&grads).expect("a gradient");
-                let all = vec![
-                    y.inner(),
-                    g3(&leaves.x_bli),
-                    g3(&leaves.delta_bli),
-                    leaves.a_in.grad(&grads).expect("∂A").unsqueeze::<3>(),
-                    g3(&leaves.b_bln),
-                    g3(&leaves.c_bln),
-                    leaves.d_i.grad(&grads).expect("∂D").unsqueeze::<3>(),
-                    g3(&z),
-                ];
-                all
-            };
-            for ((name, f), r) in ["y", "x", "raw delta", "a", "b", "c", "d", "z"]
-                .iter()
-                .zip(run(true))
-                .zip(run(false))
-            {
-                close(f, r, &format!("stateless ∂{name} [{b}, {l}, {i}] n {n}"));
+                for ((name, f), r) in ["y", "x", "raw delta", "a", "b", "c", "d", "z"]
+                    .iter()
+                    .zip(run(true))
+                    .zip(run(false))
+                {
+                    close(f, r, &format!("stateless ∂{name} [{b}, {l}, {i}] n {n}"));
+                }
             }
         }
     }
@@ -786,22 +843,23 @@ mod tests {
     /// Only `y` used (the model's case): the unused final state contributes nothing.
     #[test]
     fn gradients_with_the_final_state_unused() {
-        let device = device().autodiff();
-        let base = random_input(2, 6, 5, 4, false, &device);
-        let grad_x = |scan: fn(ScanInput) -> ScanOutput| {
-            let x = base.x_bli.clone().require_grad();
-            let input = ScanInput {
-                x_bli: x.clone(),
-                ..base.clone()
+        for device in routes(true) {
+            let base = random_input(2, 6, 5, 4, false, &device);
+            let grad_x = |scan: fn(ScanInput) -> ScanOutput| {
+                let x = base.x_bli.clone().require_grad();
+                let input = ScanInput {
+                    x_bli: x.clone(),
+                    ..base.clone()
+                };
+                let grads = scan(input).y_bli.powi_scalar(2).sum().backward();
+                x.grad(&grads).unwrap()
             };
-            let grads = scan(input).y_bli.powi_scalar(2).sum().backward();
-            x.grad(&grads).unwrap()
-        };
-        close(
-            grad_x(selective_scan_fused),
-            grad_x(selective_scan_naive),
-            "∂x",
-        );
+            close(
+                grad_x(selective_scan_fused),
+                grad_x(selective_scan_naive),
+                "∂x",
+            );
+        }
     }
 
     /// The Flex route (`cargo test -p sgm-model --features flex`): values and ∂x.

@@ -3,7 +3,8 @@
 //! - [`scan`]: the selective scan `h_t = exp(Δ_t A) h_{t-1} + Δ_t B_t x_t`, `y_t = C_t h_t + D x_t`
 //!   (paper Eqs. 1-2), as a parallel prefix scan and as the naive per-step reference.
 //! - [`fused`]: the same scan as one Burn backend-extension op with a hand-written backward,
-//!   running the host kernels of [`kernel`] on the CPU backends.
+//!   running the host kernels of [`kernel`] on the CPU backends and two CubeCL kernels
+//!   (`cube.rs`, feature `wgpu`) on wgpu.
 //! - [`conv`]: the mixer's causal depthwise conv and SiLU as one such op, reading `[b, l, i]`
 //!   as it is (no transposes), with its backward.
 //! - [`block`]: the Mamba mixer with the reference parameter names, `forward` over a sequence and
@@ -12,6 +13,8 @@
 
 pub mod block;
 pub mod conv;
+#[cfg(feature = "wgpu")]
+mod cube;
 pub mod cycle;
 pub mod fused;
 pub mod kernel;
@@ -21,6 +24,6 @@ pub use block::{MambaBlock, MambaConfig, MambaLayer, MambaState, ScanKind};
 pub use conv::{CausalConvSiluOps, causal_conv_silu};
 pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};
 pub use fused::{
-    SelectiveScanOps, fused_scan_available, selective_scan_fused, selective_scan_fused_gated,
-    selective_scan_fused_gated_stateless,
+    SelectiveScanOps, fused_scan_available, host_kernels_available, selective_scan_fused,
+    selective_scan_fused_gated, selective_scan_fused_gated_stateless,
 };
