@@ -192,7 +192,9 @@ fn mixed_f16_matches_f32_and_trains() {
     let cpu = ndarray();
     let Some(gpu) = wgpu_f16() else { return };
     cpu.seed(5);
-    let reference = cfg.init(&cpu);
+    // Off its initialisation: at it the trajectories are the motion prior alone (the heads'
+    // last layer is zero), so f16 and f32 would agree whatever the Mamba blocks computed.
+    let reference = common::off_init(cfg.init(&cpu), &cpu);
     let dir = tempfile::tempdir().unwrap();
     save_model(dir.path(), &cfg, &reference).unwrap();
     let ad = gpu.clone().autodiff();
@@ -223,6 +225,10 @@ fn mixed_f16_matches_f32_and_trains() {
     let err = max_abs_diff(&got, &want);
     println!("f16 forward: max |Δ| {err:.3e} with trajectories up to {scale:.2} m");
     assert!(err <= 1e-3 * scale, "f16 forward too far from f32: {err}");
+    assert!(
+        err > 0.0,
+        "an f16 forward equal to f32 to the bit: the f16 blocks do not reach the trajectories"
+    );
 
     // Mixed-precision steps on one batch lower its loss.
     let tc = TrainConfig::default();
