@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Issue 6's performance table: forward latency against the number of agents (paper preset, cpu
 # preset, paper preset with attention over the agents), analytic mixer FLOPs and the rate they
-# imply, a matmul rate measured in the same run, and training throughput of configs/quick/eth.toml.
+# imply, a matmul rate measured in the same run, and training throughput of configs/quick/eth.toml;
+# then, where the ETH/UCY data is found (SGM_DATA_DIR, else datasets/), one real training epoch of
+# configs/quick/eth.toml timed with /usr/bin/time: wall seconds, CPU seconds, the cores it kept
+# busy ((user + sys) / wall) and its peak memory.
 #
 #   scripts/bench.sh                       # ndarray (the CPU default)
 #   DEVICES="ndarray flex" scripts/bench.sh  # one table per backend, in one go
@@ -11,6 +14,29 @@
 # Each table is printed and saved to bench/latency_<device>.md with the machine it ran on.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+# One epoch of configs/quick/eth.toml on device $1 (cargo features after it), as a table row.
+epoch_row() {
+    local device="$1"; shift
+    local data="${SGM_DATA_DIR:-datasets}"
+    echo
+    if [[ ! -d "$data/eth_ucy/eth" ]]; then
+        echo "epoch of configs/quick/eth.toml: SKIPPED (no ETH/UCY data under $data; see datasets/README.md)"
+        return
+    fi
+    cargo build --locked --release -p sgm-train "$@" --bin sgm-train
+    local run times
+    run="$(mktemp -d)"
+    times="$run/time.txt"
+    /usr/bin/time -f '%e %U %S %M' -o "$times" target/release/sgm-train --config configs/quick/eth.toml \
+        --data-dir "$data" --device "$device" --epochs 1 --quiet --out "$run/out" >/dev/null
+    read -r wall user sys rss <"$times"
+    echo "| one epoch of configs/quick/eth.toml | wall s | CPU s (user + sys) | cores busy | peak memory |"
+    echo "|---|---|---|---|---|"
+    awk -v w="$wall" -v u="$user" -v s="$sys" -v m="$rss" -v d="$device" 'BEGIN {
+        printf "| %s | %.1f | %.1f | %.2f | %.2f GB |\n", d, w, u + s, (u + s) / w, m / 1048576 }'
+    rm -rf "$run"
+}
 
 mkdir -p bench
 for device in ${DEVICES:-ndarray}; do
@@ -26,5 +52,6 @@ for device in ${DEVICES:-ndarray}; do
         echo
         # shellcheck disable=SC2086
         cargo bench --locked -p sgm-train "${features[@]}" --bench latency -- --device "$device" ${BENCH_ARGS:-}
+        epoch_row "$device" "${features[@]}"
     } 2>&1 | grep -v '^\s*\(Compiling\|Finished\|Running\|Downloaded\|Downloading\)' | tee "$out"
 done
