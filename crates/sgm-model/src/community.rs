@@ -11,6 +11,8 @@
 //! L_conf = −(1/n) Σ_i Σ_c S_ic log S_ic                (Eq. 13)
 //! L_comm = mean over scenes of L_cut + 0.5·L_conf (+ w_o·L_orth, off by default)
 //! L_orth = ‖SᵀS / ‖SᵀS‖_F − I_C' / √C'‖_F             (Bianchi et al. 2020; not the paper's)
+//! L_mod = −(1/2m)[Tr(SᵀAS) − ‖Sᵀd‖²/2m]                 (DMoN, Tsitsulin et al. 2023; not
+//! L_coll = √C'/n ‖Σ_i S_i‖ − 1                           the paper's: issue 14)
 //! ```
 //!
 //! n is the scene's real agent count, A the symmetrised adjacency of the last observed step.
@@ -192,6 +194,63 @@ pub fn orthogonality_loss(s: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<1> {
     loss
 }
 
+/// DMoN's spectral modularity loss per scene (Tsitsulin et al. 2023): −Q with
+///
+/// ```text
+/// Q = (1 / 2m) · [Tr(SᵀAS) − ‖Sᵀd‖² / 2m],   d_i = Σ_j A_ij,  2m = Σ_i d_i
+/// ```
+///
+/// Newman's modularity of the soft partition S: the share of edge weight inside communities
+/// minus the share a random graph with the same degrees would put there. Q = 0 for one
+/// community, and a graph without community structure (a complete graph) has Q ≤ 0 for every
+/// split, so unlike [`mincut_loss`] its optimum is not collapse. 2m is divided out twice, once
+/// in the null model d dᵀ / 2m and once overall, as in the DMoN reference; checked by hand in
+/// the tests (two disjoint triangles split into their triangles: Q = 2·(3/6 − (6/12)²) = 1/2).
+/// An edgeless scene gives 0.
+///
+/// # Shapes
+/// - `s`: `[B, N, C]` (rows of padded agents zero), `adjacency`: `[B, N, N]` (symmetric, zero
+///   for padded agents)
+/// - output: `[B]`
+pub fn modularity_loss(s: Tensor<3>, adjacency: Tensor<3>) -> Tensor<1> {
+    let [b, _, _] = s.dims();
+    let degree = adjacency.clone().sum_dim(2); // [b, n, 1]
+    let two_m = degree
+        .clone()
+        .sum_dims(&[1, 2])
+        .reshape([b])
+        .clamp_min(1e-12);
+    let inside = (adjacency.matmul(s.clone()) * s.clone())
+        .sum_dims(&[1, 2])
+        .reshape([b]);
+    let pooled = s.swap_dims(1, 2).matmul(degree); // [b, c, 1]: Sᵀd
+    let expected = pooled.powi_scalar(2).sum_dims(&[1, 2]).reshape([b]) / two_m.clone();
+    let q = (inside - expected) / two_m;
+    assert_shape!(q, [b]);
+    q.neg()
+}
+
+/// DMoN's collapse regulariser per scene: `√C' / n · ‖Σ_i S_i‖ − 1`, with n the real agents
+/// and C' = min(C, n) the usable slots (padded rows of S are zero): 0 when the usable slots
+/// hold equal shares, √C' − 1 when one slot holds everyone.
+///
+/// # Shapes
+/// - `s`: `[B, N, C]`, `mask`: `[B, N]`
+/// - output: `[B]`
+pub fn collapse_loss(s: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<1> {
+    let [b, _, c] = s.dims();
+    let n = mask.float().sum_dim(1).reshape([b]).clamp_min(1.0);
+    let usable = n.clone().clamp_max(c as f64);
+    let sizes = s.sum_dim(1); // [b, 1, c]
+    let norm = sizes
+        .powi_scalar(2)
+        .sum_dims(&[1, 2])
+        .reshape([b])
+        .clamp_min(1e-12)
+        .sqrt();
+    norm * usable.sqrt() / n - 1.0
+}
+
 /// Entropy H(s_i) of each agent's assignment row (0 for padded agents, whose rows are zero).
 ///
 /// # Shapes
@@ -325,6 +384,115 @@ mod tests {
         let one = orthogonality_loss(lumped, mask).into_scalar::<f32>();
         let want = ((1.0 - 1.0 / 3f32.sqrt()).powi(2) + 2.0 / 3.0).sqrt();
         assert!((one - want).abs() < 1e-5, "{one} {want}");
+    }
+
+    /// A symmetric `[1, n, n]` adjacency with weight 1 between `edges`' pairs.
+    fn graph(n: usize, edges: &[(usize, usize)], device: &Device) -> Tensor<3> {
+        let mut a = vec![0.0f32; n * n];
+        for &(i, j) in edges {
+            a[i * n + j] = 1.0;
+            a[j * n + i] = 1.0;
+        }
+        t3(a, [1, n, n], device)
+    }
+
+    /// Hard assignments `[1, n, c]` from each agent's community.
+    fn hard(groups: &[usize], c: usize, device: &Device) -> Tensor<3> {
+        let mut s = vec![0.0f32; groups.len() * c];
+        for (i, &g) in groups.iter().enumerate() {
+            s[i * c + g] = 1.0;
+        }
+        t3(s, [1, groups.len(), c], device)
+    }
+
+    fn all_real(n: usize, device: &Device) -> Tensor<2, Bool> {
+        Tensor::<2, Bool>::from_data(TensorData::new(vec![true; n], [1, n]), device)
+    }
+
+    #[test]
+    fn modularity_by_hand_on_two_triangles_and_one_community() {
+        let device = device();
+        let a = graph(
+            6,
+            &[(0, 1), (1, 2), (0, 2), (3, 4), (4, 5), (3, 5)],
+            &device,
+        );
+        let q = |groups: &[usize]| {
+            -modularity_loss(hard(groups, 2, &device), a.clone()).into_scalar::<f32>()
+        };
+        // m = 6; each triangle holds 3 of the 6 edges and 6 of the 12 degree: 2·(1/2 − 1/4).
+        assert!((q(&[0, 0, 0, 1, 1, 1]) - 0.5).abs() < 1e-6);
+        assert!(q(&[0; 6]).abs() < 1e-6, "one community: Q = 0");
+        // A split across the triangles: {0, 1, 3} {2, 4, 5}: 1 + 1 edges inside, degrees 6, 6:
+        // 2·(1/6 − 1/4) = −1/6.
+        assert!((q(&[0, 0, 1, 0, 1, 1]) + 1.0 / 6.0).abs() < 1e-6);
+        // No edges at all: 0, not NaN.
+        let empty = modularity_loss(hard(&[0, 1], 2, &device), graph(2, &[], &device));
+        assert_eq!(empty.into_scalar::<f32>(), 0.0);
+    }
+
+    #[test]
+    fn modularity_does_not_split_a_complete_graph() {
+        let device = device();
+        let n = 5;
+        let edges: Vec<_> = (0..n)
+            .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+            .collect();
+        let a = graph(n, &edges, &device);
+        // Every split of K5 into two slots (and one slot) has Q ≤ 0, = 0 only for one slot.
+        for code in 0..(1usize << n) {
+            let groups: Vec<usize> = (0..n).map(|i| (code >> i) & 1).collect();
+            let q = -modularity_loss(hard(&groups, 2, &device), a.clone()).into_scalar::<f32>();
+            let split = code != 0 && code != (1 << n) - 1;
+            assert!(
+                if split { q < -1e-6 } else { q.abs() < 1e-6 },
+                "{groups:?}: Q {q}"
+            );
+        }
+    }
+
+    #[test]
+    fn collapse_is_zero_when_balanced_and_root_c_minus_one_for_one_slot() {
+        let device = device();
+        let four = all_real(4, &device);
+        let balanced = collapse_loss(hard(&[0, 1, 0, 1], 2, &device), four.clone());
+        assert!(balanced.into_scalar::<f32>().abs() < 1e-6);
+        let lumped = collapse_loss(hard(&[0, 0, 0, 0], 2, &device), four);
+        assert!((lumped.into_scalar::<f32>() - (2f32.sqrt() - 1.0)).abs() < 1e-6);
+        // Two real agents of three, C = 4: C' = 2 usable slots, so one agent in each is 0.
+        let mask =
+            Tensor::<2, Bool>::from_data(TensorData::new(vec![true, true, false], [1, 3]), &device);
+        let mut s = hard(&[0, 1, 2], 4, &device);
+        s = s * mask.clone().float().reshape([1, 3, 1]);
+        assert!(collapse_loss(s, mask).into_scalar::<f32>().abs() < 1e-6);
+    }
+
+    /// DMoN's objective (−Q + 0.1·collapse, its reference weight) prefers the two triangles to
+    /// one community, and one community to any split of a complete graph, where the paper's
+    /// L_cut scores one community as well as the triangles (−1: see the MinCut test).
+    #[test]
+    fn dmon_objective_prefers_real_groups_and_does_not_split_a_clique() {
+        let device = device();
+        let objective = |a: &Tensor<3>, groups: &[usize]| {
+            let s = hard(groups, 2, &device);
+            let mask = all_real(groups.len(), &device);
+            (modularity_loss(s.clone(), a.clone()) + collapse_loss(s, mask) * 0.1)
+                .into_scalar::<f32>()
+        };
+        let triangles = graph(
+            6,
+            &[(0, 1), (1, 2), (0, 2), (3, 4), (4, 5), (3, 5)],
+            &device,
+        );
+        assert!(objective(&triangles, &[0, 0, 0, 1, 1, 1]) < objective(&triangles, &[0; 6]));
+        let edges: Vec<_> = (0..4)
+            .flat_map(|i| (i + 1..4).map(move |j| (i, j)))
+            .collect();
+        let k4 = graph(4, &edges, &device);
+        let one = objective(&k4, &[0; 4]);
+        for split in [[0, 0, 1, 1], [0, 1, 0, 1], [0, 0, 0, 1]] {
+            assert!(one < objective(&k4, &split), "{split:?}");
+        }
     }
 
     #[test]
