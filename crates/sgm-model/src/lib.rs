@@ -24,6 +24,7 @@
 //! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,
 //! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
 
+pub mod affinity;
 pub mod anchors;
 pub mod attention;
 pub mod checkpoint;
