@@ -36,7 +36,29 @@ pub struct GroupAffinityConfig {
     pub moving_speed: f64,
 }
 
+/// The parameter-free affinity builder (the config's constants).
+#[derive(Module, Debug)]
+pub struct GroupAffinity {
+    /// σ_d (m).
+    pub sigma_d: f64,
+    /// σ_v (m/s).
+    pub sigma_v: f64,
+    /// v_min (m/s).
+    pub moving_speed: f64,
+}
+
 impl GroupAffinityConfig {
+    /// The builder.
+    pub fn init(&self) -> GroupAffinity {
+        GroupAffinity {
+            sigma_d: self.sigma_d,
+            sigma_v: self.sigma_v,
+            moving_speed: self.moving_speed,
+        }
+    }
+}
+
+impl GroupAffinity {
     /// The affinity graph of each scene, averaged over the observed steps.
     ///
     /// # Shapes
@@ -147,7 +169,7 @@ mod tests {
             &[],
             &device,
         );
-        let a = values(cfg.forward(p, v, m));
+        let a = values(cfg.init().forward(p, v, m));
         let at = |i: usize, j: usize| a[i * 6 + j];
         assert!(
             (at(0, 1) - (-0.64 / sd2).exp()).abs() < 1e-6,
@@ -169,7 +191,7 @@ mod tests {
             &[],
             &device,
         );
-        let a = values(cfg.forward(p, v, m));
+        let a = values(cfg.init().forward(p, v, m));
         let want = (-0.64 / sd2).exp() * (-1.44 / sv2).exp();
         assert!((a[1] - want).abs() < 1e-6, "{} vs {want}", a[1]);
     }
@@ -203,7 +225,7 @@ mod tests {
             w[2],
             w[1]
         );
-        let a = values(GroupAffinityConfig::new().forward(p, v, m));
+        let a = values(GroupAffinityConfig::new().init().forward(p, v, m));
         assert!(
             a[1] > 0.5 && a[2] == 0.0,
             "affinity: group {} stranger {}",

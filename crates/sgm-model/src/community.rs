@@ -34,7 +34,27 @@ use burn::nn::{Initializer, LayerNorm, LayerNormConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
+use crate::affinity::{GroupAffinity, GroupAffinityConfig};
 use crate::mlp::{Mlp, MlpConfig};
+
+/// The clustering objective L_comm.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum CommunityLoss {
+    /// The paper's L_cut + 0.5·L_conf (Eqs. 12-13; + w_o·L_orth when set), whose optimum is
+    /// one community.
+    Paper,
+    /// DMoN's −Q + w_c·L_coll (w_o·L_orth added when set), whose optimum is not collapse.
+    Dmon,
+}
+
+/// The graph S is computed on and its loss cuts (DECISIONS 13, "Communities").
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum CommunityGraph {
+    /// The symmetrised interaction graph of the last observed step (the paper's reading).
+    Interaction,
+    /// The group-affinity graph over the observed steps ([`crate::affinity`]).
+    Affinity,
+}
 
 /// Configuration of the [`CommunityEncoder`].
 #[derive(Config, Debug)]
@@ -50,6 +70,31 @@ pub struct CommunityEncoderConfig {
     /// Weight w_o of the orthogonality loss in L_comm (0: the paper's loss).
     #[config(default = 0.0)]
     pub orthogonality: f64,
+    /// The clustering objective.
+    #[config(default = "CommunityLoss::Paper")]
+    pub loss: CommunityLoss,
+    /// Weight w_c of DMoN's collapse regulariser (with [`CommunityLoss::Dmon`]); 0.1 is the
+    /// DMoN reference's.
+    #[config(default = 0.1)]
+    pub collapse: f64,
+    /// The graph S is computed on.
+    #[config(default = "CommunityGraph::Interaction")]
+    pub graph: CommunityGraph,
+    /// The affinity kernel's bandwidths (with [`CommunityGraph::Affinity`]).
+    #[config(default = "GroupAffinityConfig::new()")]
+    pub affinity: GroupAffinityConfig,
+    /// The degree feature as log(1 + d) rather than d (the paper's), which grows to tens for
+    /// busy agents and pushes every logit the same way.
+    #[config(default = false)]
+    pub log_degree: bool,
+    /// One normalised message-passing step, D̂^−½ (A + I) D̂^−½ Z_last with D̂ = D + I, added to
+    /// the assignment MLP's input (MinCutPool and DMoN compute S from GNN embeddings).
+    #[config(default = false)]
+    pub message_passing: bool,
+    /// Scale of the assignment MLP's last layer at initialisation (1: Burn's default); small
+    /// values start S near uniform, before any slot saturates.
+    #[config(default = 1.0)]
+    pub init_scale: f64,
 }
 
 /// Soft community discovery and feature enrichment.
@@ -67,6 +112,16 @@ pub struct CommunityEncoder {
     pub eps: f64,
     /// Weight of the orthogonality loss.
     pub orthogonality: f64,
+    /// L_comm is DMoN's (else the paper's).
+    pub dmon: bool,
+    /// Weight of the collapse regulariser (with `dmon`).
+    pub collapse: f64,
+    /// The affinity graph when S is computed on it (else the interaction graph).
+    pub affinity: Option<GroupAffinity>,
+    /// log(1 + d) as the degree feature.
+    pub log_degree: bool,
+    /// The message-passing input.
+    pub message_passing: bool,
 }
 
 /// What the community module gives the rest of the model.
@@ -86,15 +141,19 @@ pub struct CommunityOutput {
     pub confidence_loss: Tensor<1>,
     /// w_o·L_orth per scene `[B]` (zeros when the weight is 0).
     pub orthogonality_loss: Tensor<1>,
+    /// DMoN's −Q per scene `[B]`.
+    pub modularity_loss: Tensor<1>,
+    /// DMoN's collapse regulariser per scene `[B]` (unweighted).
+    pub collapse_loss: Tensor<1>,
+    /// L_comm per scene `[B]`: the configured objective's terms, weighted.
+    pub objective: Tensor<1>,
 }
 
 impl CommunityOutput {
-    /// L_comm = mean over scenes of L_cut + 0.5·L_conf (+ w_o·L_orth), `[1]`.
+    /// L_comm, the mean over scenes of [`Self::objective`]: L_cut + 0.5·L_conf (+ w_o·L_orth)
+    /// for the paper's loss, −Q + w_c·L_coll (+ w_o·L_orth) for DMoN's; `[1]`.
     pub fn loss(&self) -> Tensor<1> {
-        (self.cut_loss.clone()
-            + self.confidence_loss.clone() * 0.5
-            + self.orthogonality_loss.clone())
-        .mean()
+        self.objective.clone().mean()
     }
 }
 
@@ -103,8 +162,21 @@ impl CommunityEncoderConfig {
     pub fn init(&self, device: &Device) -> CommunityEncoder {
         let (d, c) = (self.d_model, self.max_communities);
         let bound = 1.0 / (c as f64).sqrt();
+        let inputs = if self.message_passing {
+            2 * d + 1
+        } else {
+            d + 1
+        };
+        let mut assign = MlpConfig::new(inputs, d, c).init(device);
+        if self.init_scale != 1.0 {
+            let last = assign.linears.last_mut().expect("the MLP has layers");
+            last.weight = last.weight.clone().map(|w| w * self.init_scale);
+            if let Some(bias) = last.bias.take() {
+                last.bias = Some(bias.map(|b| b * self.init_scale));
+            }
+        }
         CommunityEncoder {
-            assign: MlpConfig::new(d + 1, d, c).init(device),
+            assign,
             prototypes: Initializer::Uniform {
                 min: -bound,
                 max: bound,
@@ -114,6 +186,11 @@ impl CommunityEncoderConfig {
             norm: LayerNormConfig::new(d).init(device),
             eps: self.eps,
             orthogonality: self.orthogonality,
+            dmon: self.loss == CommunityLoss::Dmon,
+            collapse: self.collapse,
+            affinity: (self.graph == CommunityGraph::Affinity).then(|| self.affinity.init()),
+            log_degree: self.log_degree,
+            message_passing: self.message_passing,
         }
     }
 }
@@ -281,6 +358,25 @@ pub fn confidence_loss(s: Tensor<3>, mask: Tensor<2, Bool>) -> Tensor<1> {
 }
 
 impl CommunityEncoder {
+    /// The graph A this module clusters: the group-affinity graph of the observed steps when
+    /// configured, else the symmetrised interaction graph of the last step.
+    ///
+    /// # Shapes
+    /// - `positions`, `velocities`: `[B, N, T, 2]`, `mask`: `[B, N]`
+    /// - output: `[B, N, N]`
+    pub fn adjacency(
+        &self,
+        graph: &crate::graph::GraphOutput,
+        positions: Tensor<4>,
+        velocities: Tensor<4>,
+        mask: Tensor<2, Bool>,
+    ) -> Tensor<3> {
+        match &self.affinity {
+            Some(affinity) => affinity.forward(positions, velocities, mask),
+            None => graph.last_adjacency(),
+        }
+    }
+
     /// # Shapes
     /// - `z`: `[B, N, T, d]` projected node features
     /// - `adjacency`: `[B, N, N]` symmetrised last-step graph
@@ -299,9 +395,19 @@ impl CommunityEncoder {
         let z_last = z.clone().narrow(2, t - 1, 1).reshape([b, n, d]);
         let degree = adjacency.clone().sum_dim(2); // [b, n, 1]
 
-        let logits = self
-            .assign
-            .forward(Tensor::cat(vec![z_last.clone(), degree], 2));
+        let mut inputs = vec![z_last.clone()];
+        if self.message_passing {
+            // D̂^−½ (A + I) D̂^−½ Z_last, D̂ = D + I: an isolated agent keeps its own features.
+            let scale = (degree.clone() + 1.0).powf_scalar(-0.5); // [b, n, 1]
+            let zs = z_last.clone() * scale.clone();
+            inputs.push((adjacency.clone().matmul(zs.clone()) + zs) * scale * mask_f.clone());
+        }
+        inputs.push(if self.log_degree {
+            degree.log1p()
+        } else {
+            degree
+        });
+        let logits = self.assign.forward(Tensor::cat(inputs, 2));
         let s = masked_assignments(logits, mask.clone()); // [b, n, c]
         let sizes = s.clone().sum_dim(1); // [b, 1, c]
         let s_norm = s.clone() / (sizes.clone() + 1e-8);
@@ -332,15 +438,28 @@ impl CommunityEncoder {
         let centrality =
             (size_term + entropy.clone() / slots * 0.5) * mask_f.clone().reshape([b, n]);
 
+        let cut_loss = mincut_loss(s.clone(), adjacency.clone(), self.eps);
+        let confidence_loss = mean_entropy(entropy, n_real);
+        let orthogonality_loss = if self.orthogonality > 0.0 {
+            orthogonality_loss(s.clone(), mask.clone()) * self.orthogonality
+        } else {
+            Tensor::zeros([b], &s.device())
+        };
+        let modularity_loss = modularity_loss(s.clone(), adjacency);
+        let collapse_loss = collapse_loss(s.clone(), mask);
+        let objective = if self.dmon {
+            modularity_loss.clone() + collapse_loss.clone() * self.collapse
+        } else {
+            cut_loss.clone() + confidence_loss.clone() * 0.5
+        } + orthogonality_loss.clone();
         CommunityOutput {
             features,
-            cut_loss: mincut_loss(s.clone(), adjacency, self.eps),
-            confidence_loss: mean_entropy(entropy, n_real),
-            orthogonality_loss: if self.orthogonality > 0.0 {
-                orthogonality_loss(s.clone(), mask.clone()) * self.orthogonality
-            } else {
-                Tensor::zeros([b], &s.device())
-            },
+            cut_loss,
+            confidence_loss,
+            orthogonality_loss,
+            modularity_loss,
+            collapse_loss,
+            objective,
             assignments: s,
             prototype_context: c_proto * mask_f,
             centrality,
@@ -576,6 +695,62 @@ mod tests {
             assert_eq!(row(1, i)[3], 0.0);
             assert!(row(1, i)[2] > 0.0);
         }
+    }
+
+    /// The issue-14 switches together: near-uniform S at initialisation (max_c S ≈ 1/C' on a
+    /// random scene, padded agent zero), the objective is −Q + w_c·collapse, and the assignment
+    /// MLP (message-passing input included) gets a gradient from it.
+    #[test]
+    fn dmon_with_message_passing_starts_near_uniform_and_trains() {
+        let device = device().autodiff();
+        device.seed(23);
+        let enc = CommunityEncoderConfig::new(8)
+            .with_max_communities(4)
+            .with_loss(CommunityLoss::Dmon)
+            .with_log_degree(true)
+            .with_message_passing(true)
+            .with_init_scale(0.01)
+            .init(&device);
+        assert_eq!(enc.assign.linears[0].weight.dims(), [17, 8]);
+        let z = Tensor::<4>::random([2, 6, 3, 8], Distribution::Normal(0.0, 1.0), &device);
+        let a = Tensor::<3>::random([2, 6, 6], Distribution::Uniform(0.0, 3.0), &device);
+        let real = [
+            true, true, true, true, true, false, true, true, true, true, true, true,
+        ];
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(real.to_vec(), [2, 6]), &device);
+        let pad = mask.clone().float().reshape([2, 6, 1]);
+        let a = (a.clone() + a.swap_dims(1, 2)) * 0.5 * pad.clone() * pad.swap_dims(1, 2);
+        let out = enc.forward(z, a, mask);
+        let s: Vec<f32> = out
+            .assignments
+            .clone()
+            .inner()
+            .into_data()
+            .try_to_vec()
+            .unwrap();
+        for (row, values) in s.chunks(4).enumerate() {
+            if row == 5 {
+                assert!(values.iter().all(|&v| v == 0.0), "padded row {values:?}");
+            } else {
+                let worst = values
+                    .iter()
+                    .map(|v| (v - 0.25).abs())
+                    .fold(0.0f32, f32::max);
+                assert!(worst < 0.02, "row {row}: {values:?}");
+            }
+        }
+        let want = out.modularity_loss.clone() + out.collapse_loss.clone() * 0.1;
+        out.objective
+            .clone()
+            .inner()
+            .into_data()
+            .assert_approx_eq::<f32>(&want.inner().into_data(), Default::default());
+        let grads = out.loss().backward();
+        let g = enc.assign.linears[0]
+            .weight
+            .grad(&grads)
+            .expect("a gradient");
+        assert!(g.abs().max().into_scalar::<f32>() > 0.0);
     }
 
     #[test]

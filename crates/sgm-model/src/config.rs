@@ -8,8 +8,9 @@
 
 use burn::prelude::*;
 
+use crate::affinity::GroupAffinityConfig;
 use crate::attention::AgentAttentionConfig;
-use crate::community::CommunityEncoderConfig;
+use crate::community::{CommunityEncoderConfig, CommunityGraph, CommunityLoss};
 use crate::decoder::MultimodalDecoderConfig;
 use crate::embed::EmbeddingConfig;
 use crate::gate::SocialGateConfig;
@@ -85,6 +86,29 @@ pub struct SgmConfig {
     /// every agent fall into one community; see [`crate::community`]).
     #[config(default = 0.0)]
     pub community_orthogonality: f64,
+    /// The clustering objective L_comm (the paper's, or DMoN's modularity with its collapse
+    /// regulariser; issue 14).
+    #[config(default = "CommunityLoss::Paper")]
+    pub community_loss: CommunityLoss,
+    /// Weight of DMoN's collapse regulariser (with `community_loss = Dmon`).
+    #[config(default = 0.1)]
+    pub community_collapse: f64,
+    /// The graph communities are found on: the interaction graph (the paper's reading) or the
+    /// group-affinity graph ([`crate::affinity`]).
+    #[config(default = "CommunityGraph::Interaction")]
+    pub community_graph: CommunityGraph,
+    /// Bandwidths of the group-affinity graph.
+    #[config(default = "GroupAffinityConfig::new()")]
+    pub community_affinity: GroupAffinityConfig,
+    /// log(1 + degree) as the assignment MLP's degree feature (the paper's: the raw degree).
+    #[config(default = false)]
+    pub community_log_degree: bool,
+    /// One normalised message-passing step in the assignment MLP's input.
+    #[config(default = false)]
+    pub community_message_passing: bool,
+    /// Scale of the assignment MLP's last layer at initialisation (1: the default init).
+    #[config(default = 1.0)]
+    pub community_init_scale: f64,
     /// Ego choice.
     #[config(default = "EgoMode::Robot")]
     pub ego: EgoMode,
@@ -302,6 +326,20 @@ impl SgmConfig {
             "model.community_orthogonality",
             self.community_orthogonality,
         )?;
+        non_negative_f32("model.community_collapse", self.community_collapse)?;
+        positive_f32("model.community_init_scale", self.community_init_scale)?;
+        positive_f32(
+            "model.community_affinity.sigma_d",
+            self.community_affinity.sigma_d,
+        )?;
+        positive_f32(
+            "model.community_affinity.sigma_v",
+            self.community_affinity.sigma_v,
+        )?;
+        non_negative_f32(
+            "model.community_affinity.moving_speed",
+            self.community_affinity.moving_speed,
+        )?;
         non_negative_f32("model.heading_min_step", self.heading_min_step)?;
         non_negative_f32("model.perm_noise", self.perm_noise)?;
         self.graph.validate()
@@ -323,6 +361,13 @@ impl SgmConfig {
                 CommunityEncoderConfig::new(d)
                     .with_max_communities(self.max_communities)
                     .with_orthogonality(self.community_orthogonality)
+                    .with_loss(self.community_loss)
+                    .with_collapse(self.community_collapse)
+                    .with_graph(self.community_graph)
+                    .with_affinity(self.community_affinity.clone())
+                    .with_log_degree(self.community_log_degree)
+                    .with_message_passing(self.community_message_passing)
+                    .with_init_scale(self.community_init_scale)
                     .init(device)
             }),
             prioritizer: NodePrioritizerConfig::new()

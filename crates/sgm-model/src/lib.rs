@@ -44,10 +44,13 @@ pub mod precision;
 pub mod prioritize;
 pub mod triplet;
 
+pub use affinity::{GroupAffinity, GroupAffinityConfig};
 pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans};
 pub use attention::{AgentAttention, AgentAttentionConfig};
 pub use checkpoint::{CheckpointError, load_model, save_model};
-pub use community::{CommunityEncoder, CommunityEncoderConfig, CommunityOutput};
+pub use community::{
+    CommunityEncoder, CommunityEncoderConfig, CommunityGraph, CommunityLoss, CommunityOutput,
+};
 pub use config::{EgoMode, GlobalInteraction, SgmConfig};
 pub use decoder::{DecoderBase, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
 pub use embed::{Embedding, EmbeddingConfig};

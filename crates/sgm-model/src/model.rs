@@ -191,10 +191,10 @@ impl Sgm {
 
         let mut z = self.embed.forward(Tensor::cat(features, 3)); // [b, n, t, d]
         let [_, _, _, d] = z.dims();
-        let community: Option<CommunityOutput> = self
-            .community
-            .as_ref()
-            .map(|c| c.forward(z.clone(), graph.last_adjacency(), mask.clone()));
+        let community: Option<CommunityOutput> = self.community.as_ref().map(|c| {
+            let adjacency = c.adjacency(&graph, positions.clone(), vel.clone(), mask.clone());
+            c.forward(z.clone(), adjacency, mask.clone())
+        });
         let mut scores = graph.degree.clone(); // [b, t, n]
         if let Some(c) = &community {
             z = c.features.clone();

@@ -21,7 +21,8 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sgm_data::DatasetConfig;
 use sgm_model::{
-    EdgeToken, EgoMode, GlobalInteraction, LossConfig, ProbTarget, ScanKind, SgmConfig,
+    CommunityGraph, CommunityLoss, EdgeToken, EgoMode, GlobalInteraction, LossConfig, ProbTarget,
+    ScanKind, SgmConfig,
 };
 
 /// A whole config file.
@@ -67,6 +68,18 @@ pub struct ModelSection {
     pub decoder_hidden: Option<usize>,
     pub max_communities: Option<usize>,
     pub community_orthogonality: Option<f64>,
+    /// `paper` (L_cut + 0.5 L_conf) or `dmon` (modularity + collapse regulariser).
+    pub community_loss: Option<String>,
+    pub community_collapse: Option<f64>,
+    /// `interaction` (the paper's reading) or `affinity` (the group-affinity graph).
+    pub community_graph: Option<String>,
+    /// σ_d (m) of the group-affinity graph.
+    pub community_sigma_d: Option<f64>,
+    /// σ_v (m/s) of the group-affinity graph.
+    pub community_sigma_v: Option<f64>,
+    pub community_log_degree: Option<bool>,
+    pub community_message_passing: Option<bool>,
+    pub community_init_scale: Option<f64>,
     /// `robot` or `most_central`.
     pub ego: Option<String>,
     pub perm_noise: Option<f64>,
@@ -124,6 +137,10 @@ impl ModelSection {
             attention_heads,
             max_communities,
             community_orthogonality,
+            community_collapse,
+            community_log_degree,
+            community_message_passing,
+            community_init_scale,
             perm_noise,
             eval_orderings,
             global_scan,
@@ -144,6 +161,30 @@ impl ModelSection {
                     bail!("model.edge_token: expected \"feature\" or \"scaled\", found {other:?}")
                 }
             };
+        }
+        if let Some(l) = &self.community_loss {
+            c.community_loss = match l.as_str() {
+                "paper" => CommunityLoss::Paper,
+                "dmon" => CommunityLoss::Dmon,
+                other => {
+                    bail!("model.community_loss: expected \"paper\" or \"dmon\", found {other:?}")
+                }
+            };
+        }
+        if let Some(g) = &self.community_graph {
+            c.community_graph = match g.as_str() {
+                "interaction" => CommunityGraph::Interaction,
+                "affinity" => CommunityGraph::Affinity,
+                other => bail!(
+                    "model.community_graph: expected \"interaction\" or \"affinity\", found {other:?}"
+                ),
+            };
+        }
+        if let Some(v) = self.community_sigma_d {
+            c.community_affinity.sigma_d = v;
+        }
+        if let Some(v) = self.community_sigma_v {
+            c.community_affinity.sigma_v = v;
         }
         if let Some(e) = &self.ego {
             c.ego = match e.as_str() {
