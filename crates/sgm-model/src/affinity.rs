@@ -21,6 +21,8 @@
 use burn::prelude::*;
 use burn::tensor::activation::relu;
 
+use crate::graph::real_pairs;
+
 /// Bandwidths of the group-affinity kernel.
 #[derive(Config, Debug)]
 pub struct GroupAffinityConfig {
@@ -101,15 +103,7 @@ impl GroupAffinity {
             .mean_dim(1)
             .reshape([b, n, n]);
 
-        let real = mask
-            .clone()
-            .reshape([b, n, 1])
-            .bool_and(mask.reshape([b, 1, n]));
-        let off_diagonal = Tensor::<2>::eye(n, &device)
-            .equal_elem(0.0)
-            .reshape([1, n, n])
-            .expand([b, n, n]);
-        a.mask_fill(real.bool_and(off_diagonal).bool_not(), 0.0)
+        a.mask_fill(real_pairs(mask).bool_not(), 0.0)
     }
 }
 

@@ -134,6 +134,22 @@ impl GraphOutput {
     }
 }
 
+/// The pairs (i, j) that may carry an edge: both agents real and i ≠ j.
+///
+/// # Shapes
+/// - `mask`: `[B, N]` → `[B, N, N]`
+pub(crate) fn real_pairs(mask: Tensor<2, Bool>) -> Tensor<3, Bool> {
+    let [b, n] = mask.dims();
+    let off_diagonal = Tensor::<2>::eye(n, &mask.device())
+        .equal_elem(0.0)
+        .reshape([1, n, n])
+        .expand([b, n, n]);
+    mask.clone()
+        .reshape([b, n, 1])
+        .bool_and(mask.reshape([b, 1, n]))
+        .bool_and(off_diagonal)
+}
+
 /// Finite-difference velocities (DECISIONS 1): `v_t = (p_t − p_{t−1}) / dt`, and `v_1 = v_2`.
 ///
 /// # Shapes
@@ -332,21 +348,13 @@ impl InteractionGraph {
         let [b, n, t, _] = positions.dims();
         assert_shape!(velocities, [b, n, t, 2]);
         assert_shape!(mask, [b, n]);
-        let device = positions.device();
         let p = positions.detach().swap_dims(1, 2); // [b, t, n, 2]
         let v = velocities.detach().swap_dims(1, 2);
         let (w, dist) = self.pair_weights(p, v);
 
-        let real = mask
-            .clone()
-            .reshape([b, 1, n, 1])
-            .bool_and(mask.reshape([b, 1, 1, n]));
-        let off_diagonal = Tensor::<2>::eye(n, &device)
-            .equal_elem(0.0)
-            .reshape([1, 1, n, n]);
-        let keep = real
+        let keep = real_pairs(mask)
+            .reshape([b, 1, n, n])
             .expand([b, t, n, n])
-            .bool_and(off_diagonal.expand([b, t, n, n]))
             .bool_and(dist.lower_elem(self.d_max));
         let mut w = w.mask_fill(keep.bool_not(), 0.0);
         if self.top_k < n.saturating_sub(1) {
