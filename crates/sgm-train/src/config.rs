@@ -472,6 +472,19 @@ mod tests {
         let f = TrainFile::parse(&format!("{BASE}[model]\nmodes = 0\n"), "x.toml").unwrap();
         let e = f.model.resolve(8, 12, 0.4).unwrap_err();
         assert!(e.to_string().contains("model.modes"), "{e}");
+        for (key, value) in [
+            ("community_loss", "\"dmoon\""),
+            ("community_graph", "\"groups\""),
+            ("community_sigma_d", "0.0"),
+            ("community_init_scale", "-1.0"),
+            ("community_collapse", "-0.1"),
+        ] {
+            let f =
+                TrainFile::parse(&format!("{BASE}[model]\n{key} = {value}\n"), "x.toml").unwrap();
+            let e = f.model.resolve(8, 12, 0.4).unwrap_err();
+            let want = key.replace("community_sigma_d", "community_affinity.sigma_d");
+            assert!(e.to_string().contains(&want), "{key}: {e}");
+        }
     }
 
     #[test]

@@ -27,4 +27,16 @@ fn every_shipped_config_parses_and_resolves() {
             .community_orthogonality,
         1.0
     );
+    let dmon = TrainFile::load(&root.join("sim_dmon.toml"))
+        .unwrap()
+        .model
+        .resolve(10, 20, 0.1)
+        .unwrap();
+    assert_eq!(dmon.community_loss, sgm_model::CommunityLoss::Dmon);
+    assert_eq!(dmon.community_graph, sgm_model::CommunityGraph::Affinity);
+    assert!(dmon.community_log_degree && dmon.community_message_passing);
+    // The presets keep the paper's reading.
+    let cpu = sgm_model::SgmConfig::cpu();
+    assert_eq!(cpu.community_loss, sgm_model::CommunityLoss::Paper);
+    assert_eq!(cpu.community_graph, sgm_model::CommunityGraph::Interaction);
 }
