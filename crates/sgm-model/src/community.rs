@@ -95,6 +95,10 @@ pub struct CommunityEncoderConfig {
     /// values start S near uniform, before any slot saturates.
     #[config(default = 1.0)]
     pub init_scale: f64,
+    /// Softmax temperature τ of the assignments, S = softmax(logits / τ) (1: the paper's);
+    /// below 1 sharpens S, whose near-uniform start is a stationary point of the DMoN loss.
+    #[config(default = 1.0)]
+    pub temperature: f64,
 }
 
 /// Soft community discovery and feature enrichment.
@@ -122,6 +126,8 @@ pub struct CommunityEncoder {
     pub log_degree: bool,
     /// The message-passing input.
     pub message_passing: bool,
+    /// Softmax temperature of the assignments.
+    pub temperature: f64,
 }
 
 /// What the community module gives the rest of the model.
@@ -191,6 +197,7 @@ impl CommunityEncoderConfig {
             affinity: (self.graph == CommunityGraph::Affinity).then(|| self.affinity.init()),
             log_degree: self.log_degree,
             message_passing: self.message_passing,
+            temperature: self.temperature,
         }
     }
 }
@@ -407,7 +414,10 @@ impl CommunityEncoder {
         } else {
             degree
         });
-        let logits = self.assign.forward(Tensor::cat(inputs, 2));
+        let mut logits = self.assign.forward(Tensor::cat(inputs, 2));
+        if self.temperature != 1.0 {
+            logits = logits / self.temperature;
+        }
         let s = masked_assignments(logits, mask.clone()); // [b, n, c]
         let sizes = s.clone().sum_dim(1); // [b, 1, c]
         let s_norm = s.clone() / (sizes.clone() + 1e-8);
@@ -751,6 +761,39 @@ mod tests {
             .grad(&grads)
             .expect("a gradient");
         assert!(g.abs().max().into_scalar::<f32>() > 0.0);
+    }
+
+    /// τ divides the logits: S at τ = 0.5 is the softmax of twice the τ = 1 logits.
+    #[test]
+    fn temperature_divides_the_logits() {
+        let device = device();
+        device.seed(24);
+        let z = Tensor::<4>::random([1, 4, 2, 8], Distribution::Normal(0.0, 1.0), &device);
+        let a = Tensor::<3>::zeros([1, 4, 4], &device);
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 4], [1, 4]), &device);
+        device.seed(25);
+        let plain = CommunityEncoderConfig::new(8)
+            .with_max_communities(3)
+            .init(&device);
+        let mut sharp = plain.clone();
+        sharp.temperature = 0.5;
+        let s = |enc: &CommunityEncoder| enc.forward(z.clone(), a.clone(), mask.clone());
+        let logits = plain.assign.forward(Tensor::cat(
+            vec![
+                z.clone().narrow(2, 1, 1).reshape([1, 4, 8]),
+                a.clone().sum_dim(2),
+            ],
+            2,
+        ));
+        let want = masked_assignments(logits * 2.0, mask.clone());
+        s(&sharp)
+            .assignments
+            .into_data()
+            .assert_approx_eq::<f32>(&want.into_data(), Default::default());
+        assert!(
+            s(&plain).assignments.max().into_scalar::<f32>()
+                < s(&sharp).assignments.max().into_scalar::<f32>()
+        );
     }
 
     #[test]

@@ -109,6 +109,9 @@ pub struct SgmConfig {
     /// Scale of the assignment MLP's last layer at initialisation (1: the default init).
     #[config(default = 1.0)]
     pub community_init_scale: f64,
+    /// Softmax temperature of the assignments (1: the paper's).
+    #[config(default = 1.0)]
+    pub community_temperature: f64,
     /// Ego choice.
     #[config(default = "EgoMode::Robot")]
     pub ego: EgoMode,
@@ -328,6 +331,7 @@ impl SgmConfig {
         )?;
         non_negative_f32("model.community_collapse", self.community_collapse)?;
         positive_f32("model.community_init_scale", self.community_init_scale)?;
+        positive_f32("model.community_temperature", self.community_temperature)?;
         positive_f32(
             "model.community_affinity.sigma_d",
             self.community_affinity.sigma_d,
@@ -368,6 +372,7 @@ impl SgmConfig {
                     .with_log_degree(self.community_log_degree)
                     .with_message_passing(self.community_message_passing)
                     .with_init_scale(self.community_init_scale)
+                    .with_temperature(self.community_temperature)
                     .init(device)
             }),
             prioritizer: NodePrioritizerConfig::new()

@@ -80,6 +80,7 @@ pub struct ModelSection {
     pub community_log_degree: Option<bool>,
     pub community_message_passing: Option<bool>,
     pub community_init_scale: Option<f64>,
+    pub community_temperature: Option<f64>,
     /// `robot` or `most_central`.
     pub ego: Option<String>,
     pub perm_noise: Option<f64>,
@@ -141,6 +142,7 @@ impl ModelSection {
             community_log_degree,
             community_message_passing,
             community_init_scale,
+            community_temperature,
             perm_noise,
             eval_orderings,
             global_scan,
@@ -478,6 +480,7 @@ mod tests {
             ("community_sigma_d", "0.0"),
             ("community_init_scale", "-1.0"),
             ("community_collapse", "-0.1"),
+            ("community_temperature", "0.0"),
         ] {
             let f =
                 TrainFile::parse(&format!("{BASE}[model]\n{key} = {value}\n"), "x.toml").unwrap();
