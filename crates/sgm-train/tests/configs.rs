@@ -35,6 +35,7 @@ fn every_shipped_config_parses_and_resolves() {
     assert_eq!(dmon.community_loss, sgm_model::CommunityLoss::Dmon);
     assert_eq!(dmon.community_graph, sgm_model::CommunityGraph::Affinity);
     assert!(dmon.community_log_degree && dmon.community_message_passing);
+    assert_eq!(dmon.community_temperature, 0.25);
     // The presets keep the paper's reading.
     let cpu = sgm_model::SgmConfig::cpu();
     assert_eq!(cpu.community_loss, sgm_model::CommunityLoss::Paper);
