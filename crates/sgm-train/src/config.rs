@@ -155,73 +155,87 @@ impl ModelSection {
             motion_prior,
             heading_min_step
         );
-        if let Some(e) = &self.edge_token {
-            c.edge_token = match e.as_str() {
-                "feature" => EdgeToken::Feature,
-                "scaled" => EdgeToken::Scaled,
-                other => {
-                    bail!("model.edge_token: expected \"feature\" or \"scaled\", found {other:?}")
-                }
-            };
-        }
-        if let Some(l) = &self.community_loss {
-            c.community_loss = match l.as_str() {
-                "paper" => CommunityLoss::Paper,
-                "dmon" => CommunityLoss::Dmon,
-                other => {
-                    bail!("model.community_loss: expected \"paper\" or \"dmon\", found {other:?}")
-                }
-            };
-        }
-        if let Some(g) = &self.community_graph {
-            c.community_graph = match g.as_str() {
-                "interaction" => CommunityGraph::Interaction,
-                "affinity" => CommunityGraph::Affinity,
-                other => bail!(
-                    "model.community_graph: expected \"interaction\" or \"affinity\", found {other:?}"
-                ),
-            };
-        }
+        use CommunityGraph::{Affinity, Interaction};
+        use CommunityLoss::{Dmon, Paper};
+        use EdgeToken::{Feature, Scaled};
+        use GlobalInteraction::{Attention, Scan};
+        use ScanKind::{Fused, Prefix, Sequential};
+        let edge_token = [("feature", Feature), ("scaled", Scaled)];
+        choose(
+            &mut c.edge_token,
+            "edge_token",
+            &self.edge_token,
+            &edge_token,
+        )?;
+        let loss = [("paper", Paper), ("dmon", Dmon)];
+        choose(
+            &mut c.community_loss,
+            "community_loss",
+            &self.community_loss,
+            &loss,
+        )?;
+        let graph = [("interaction", Interaction), ("affinity", Affinity)];
+        choose(
+            &mut c.community_graph,
+            "community_graph",
+            &self.community_graph,
+            &graph,
+        )?;
         if let Some(v) = self.community_sigma_d {
             c.community_affinity.sigma_d = v;
         }
         if let Some(v) = self.community_sigma_v {
             c.community_affinity.sigma_v = v;
         }
-        if let Some(e) = &self.ego {
-            c.ego = match e.as_str() {
-                "robot" => EgoMode::Robot,
-                "most_central" => EgoMode::MostCentral,
-                other => {
-                    bail!("model.ego: expected \"robot\" or \"most_central\", found {other:?}")
-                }
-            };
-        }
-        if let Some(s) = &self.scan {
-            c.scan = match s.as_str() {
-                "prefix" => ScanKind::Prefix,
-                "sequential" => ScanKind::Sequential,
-                "fused" => ScanKind::Fused,
-                other => bail!(
-                    "model.scan: expected \"fused\", \"sequential\" or \"prefix\", found {other:?}"
-                ),
-            };
-        }
-        if let Some(g) = &self.global_interaction {
-            c.global_interaction = match g.as_str() {
-                "scan" => GlobalInteraction::Scan,
-                "attention" => GlobalInteraction::Attention,
-                other => bail!(
-                    "model.global_interaction: expected \"scan\" or \"attention\", found {other:?}"
-                ),
-            };
-        }
+        let ego = [
+            ("robot", EgoMode::Robot),
+            ("most_central", EgoMode::MostCentral),
+        ];
+        choose(&mut c.ego, "ego", &self.ego, &ego)?;
+        let scan = [
+            ("fused", Fused),
+            ("sequential", Sequential),
+            ("prefix", Prefix),
+        ];
+        choose(&mut c.scan, "scan", &self.scan, &scan)?;
+        let mixer = [("scan", Scan), ("attention", Attention)];
+        choose(
+            &mut c.global_interaction,
+            "global_interaction",
+            &self.global_interaction,
+            &mixer,
+        )?;
         if self.minimal == Some(true) {
             c = c.minimal();
         }
         c.validate().map_err(anyhow::Error::msg)?;
         Ok(c)
     }
+}
+
+/// Sets `target` to the option named by `value`, when given, or fails naming `model.<key>` and
+/// the accepted names (`expected "a", "b" or "c", found "x"`).
+fn choose<T: Copy>(
+    target: &mut T,
+    key: &str,
+    value: &Option<String>,
+    options: &[(&str, T)],
+) -> Result<()> {
+    let Some(value) = value else { return Ok(()) };
+    if let Some((_, v)) = options.iter().find(|(name, _)| name == value) {
+        *target = *v;
+        return Ok(());
+    }
+    let names: Vec<String> = options
+        .iter()
+        .map(|(name, _)| format!("{name:?}"))
+        .collect();
+    let (last, rest) = names.split_last().expect("at least one option");
+    let expected = match rest {
+        [] => last.clone(),
+        _ => format!("{} or {last}", rest.join(", ")),
+    };
+    bail!("model.{key}: expected {expected}, found {value:?}")
 }
 
 /// `[train]`; defaults are the paper's (Sec. III-H-3, IV-B).
@@ -488,6 +502,24 @@ mod tests {
             let want = key.replace("community_sigma_d", "community_affinity.sigma_d");
             assert!(e.to_string().contains(&want), "{key}: {e}");
         }
+        let e = TrainFile::parse(&format!("{BASE}[model]\nscan = \"fast\"\n"), "x.toml")
+            .unwrap()
+            .model
+            .resolve(8, 12, 0.4)
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "model.scan: expected \"fused\", \"sequential\" or \"prefix\", found \"fast\""
+        );
+        let e = TrainFile::parse(&format!("{BASE}[model]\nego = \"me\"\n"), "x.toml")
+            .unwrap()
+            .model
+            .resolve(8, 12, 0.4)
+            .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "model.ego: expected \"robot\" or \"most_central\", found \"me\""
+        );
     }
 
     #[test]
