@@ -147,9 +147,9 @@ pub struct CommunityOutput {
     pub confidence_loss: Tensor<1>,
     /// w_o·L_orth per scene `[B]` (zeros when the weight is 0).
     pub orthogonality_loss: Tensor<1>,
-    /// DMoN's −Q per scene `[B]`.
+    /// DMoN's −Q per scene `[B]` (zeros with the paper's loss).
     pub modularity_loss: Tensor<1>,
-    /// DMoN's collapse regulariser per scene `[B]` (unweighted).
+    /// DMoN's collapse regulariser per scene `[B]` (unweighted; zeros with the paper's loss).
     pub collapse_loss: Tensor<1>,
     /// L_comm per scene `[B]`: the configured objective's terms, weighted.
     pub objective: Tensor<1>,
@@ -455,8 +455,16 @@ impl CommunityEncoder {
         } else {
             Tensor::zeros([b], &s.device())
         };
-        let modularity_loss = modularity_loss(s.clone(), adjacency);
-        let collapse_loss = collapse_loss(s.clone(), mask);
+        // DMoN's terms only where they are the objective (zeros otherwise, as L_orth's).
+        let (modularity_loss, collapse_loss) = if self.dmon {
+            (
+                modularity_loss(s.clone(), adjacency),
+                collapse_loss(s.clone(), mask),
+            )
+        } else {
+            let zeros = Tensor::<1>::zeros([b], &s.device());
+            (zeros.clone(), zeros)
+        };
         let objective = if self.dmon {
             modularity_loss.clone() + collapse_loss.clone() * self.collapse
         } else {
