@@ -9,6 +9,9 @@
 #   scripts/ablation.sh accuracy_hotel   # the same ten on hotel (configs/ablation_accuracy_hotel,
 #                                        # configs/quick/hotel.toml's job; needs $SGM_DATA_DIR)
 #   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
+#   SEEDS="42 43 44" scripts/ablation.sh # every config once per seed (train.seed overridden):
+#                                        # runs/ablation/<name>_seed<N>, one row per config
+#                                        # with mean ± std over its seeds
 #
 # Runs go to runs/ablation/<name> (runs/ablation_accuracy/<name>); an interrupted run resumes from its last checkpoint when the
 # script is run again, and a finished one is not retrained. The simulated data is generated into
@@ -32,12 +35,21 @@ cargo build --release --locked -p sgm-train -p sgm-eval "${features[@]}"
 total=$(date +%s)
 for config in "$configs"/*.toml; do
     name=$(basename "$config" .toml)
-    out="$runs/$name"
-    echo "== $name ($config, $device)"
-    start=$(date +%s)
-    # --resume continues an interrupted run and starts one that has no checkpoint yet.
-    ./target/release/sgm-train --config "$config" --device "$device" --out "$out" --quiet --resume
-    echo "== $name took $(( $(date +%s) - start )) s"
+    # Without SEEDS, each config's own train.seed and runs/<set>/<name>, as before.
+    for seed in ${SEEDS:-config}; do
+        out="$runs/$name"
+        seed_args=()
+        if [[ "$seed" != config ]]; then
+            out="$runs/${name}_seed$seed"
+            seed_args=(--seed "$seed")
+        fi
+        echo "== $(basename "$out") ($config, $device)"
+        start=$(date +%s)
+        # --resume continues an interrupted run and starts one that has no checkpoint yet.
+        ./target/release/sgm-train --config "$config" --device "$device" --out "$out" --quiet \
+            --resume "${seed_args[@]}"
+        echo "== $(basename "$out") took $(( $(date +%s) - start )) s"
+    done
 done
 echo "== training took $(( $(date +%s) - total )) s"
 ./target/release/sgm-eval --ablation "$runs" --device "$device" --markdown

@@ -186,31 +186,104 @@ fn tick(on: bool) -> String {
     if on { "✓".into() } else { "✗".into() }
 }
 
+/// A run's name without the `_seed<N>` suffix that `SEEDS=... scripts/ablation.sh` gives each
+/// seed's run: the name of its row.
+pub fn base_name(name: &str) -> &str {
+    match name.rsplit_once("_seed") {
+        Some((base, seed))
+            if !base.is_empty() && !seed.is_empty() && seed.bytes().all(|b| b.is_ascii_digit()) =>
+        {
+            base
+        }
+        _ => name,
+    }
+}
+
+/// The runs of one row: every seed of one config.
+struct Row<'a> {
+    name: String,
+    runs: Vec<&'a AblationRun>,
+}
+
+impl Row<'_> {
+    fn first(&self) -> &AblationRun {
+        self.runs[0]
+    }
+
+    /// Mean ± sample std over the seeds of a value each run has ("-" where one lacks it); one
+    /// seed prints three decimals, several four and their spread.
+    fn stat(&self, value: impl Fn(&AblationRun) -> Option<f64>) -> String {
+        let values: Option<Vec<f64>> = self.runs.iter().map(|r| value(r)).collect();
+        match values.as_deref() {
+            None | Some([]) => "-".into(),
+            Some([v]) => format!("{v:.3}"),
+            Some(vs) => {
+                let (mean, std) = mean_std(vs);
+                format!("{mean:.4} ± {std:.4}")
+            }
+        }
+    }
+
+    /// Mean training seconds over the seeds that have them.
+    fn seconds(&self) -> String {
+        let s: Vec<f64> = self.runs.iter().filter_map(|r| r.train_seconds).collect();
+        seconds((!s.is_empty()).then(|| s.iter().sum::<f64>() / s.len() as f64))
+    }
+}
+
+/// Mean and sample standard deviation (n − 1; 0 for one value).
+pub fn mean_std(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    if values.len() < 2 {
+        return (mean, 0.0);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, var.sqrt())
+}
+
+/// Runs grouped by [`base_name`], in the order their first run comes.
+fn rows<'a>(runs: impl IntoIterator<Item = &'a AblationRun>) -> Vec<Row<'a>> {
+    let mut rows: Vec<Row<'a>> = Vec::new();
+    for run in runs {
+        let name = base_name(&run.name);
+        match rows.iter_mut().find(|r| r.name == name) {
+            Some(row) => row.runs.push(run),
+            None => rows.push(Row {
+                name: name.to_string(),
+                runs: vec![run],
+            }),
+        }
+    }
+    rows
+}
+
 fn seconds(s: Option<f64>) -> String {
     s.map_or("-".into(), |s| format!("{s:.0}"))
 }
 
 impl AblationTables {
-    /// Builds both tables from scored runs.
+    /// Builds the tables from scored runs; the seeds of one config (`<name>_seed<N>`) share a
+    /// row, with mean ± std over them and their count.
     pub fn new(runs: &[AblationRun]) -> Self {
         let unit = runs
             .first()
             .map_or("m".to_string(), |r| r.report.unit.clone());
         let max_k = runs.iter().map(|r| r.config.modes).max().unwrap_or(0);
-        let mut module_rows: Vec<&AblationRun> =
-            runs.iter().filter(|r| r.config.modes == max_k).collect();
+        let metrics = |r: &AblationRun| r.report.scenes[0].metrics;
+        let recovery = |r: &AblationRun| r.report.scenes[0].community.and_then(|c| c.model);
+        let mut module_rows = rows(runs.iter().filter(|r| r.config.modes == max_k));
         module_rows.sort_by_key(|r| {
-            let m = r.modules();
+            let m = r.first().modules();
             (
                 std::cmp::Reverse(m.iter().filter(|&&b| b).count()),
                 std::cmp::Reverse(m),
             )
         });
-        let fmt = |v: f64| format!("{v:.3}");
-        let opt = |v: Option<f64>| v.map_or("-".into(), fmt);
         let modules = (
             [
                 "run".to_string(),
+                "seeds".into(),
                 "global scan".into(),
                 "community".into(),
                 "triplet".into(),
@@ -218,37 +291,38 @@ impl AblationTables {
                 format!("minFDE_{max_k} ({unit})"),
                 "community ARI".into(),
                 "community NMI".into(),
+                "communities".into(),
                 "params".into(),
                 "train s".into(),
             ]
             .to_vec(),
             module_rows
                 .iter()
-                .map(|r| {
-                    let s = &r.report.scenes[0];
-                    let [g, c, t] = r.modules();
-                    let model = s.community.and_then(|c| c.model);
+                .map(|row| {
+                    let [g, c, t] = row.first().modules();
                     vec![
-                        r.name.clone(),
+                        row.name.clone(),
+                        row.runs.len().to_string(),
                         tick(g),
                         tick(c),
                         tick(t),
-                        fmt(s.metrics.min_ade),
-                        fmt(s.metrics.min_fde),
-                        opt(model.map(|m| m.ari)),
-                        opt(model.map(|m| m.nmi)),
-                        r.params.to_string(),
-                        seconds(r.train_seconds),
+                        row.stat(|r| Some(metrics(r).min_ade)),
+                        row.stat(|r| Some(metrics(r).min_fde)),
+                        row.stat(|r| recovery(r).map(|m| m.ari)),
+                        row.stat(|r| recovery(r).map(|m| m.nmi)),
+                        row.stat(|r| r.report.scenes[0].community.and_then(|c| c.model_groups)),
+                        row.first().params.to_string(),
+                        row.seconds(),
                     ]
                 })
                 .collect(),
         );
-        let mut mode_rows: Vec<&AblationRun> =
-            runs.iter().filter(|r| r.modules() == [true; 3]).collect();
-        mode_rows.sort_by_key(|r| r.config.modes);
+        let mut mode_rows = rows(runs.iter().filter(|r| r.modules() == [true; 3]));
+        mode_rows.sort_by_key(|r| r.first().config.modes);
         let modes = (
             [
                 "run".to_string(),
+                "seeds".into(),
                 "K".into(),
                 format!("minADE_K ({unit})"),
                 format!("minFDE_K ({unit})"),
@@ -259,28 +333,35 @@ impl AblationTables {
             .to_vec(),
             mode_rows
                 .iter()
-                .map(|r| {
-                    let m = &r.report.scenes[0].metrics;
+                .map(|row| {
                     vec![
-                        r.name.clone(),
-                        r.config.modes.to_string(),
-                        fmt(m.min_ade),
-                        fmt(m.min_fde),
-                        fmt(m.ade),
-                        fmt(m.fde),
-                        seconds(r.train_seconds),
+                        row.name.clone(),
+                        row.runs.len().to_string(),
+                        row.first().config.modes.to_string(),
+                        row.stat(|r| Some(metrics(r).min_ade)),
+                        row.stat(|r| Some(metrics(r).min_fde)),
+                        row.stat(|r| Some(metrics(r).ade)),
+                        row.stat(|r| Some(metrics(r).fde)),
+                        row.seconds(),
                     ]
                 })
                 .collect(),
         );
-        let mut accuracy_rows: Vec<&AblationRun> = runs
-            .iter()
-            .filter(|r| r.modules() == [true; 3] && r.config.modes == max_k)
-            .collect();
-        accuracy_rows.sort_by_key(|r| r.accuracy_switches().iter().filter(|&&b| !b).count());
+        let mut accuracy_rows = rows(
+            runs.iter()
+                .filter(|r| r.modules() == [true; 3] && r.config.modes == max_k),
+        );
+        accuracy_rows.sort_by_key(|r| {
+            r.first()
+                .accuracy_switches()
+                .iter()
+                .filter(|&&b| !b)
+                .count()
+        });
         let accuracy = (
             [
                 "run".to_string(),
+                "seeds".into(),
                 "ego heading".into(),
                 "own motion".into(),
                 "agent frame".into(),
@@ -297,13 +378,17 @@ impl AblationTables {
             .to_vec(),
             accuracy_rows
                 .iter()
-                .map(|r| {
-                    let m = &r.report.scenes[0].metrics;
-                    let mut row = vec![r.name.clone()];
-                    row.extend(r.accuracy_switches().map(tick));
-                    row.extend([fmt(m.min_ade), fmt(m.min_fde), fmt(m.ade), fmt(m.fde)]);
-                    row.push(seconds(r.train_seconds));
-                    row
+                .map(|row| {
+                    let mut cells = vec![row.name.clone(), row.runs.len().to_string()];
+                    cells.extend(row.first().accuracy_switches().map(tick));
+                    cells.extend([
+                        row.stat(|r| Some(metrics(r).min_ade)),
+                        row.stat(|r| Some(metrics(r).min_fde)),
+                        row.stat(|r| Some(metrics(r).ade)),
+                        row.stat(|r| Some(metrics(r).fde)),
+                    ]);
+                    cells.push(row.seconds());
+                    cells
                 })
                 .collect(),
         );
@@ -395,17 +480,17 @@ mod tests {
         let t = AblationTables::new(&runs);
         let names: Vec<&str> = t.modules.1.iter().map(|r| r[0].as_str()).collect();
         assert_eq!(names, ["c_full", "d_no_triplet", "a_minimal"]);
-        assert_eq!(&t.modules.1[1][1..4], ["✓", "✓", "✗"]);
-        assert_eq!(t.modules.1[0][4], "0.200");
-        assert_eq!(t.modules.1[0][9], "12");
-        let ks: Vec<&str> = t.modes.1.iter().map(|r| r[1].as_str()).collect();
+        assert_eq!(&t.modules.1[1][2..5], ["✓", "✓", "✗"]);
+        assert_eq!(t.modules.1[0][5], "0.200");
+        assert_eq!(t.modules.1[0][11], "12");
+        let ks: Vec<&str> = t.modes.1.iter().map(|r| r[2].as_str()).collect();
         assert_eq!(ks, ["1", "5", "20"]);
         let md = t.render(true);
         assert!(
-            md.contains("| c_full | ✓ | ✓ | ✓ | 0.200 | 0.400 | - | - | 10 | 12 |"),
+            md.contains("| c_full | 1 | ✓ | ✓ | ✓ | 0.200 | 0.400 | - | - | - | 10 | 12 |"),
             "{md}"
         );
-        assert!(md.contains("| e_k1 | 1 | 0.900 | 1.800 |"), "{md}");
+        assert!(md.contains("| e_k1 | 1 | 1 | 0.900 | 1.800 |"), "{md}");
     }
 
     #[test]
@@ -423,10 +508,41 @@ mod tests {
         let t = AblationTables::new(&runs);
         let names: Vec<&str> = t.accuracy.1.iter().map(|r| r[0].as_str()).collect();
         assert_eq!(names, ["c_full", "b_hard", "d_no_prior", "a_paper"]);
-        assert_eq!(&t.accuracy.1[0][1..8], ["✓"; 7]);
-        assert_eq!(&t.accuracy.1[1][1..8], ["✓", "✓", "✓", "✓", "✓", "✓", "✗"]);
-        assert_eq!(&t.accuracy.1[2][4], "✗");
-        assert_eq!(&t.accuracy.1[3][1..7], ["✗"; 6]);
+        assert_eq!(&t.accuracy.1[0][2..9], ["✓"; 7]);
+        assert_eq!(&t.accuracy.1[1][2..9], ["✓", "✓", "✓", "✓", "✓", "✓", "✗"]);
+        assert_eq!(&t.accuracy.1[2][5], "✗");
+        assert_eq!(&t.accuracy.1[3][2..8], ["✗"; 6]);
         assert!(t.render(false).contains("Accuracy ablation"));
+    }
+
+    /// Three seeds of a config share one row: mean ± sample std by hand, the seed count, the
+    /// mean training time; a name that only looks like a seed suffix is its own row.
+    #[test]
+    fn seeds_of_one_config_share_a_row_with_mean_and_std() {
+        let c = SgmConfig::cpu;
+        let mut runs = vec![
+            run("full_seed42", c(), 0.10),
+            run("full_seed43", c(), 0.12),
+            run("full_seed44", c(), 0.14),
+            run("no_community_seed42", c().with_community(false), 0.2),
+            run("no_community_seed43", c().with_community(false), 0.2),
+            run("x_seed", c().with_triplet(false), 0.3),
+        ];
+        runs[2].train_seconds = Some(15.4);
+        let t = AblationTables::new(&runs);
+        let names: Vec<&str> = t.modules.1.iter().map(|r| r[0].as_str()).collect();
+        assert_eq!(names, ["full", "x_seed", "no_community"]);
+        // mean 0.12, std sqrt((0.02² + 0 + 0.02²) / 2) = 0.02; minFDE twice that.
+        assert_eq!(t.modules.1[0][1], "3");
+        assert_eq!(t.modules.1[0][5], "0.1200 ± 0.0200");
+        assert_eq!(t.modules.1[0][6], "0.2400 ± 0.0400");
+        assert_eq!(t.modules.1[0][11], "13", "mean of 12.4, 12.4, 15.4");
+        assert_eq!(t.modules.1[2][5], "0.2000 ± 0.0000");
+        assert_eq!(t.modules.1[1][5], "0.300");
+        assert_eq!(base_name("full_seed42"), "full");
+        assert_eq!(base_name("full_seedling"), "full_seedling");
+        assert_eq!(base_name("_seed1"), "_seed1");
+        let (m, s) = mean_std(&[1.0, 2.0, 3.0, 4.0]);
+        assert!((m - 2.5).abs() < 1e-12 && (s - 1.290_994_448_7).abs() < 1e-9);
     }
 }

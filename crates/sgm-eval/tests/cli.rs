@@ -224,9 +224,9 @@ fn ablation_tables_from_a_directory_of_runs() {
     );
     assert!(stdout.contains("Module ablation") && stdout.contains("Number of modes"));
     // The toy data has no groups: no community scores; no metrics.csv: no training time.
-    assert!(stdout.contains("| toy | ✓ | ✓ | ✓ |"), "{stdout}");
-    assert!(stdout.contains("| - | - |"), "{stdout}");
-    assert!(stdout.contains("| toy | 4 |"), "{stdout}");
+    assert!(stdout.contains("| toy | 1 | ✓ | ✓ | ✓ |"), "{stdout}");
+    assert!(stdout.contains("| - | - | - |"), "{stdout}");
+    assert!(stdout.contains("| toy | 1 | 4 |"), "{stdout}");
 
     let empty = tempfile::tempdir().unwrap();
     let out = sgm_eval(&["--ablation", empty.path().to_str().unwrap()]);

@@ -215,8 +215,8 @@ evaluate_test = true
     let ablation = sgm_eval::ablation::score_runs(runs.path(), data.path(), &device, 16).unwrap();
     assert_eq!(ablation.len(), 1);
     let md = sgm_eval::ablation::AblationTables::new(&ablation).render(true);
-    assert!(md.contains("| tiny | ✓ | ✓ | ✓ |"), "{md}");
-    assert!(md.contains("| tiny | 3 |"), "{md}");
+    assert!(md.contains("| tiny | 1 | ✓ | ✓ | ✓ |"), "{md}");
+    assert!(md.contains("| tiny | 1 | 3 |"), "{md}");
 
     // The trained model drives the robot: one short trial, predicting every frame.
     let (model_cfg, model) = sgm_eval::RunDir::open(&out).unwrap().load(&device).unwrap();
