@@ -8,13 +8,20 @@
 //!         · h_ij                             heading: max(0, cos(v_i, v_j)) when both move
 //!                                            faster than v_min, else 1
 //!         · exp(−|v_j − v_i|² / σ_v²)        same velocity (a walker beside a stander: small)
-//! A_ij = mean_t a_ij(t),  A_ii = 0,  padded agents have no edges
+//! A_ij = max(0, mean_t a_ij(t) − θ),  A_ii = 0,  padded agents have no edges
 //! ```
+//!
+//! The floor θ drops the weak edges between strangers who happen to walk near each other in
+//! the same direction: there are many of them, and summed they outweigh a group's few strong
+//! edges, so that the modularity optimum merges groups (on the simulated test split, a greedy
+//! modularity optimum of the graph with θ = 0 has ARI 0.53 against the true groups, 3.7
+//! communities per window for 6.9 true; with θ = 0.2, 0.70 and 6.4; README "Community recovery",
+//! `cargo run --release -p sgm-eval --example group_graph`).
 //!
 //! Unlike the interaction graph there is no time-to-collision term (two strangers walking at
 //! each other get a zero heading factor, where the TTC term gives them the strongest edge) and
 //! the alignment term decays with distance (a whole flow walking the same way is not one
-//! block). The graph is data: inputs are detached, nothing is learned. Values lie in [0, 1].
+//! block). The graph is data: inputs are detached, nothing is learned. Values lie in [0, 1 − θ].
 //!
 //! Dimension legend: B scenes, N agents, T observed steps.
 
@@ -36,6 +43,11 @@ pub struct GroupAffinityConfig {
     /// v_min (m/s): below it an agent counts as standing and its heading is not compared.
     #[config(default = 0.2)]
     pub moving_speed: f64,
+    /// θ, the floor subtracted from the time-averaged kernel (edges below it are dropped); 0.2
+    /// is the best of 0-0.3 for a greedy modularity optimum on the simulated validation split
+    /// (ARI 0.74 at 0.15 and 0.2, 0.60 at 0).
+    #[config(default = 0.2)]
+    pub floor: f64,
 }
 
 /// The parameter-free affinity builder (the config's constants).
@@ -47,6 +59,8 @@ pub struct GroupAffinity {
     pub sigma_v: f64,
     /// v_min (m/s).
     pub moving_speed: f64,
+    /// θ, the edge floor.
+    pub floor: f64,
 }
 
 impl GroupAffinityConfig {
@@ -56,6 +70,7 @@ impl GroupAffinityConfig {
             sigma_d: self.sigma_d,
             sigma_v: self.sigma_v,
             moving_speed: self.moving_speed,
+            floor: self.floor,
         }
     }
 }
@@ -102,6 +117,11 @@ impl GroupAffinity {
         let a = (close * heading * same_velocity)
             .mean_dim(1)
             .reshape([b, n, n]);
+        let a = if self.floor > 0.0 {
+            (a - self.floor).clamp_min(0.0)
+        } else {
+            a
+        };
 
         a.mask_fill(real_pairs(mask).bool_not(), 0.0)
     }
@@ -147,7 +167,7 @@ mod tests {
     #[test]
     fn kernel_by_hand_on_groups_strangers_and_standers() {
         let device = device();
-        let cfg = GroupAffinityConfig::new();
+        let cfg = GroupAffinityConfig::new().with_floor(0.0);
         let sd2 = (cfg.sigma_d * cfg.sigma_d) as f32;
         let sv2 = (cfg.sigma_v * cfg.sigma_v) as f32;
         let (p, v, m) = scene(
@@ -185,9 +205,22 @@ mod tests {
             &[],
             &device,
         );
-        let a = values(cfg.init().forward(p, v, m));
+        let a = values(cfg.init().forward(p.clone(), v.clone(), m.clone()));
         let want = (-0.64 / sd2).exp() * (-1.44 / sv2).exp();
         assert!((a[1] - want).abs() < 1e-6, "{} vs {want}", a[1]);
+        // The floor: the walker beside the stander (0.0024 by hand) falls below 0.2 and loses
+        // the edge; an edge above it is lowered by θ.
+        let floored = values(GroupAffinityConfig::new().init().forward(p, v, m));
+        assert_eq!(floored[1], 0.0, "{want} is under the floor");
+        let (p, v, m) = scene(
+            &[([0.0, 0.0], [1.2, 0.0]), ([0.0, 0.8], [1.2, 0.0])],
+            1,
+            &[],
+            &device,
+        );
+        let floored = values(GroupAffinityConfig::new().init().forward(p, v, m));
+        let want = (-0.64 / sd2).exp() - 0.2;
+        assert!((floored[1] - want).abs() < 1e-6, "{} vs {want}", floored[1]);
     }
 
     /// The issue's point, on one scene: the interaction graph gives the strangers on a
@@ -219,7 +252,12 @@ mod tests {
             w[2],
             w[1]
         );
-        let a = values(GroupAffinityConfig::new().init().forward(p, v, m));
+        let a = values(
+            GroupAffinityConfig::new()
+                .with_floor(0.0)
+                .init()
+                .forward(p, v, m),
+        );
         assert!(
             a[1] > 0.5 && a[2] == 0.0,
             "affinity: group {} stranger {}",

@@ -27,6 +27,16 @@
 //! which is smallest for hard, equally sized communities over the C' = min(C, n) usable slots;
 //! 0, the default, is the paper.
 //!
+//! Issue 14's reading (DECISIONS 13, "Communities"; the [`crate::SgmConfig`] defaults, the
+//! paper's behind `paper_reading`): the group-affinity graph ([`crate::affinity`]) in place of
+//! the interaction graph, log(1 + d) and one message-passing step in the MLP's input, DMoN's
+//! loss, and S from soft k-means ([`crate::clustering`]) on the agents' graph-smoothed geometry
+//! and the MLP's output, which opens as many slots as a scene has groups. Per-slot logits cannot
+//! tell two groups apart that look alike to the MLP (same speed and heading in different
+//! places), so however it is trained S merges them: on the simulated test split the best
+//! per-slot run found 3.0 communities per window for 6.9 true groups (ARI 0.45), soft k-means
+//! 4.9 (ARI 0.71). This config's own defaults remain the paper's module.
+//!
 //! Dimension legend: B scenes, N agents, T observed steps, d model, C max communities.
 
 use burn::module::Param;
@@ -35,6 +45,7 @@ use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
 use crate::affinity::{GroupAffinity, GroupAffinityConfig};
+use crate::clustering::{SoftKMeans, SoftKMeansConfig};
 use crate::mlp::{Mlp, MlpConfig};
 
 /// The clustering objective L_comm.
@@ -54,6 +65,16 @@ pub enum CommunityGraph {
     Interaction,
     /// The group-affinity graph over the observed steps ([`crate::affinity`]).
     Affinity,
+}
+
+/// How S is computed from the assignment MLP's output.
+#[derive(Config, Debug, Copy, PartialEq, Eq)]
+pub enum CommunityAssignment {
+    /// S = softmax(MLP(...) / τ), one logit per slot (the paper's).
+    Mlp,
+    /// Soft k-means on graph-smoothed geometry and the MLP's embedding, as many slots open as
+    /// the scene has groups ([`crate::clustering`]; issue 14).
+    KMeans,
 }
 
 /// Configuration of the [`CommunityEncoder`].
@@ -99,12 +120,18 @@ pub struct CommunityEncoderConfig {
     /// below 1 sharpens S, whose near-uniform start is a stationary point of the DMoN loss.
     #[config(default = 1.0)]
     pub temperature: f64,
+    /// How S is computed: per-slot logits (the paper's) or soft k-means.
+    #[config(default = "CommunityAssignment::Mlp")]
+    pub assignment: CommunityAssignment,
+    /// The soft k-means layer (with [`CommunityAssignment::KMeans`]).
+    #[config(default = "SoftKMeansConfig::new()")]
+    pub kmeans: SoftKMeansConfig,
 }
 
 /// Soft community discovery and feature enrichment.
 #[derive(Module, Debug)]
 pub struct CommunityEncoder {
-    /// `[Z_last ; d] → C` assignment logits.
+    /// `[Z_last ; d] → C` assignment logits (`→ E` embedding dimensions with soft k-means).
     pub assign: Mlp,
     /// Community prototypes P `[C, d]`.
     pub prototypes: Param<Tensor<2>>,
@@ -128,6 +155,8 @@ pub struct CommunityEncoder {
     pub message_passing: bool,
     /// Softmax temperature of the assignments.
     pub temperature: f64,
+    /// The soft k-means layer when S comes from it (else per-slot logits).
+    pub kmeans: Option<SoftKMeans>,
 }
 
 /// What the community module gives the rest of the model.
@@ -173,7 +202,14 @@ impl CommunityEncoderConfig {
         } else {
             d + 1
         };
-        let mut assign = MlpConfig::new(inputs, d, c).init(device);
+        let kmeans =
+            (self.assignment == CommunityAssignment::KMeans).then(|| self.kmeans.init(device));
+        let outputs = if kmeans.is_some() {
+            self.kmeans.learned_dims
+        } else {
+            c
+        };
+        let mut assign = MlpConfig::new(inputs, d, outputs).init(device);
         if self.init_scale != 1.0 {
             let last = assign.linears.last_mut().expect("the MLP has layers");
             last.weight = last.weight.clone().map(|w| w * self.init_scale);
@@ -198,6 +234,7 @@ impl CommunityEncoderConfig {
             log_degree: self.log_degree,
             message_passing: self.message_passing,
             temperature: self.temperature,
+            kmeans,
         }
     }
 }
@@ -384,15 +421,29 @@ impl CommunityEncoder {
         }
     }
 
+    /// What soft k-means clusters besides the learned embedding: each agent's last observed
+    /// position and weighted velocity (`None` with per-slot logits, which do not use it).
+    ///
+    /// # Shapes
+    /// - `positions`, `velocities`: `[B, N, T, 2]`
+    /// - output: `[B, N, 4]`
+    pub fn geometry(&self, positions: Tensor<4>, velocities: Tensor<4>) -> Option<Tensor<3>> {
+        self.kmeans
+            .as_ref()
+            .map(|k| k.geometry(positions, velocities))
+    }
+
     /// # Shapes
     /// - `z`: `[B, N, T, d]` projected node features
-    /// - `adjacency`: `[B, N, N]` symmetrised last-step graph
+    /// - `adjacency`: `[B, N, N]` the community graph ([`Self::adjacency`])
+    /// - `geometry`: `[B, N, 4]` from [`Self::geometry`] (needed with soft k-means only)
     /// - `mask`: `[B, N]`
     /// - output: see [`CommunityOutput`]
     pub fn forward(
         &self,
         z: Tensor<4>,
         adjacency: Tensor<3>,
+        geometry: Option<Tensor<3>>,
         mask: Tensor<2, Bool>,
     ) -> CommunityOutput {
         let [b, n, t, d] = z.dims();
@@ -414,11 +465,17 @@ impl CommunityEncoder {
         } else {
             degree
         });
-        let mut logits = self.assign.forward(Tensor::cat(inputs, 2));
-        if self.temperature != 1.0 {
-            logits = logits / self.temperature;
-        }
-        let s = masked_assignments(logits, mask.clone()); // [b, n, c]
+        let out = self.assign.forward(Tensor::cat(inputs, 2));
+        let s = match &self.kmeans {
+            Some(kmeans) => {
+                let geometry = geometry.expect("soft k-means needs the agents' geometry");
+                kmeans.forward(geometry, out, adjacency.clone(), mask.clone(), c)
+            }
+            None if self.temperature != 1.0 => {
+                masked_assignments(out / self.temperature, mask.clone())
+            }
+            None => masked_assignments(out, mask.clone()),
+        }; // [b, n, c]
         let sizes = s.clone().sum_dim(1); // [b, 1, c]
         let s_norm = s.clone() / (sizes.clone() + 1e-8);
         let prototypes = self
@@ -738,7 +795,7 @@ mod tests {
         let mask = Tensor::<2, Bool>::from_data(TensorData::new(real.to_vec(), [2, 6]), &device);
         let pad = mask.clone().float().reshape([2, 6, 1]);
         let a = (a.clone() + a.swap_dims(1, 2)) * 0.5 * pad.clone() * pad.swap_dims(1, 2);
-        let out = enc.forward(z, a, mask);
+        let out = enc.forward(z, a, None, mask);
         let s: Vec<f32> = out
             .assignments
             .clone()
@@ -785,7 +842,7 @@ mod tests {
             .init(&device);
         let mut sharp = plain.clone();
         sharp.temperature = 0.5;
-        let s = |enc: &CommunityEncoder| enc.forward(z.clone(), a.clone(), mask.clone());
+        let s = |enc: &CommunityEncoder| enc.forward(z.clone(), a.clone(), None, mask.clone());
         let logits = plain.assign.forward(Tensor::cat(
             vec![
                 z.clone().narrow(2, 1, 1).reshape([1, 4, 8]),
@@ -815,7 +872,7 @@ mod tests {
         let a = Tensor::<3>::random([2, 4, 4], Distribution::Uniform(0.0, 1.0), &device);
         let a = (a.clone() + a.swap_dims(1, 2)) * 0.5;
         let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 8], [2, 4]), &device);
-        let out = enc.forward(z, a, mask);
+        let out = enc.forward(z, a, None, mask);
         assert_eq!(out.features.dims(), [2, 4, 5, 8]);
         assert_eq!(out.assignments.dims(), [2, 4, 3]);
         let h: Vec<f32> = out.centrality.into_data().try_to_vec::<f32>().unwrap();

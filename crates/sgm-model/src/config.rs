@@ -10,7 +10,10 @@ use burn::prelude::*;
 
 use crate::affinity::GroupAffinityConfig;
 use crate::attention::AgentAttentionConfig;
-use crate::community::{CommunityEncoderConfig, CommunityGraph, CommunityLoss};
+use crate::clustering::SoftKMeansConfig;
+use crate::community::{
+    CommunityAssignment, CommunityEncoderConfig, CommunityGraph, CommunityLoss,
+};
 use crate::decoder::MultimodalDecoderConfig;
 use crate::embed::EmbeddingConfig;
 use crate::gate::SocialGateConfig;
@@ -88,23 +91,23 @@ pub struct SgmConfig {
     pub community_orthogonality: f64,
     /// The clustering objective L_comm (the paper's, or DMoN's modularity with its collapse
     /// regulariser; issue 14).
-    #[config(default = "CommunityLoss::Paper")]
+    #[config(default = "CommunityLoss::Dmon")]
     pub community_loss: CommunityLoss,
     /// Weight of DMoN's collapse regulariser (with `community_loss = Dmon`).
     #[config(default = 0.1)]
     pub community_collapse: f64,
     /// The graph communities are found on: the interaction graph (the paper's reading) or the
     /// group-affinity graph ([`crate::affinity`]).
-    #[config(default = "CommunityGraph::Interaction")]
+    #[config(default = "CommunityGraph::Affinity")]
     pub community_graph: CommunityGraph,
     /// Bandwidths of the group-affinity graph.
     #[config(default = "GroupAffinityConfig::new()")]
     pub community_affinity: GroupAffinityConfig,
     /// log(1 + degree) as the assignment MLP's degree feature (the paper's: the raw degree).
-    #[config(default = false)]
+    #[config(default = true)]
     pub community_log_degree: bool,
     /// One normalised message-passing step in the assignment MLP's input.
-    #[config(default = false)]
+    #[config(default = true)]
     pub community_message_passing: bool,
     /// Scale of the assignment MLP's last layer at initialisation (1: the default init).
     #[config(default = 1.0)]
@@ -112,6 +115,13 @@ pub struct SgmConfig {
     /// Softmax temperature of the assignments (1: the paper's).
     #[config(default = 1.0)]
     pub community_temperature: f64,
+    /// How S is computed: per-slot logits (the paper's) or soft k-means on graph-smoothed
+    /// geometry ([`crate::clustering`]; issue 14).
+    #[config(default = "CommunityAssignment::KMeans")]
+    pub community_assignment: CommunityAssignment,
+    /// The soft k-means layer's settings.
+    #[config(default = "SoftKMeansConfig::new()")]
+    pub community_kmeans: SoftKMeansConfig,
     /// Ego choice.
     #[config(default = "EgoMode::Robot")]
     pub ego: EgoMode,
@@ -185,9 +195,10 @@ impl SgmConfig {
             .with_decoder_hidden(64)
     }
 
-    /// The literal reading of the paper's frames and decoder (DECISIONS 1, 6, 8): raw meters in
-    /// world axes, `[p̄, v]` only, cumsum of deltas, the scaled edge token. Every switch of
-    /// DECISIONS 13 off; the rest of the config is kept.
+    /// The literal reading of the paper's frames, decoder and communities (DECISIONS 1, 6, 7,
+    /// 8): raw meters in world axes, `[p̄, v]` only, cumsum of deltas, the scaled edge token,
+    /// S = softmax(MLP([Z; d])) on the interaction graph with L_cut + 0.5·L_conf. Every switch
+    /// of DECISIONS 13 off; the rest of the config is kept.
     pub fn paper_reading(self) -> Self {
         self.with_position_scale(1.0)
             .with_ego_heading(false)
@@ -195,6 +206,11 @@ impl SgmConfig {
             .with_decoder_heading(false)
             .with_motion_prior(false)
             .with_edge_token(EdgeToken::Scaled)
+            .with_community_loss(CommunityLoss::Paper)
+            .with_community_graph(CommunityGraph::Interaction)
+            .with_community_log_degree(false)
+            .with_community_message_passing(false)
+            .with_community_assignment(CommunityAssignment::Mlp)
     }
 
     /// The residuals the anchors are fitted to (`local_i(Y_i) − CV_i` of every real agent, in
@@ -344,6 +360,14 @@ impl SgmConfig {
             "model.community_affinity.moving_speed",
             self.community_affinity.moving_speed,
         )?;
+        let floor = self.community_affinity.floor;
+        if !(0.0..1.0).contains(&floor) {
+            return Err(format!(
+                "model.community_affinity.floor must be in [0, 1) (the kernel's values lie in \
+                 [0, 1]), got {floor}"
+            ));
+        }
+        self.community_kmeans.validate("model.community_kmeans")?;
         non_negative_f32("model.heading_min_step", self.heading_min_step)?;
         non_negative_f32("model.perm_noise", self.perm_noise)?;
         self.graph.validate()
@@ -373,6 +397,8 @@ impl SgmConfig {
                     .with_message_passing(self.community_message_passing)
                     .with_init_scale(self.community_init_scale)
                     .with_temperature(self.community_temperature)
+                    .with_assignment(self.community_assignment)
+                    .with_kmeans(self.community_kmeans.clone())
                     .init(device)
             }),
             prioritizer: NodePrioritizerConfig::new()

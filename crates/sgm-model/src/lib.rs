@@ -28,6 +28,7 @@ pub mod affinity;
 pub mod anchors;
 pub mod attention;
 pub mod checkpoint;
+pub mod clustering;
 pub mod community;
 pub mod config;
 pub mod decoder;
@@ -48,8 +49,10 @@ pub use affinity::{GroupAffinity, GroupAffinityConfig};
 pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans};
 pub use attention::{AgentAttention, AgentAttentionConfig};
 pub use checkpoint::{CheckpointError, load_model, save_model};
+pub use clustering::{SoftKMeans, SoftKMeansConfig};
 pub use community::{
-    CommunityEncoder, CommunityEncoderConfig, CommunityGraph, CommunityLoss, CommunityOutput,
+    CommunityAssignment, CommunityEncoder, CommunityEncoderConfig, CommunityGraph, CommunityLoss,
+    CommunityOutput,
 };
 pub use config::{EgoMode, GlobalInteraction, SgmConfig};
 pub use decoder::{DecoderBase, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};

@@ -193,7 +193,8 @@ impl Sgm {
         let [_, _, _, d] = z.dims();
         let community: Option<CommunityOutput> = self.community.as_ref().map(|c| {
             let adjacency = c.adjacency(&graph, positions.clone(), vel.clone(), mask.clone());
-            c.forward(z.clone(), adjacency, mask.clone())
+            let geometry = c.geometry(positions.clone(), vel.clone());
+            c.forward(z.clone(), adjacency, geometry, mask.clone())
         });
         let mut scores = graph.degree.clone(); // [b, t, n]
         if let Some(c) = &community {

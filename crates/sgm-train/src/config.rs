@@ -21,8 +21,8 @@ use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sgm_data::DatasetConfig;
 use sgm_model::{
-    CommunityGraph, CommunityLoss, EdgeToken, EgoMode, GlobalInteraction, LossConfig, ProbTarget,
-    ScanKind, SgmConfig,
+    CommunityAssignment, CommunityGraph, CommunityLoss, EdgeToken, EgoMode, GlobalInteraction,
+    LossConfig, ProbTarget, ScanKind, SgmConfig,
 };
 
 /// A whole config file.
@@ -77,6 +77,16 @@ pub struct ModelSection {
     pub community_sigma_d: Option<f64>,
     /// σ_v (m/s) of the group-affinity graph.
     pub community_sigma_v: Option<f64>,
+    /// θ, the edge floor of the group-affinity graph (edges below it dropped).
+    pub community_affinity_floor: Option<f64>,
+    /// `mlp` (per-slot logits, the paper's) or `kmeans` (soft k-means; issue 14).
+    pub community_assignment: Option<String>,
+    /// r (m): soft k-means opens a community only this far from every other's seed.
+    pub community_kmeans_radius: Option<f64>,
+    /// σ (m) of the soft k-means assignments.
+    pub community_kmeans_bandwidth: Option<f64>,
+    /// w_v (s): soft k-means' velocity weight.
+    pub community_kmeans_velocity_weight: Option<f64>,
     pub community_log_degree: Option<bool>,
     pub community_message_passing: Option<bool>,
     pub community_init_scale: Option<f64>,
@@ -186,6 +196,28 @@ impl ModelSection {
         }
         if let Some(v) = self.community_sigma_v {
             c.community_affinity.sigma_v = v;
+        }
+        if let Some(v) = self.community_affinity_floor {
+            c.community_affinity.floor = v;
+        }
+        let assignment = [
+            ("mlp", CommunityAssignment::Mlp),
+            ("kmeans", CommunityAssignment::KMeans),
+        ];
+        choose(
+            &mut c.community_assignment,
+            "community_assignment",
+            &self.community_assignment,
+            &assignment,
+        )?;
+        if let Some(v) = self.community_kmeans_radius {
+            c.community_kmeans.radius = v;
+        }
+        if let Some(v) = self.community_kmeans_bandwidth {
+            c.community_kmeans.bandwidth = v;
+        }
+        if let Some(v) = self.community_kmeans_velocity_weight {
+            c.community_kmeans.velocity_weight = v;
         }
         let ego = [
             ("robot", EgoMode::Robot),
@@ -492,6 +524,9 @@ mod tests {
             ("community_loss", "\"dmoon\""),
             ("community_graph", "\"groups\""),
             ("community_sigma_d", "0.0"),
+            ("community_affinity_floor", "1.0"),
+            ("community_assignment", "\"spectral\""),
+            ("community_kmeans_radius", "-1.0"),
             ("community_init_scale", "-1.0"),
             ("community_collapse", "-0.1"),
             ("community_temperature", "0.0"),
@@ -499,7 +534,10 @@ mod tests {
             let f =
                 TrainFile::parse(&format!("{BASE}[model]\n{key} = {value}\n"), "x.toml").unwrap();
             let e = f.model.resolve(8, 12, 0.4).unwrap_err();
-            let want = key.replace("community_sigma_d", "community_affinity.sigma_d");
+            let want = key
+                .replace("community_sigma_d", "community_affinity.sigma_d")
+                .replace("community_affinity_floor", "community_affinity.floor")
+                .replace("community_kmeans_radius", "community_kmeans.radius");
             assert!(e.to_string().contains(&want), "{key}: {e}");
         }
         let e = TrainFile::parse(&format!("{BASE}[model]\nscan = \"fast\"\n"), "x.toml")

@@ -36,8 +36,35 @@ fn every_shipped_config_parses_and_resolves() {
     assert_eq!(dmon.community_graph, sgm_model::CommunityGraph::Affinity);
     assert!(dmon.community_log_degree && dmon.community_message_passing);
     assert_eq!(dmon.community_temperature, 0.25);
-    // The presets keep the paper's reading.
+    assert_eq!(
+        dmon.community_assignment,
+        sgm_model::CommunityAssignment::Mlp
+    );
+    // The paper's module where sim_orthogonality.toml says so.
+    let orth = orth.model.resolve(10, 20, 0.1).unwrap();
+    assert_eq!(orth.community_loss, sgm_model::CommunityLoss::Paper);
+    assert_eq!(
+        orth.community_assignment,
+        sgm_model::CommunityAssignment::Mlp
+    );
+    assert_eq!(orth.community_graph, sgm_model::CommunityGraph::Interaction);
+    // The presets take issue 14's community module (DECISIONS 13); paper_reading the paper's.
     let cpu = sgm_model::SgmConfig::cpu();
-    assert_eq!(cpu.community_loss, sgm_model::CommunityLoss::Paper);
-    assert_eq!(cpu.community_graph, sgm_model::CommunityGraph::Interaction);
+    assert_eq!(cpu.community_loss, sgm_model::CommunityLoss::Dmon);
+    assert_eq!(cpu.community_graph, sgm_model::CommunityGraph::Affinity);
+    assert_eq!(
+        cpu.community_assignment,
+        sgm_model::CommunityAssignment::KMeans
+    );
+    let paper = cpu.paper_reading();
+    assert_eq!(paper.community_loss, sgm_model::CommunityLoss::Paper);
+    assert_eq!(
+        paper.community_graph,
+        sgm_model::CommunityGraph::Interaction
+    );
+    assert_eq!(
+        paper.community_assignment,
+        sgm_model::CommunityAssignment::Mlp
+    );
+    assert!(!paper.community_log_degree && !paper.community_message_passing);
 }
