@@ -29,13 +29,18 @@ const GAMMAS: [f64; 2] = [0.5, 2.0];
 const THRESHOLDS: [f32; 3] = [0.2, 0.3, 0.4];
 /// The model's default number of community slots C.
 const SLOTS: usize = 8;
-const DP: [(usize, f32, f32); 6] = [
+/// DP-means settings (smoothing steps, radius r in m, velocity weight w_v in s) on the floored
+/// graph (θ = 0.2): the first is soft k-means' default (`sgm_model::clustering`), chosen on the
+/// val split among the rest.
+const DP: [(usize, f32, f32); 8] = [
+    (2, 1.5, 2.0),
     (2, 1.0, 2.0),
     (2, 1.25, 2.0),
-    (2, 1.5, 2.0),
+    (2, 1.5, 1.0),
     (2, 1.5, 3.0),
-    (4, 1.25, 2.0),
-    (1, 1.25, 2.0),
+    (0, 1.5, 2.0),
+    (1, 1.5, 2.0),
+    (4, 1.5, 2.0),
 ];
 /// Affinity floors θ tried.
 const FLOORS: [f32; 5] = [0.0, 0.1, 0.15, 0.2, 0.3];
@@ -52,7 +57,10 @@ fn affinity(w: &Window, device: &Device) -> anyhow::Result<Vec<Vec<f32>>> {
         batch.mask.clone(),
     );
     let n = w.num_agents();
-    let flat = a.into_data().to_vec::<f32>()?;
+    let flat = a
+        .into_data()
+        .try_to_vec::<f32>()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     Ok(flat.chunks(n).map(<[f32]>::to_vec).collect())
 }
 
@@ -160,6 +168,7 @@ fn main() -> anyhow::Result<()> {
         Some("train") => Split::Train,
         Some(other) => anyhow::bail!("split: expected train, val or test, found {other:?}"),
     };
+    #[allow(deprecated)] // the CI backend (ndarray), as the rest of sgm-eval
     let device = Device::ndarray();
     let cfg: DatasetConfig = toml::from_str("dataset = \"sim\"")?;
     let data = cfg.load(&dir, split)?;
@@ -267,7 +276,10 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Host experiment: smoothed features, farthest-point seeds at least `r` apart, hard k-means.
+/// The hard version of soft k-means' seeds and updates: `steps` smoothing steps of
+/// (D + I)⁻¹(A + I) on `feats`, a seed at the highest degree, then farthest points while at
+/// least `r` from every seed (at most [`SLOTS`]), `iters` rounds of nearest-centre labels and
+/// centre means.
 fn dp_means(a: &[Vec<f32>], feats: &[Vec<f32>], steps: usize, r: f32, iters: usize) -> Vec<i64> {
     let n = a.len();
     let mut h: Vec<Vec<f32>> = feats.to_vec();

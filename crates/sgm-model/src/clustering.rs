@@ -369,7 +369,7 @@ mod tests {
         .require_grad();
         let adjacency = Tensor::<3>::zeros([1, 3, 3], &device);
         let target = Tensor::<3>::from_data(
-            TensorData::new(vec![1.0f32, 0.0, 0.0, 0.0].repeat(3), [1, 3, 4]),
+            TensorData::new([1.0f32, 0.0, 0.0, 0.0].repeat(3), [1, 3, 4]),
             &device,
         );
         let grads_at = |km: &SoftKMeans| {
