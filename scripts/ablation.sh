@@ -8,6 +8,7 @@
 #   scripts/ablation.sh accuracy         # the ten configs/ablation_accuracy/*.toml
 #   scripts/ablation.sh accuracy_hotel   # the same ten on hotel (configs/ablation_accuracy_hotel,
 #                                        # configs/quick/hotel.toml's job; needs $SGM_DATA_DIR)
+#   scripts/ablation.sh long             # full and no_community at 24 epochs (configs/ablation_long)
 #   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
 #   SEEDS="42 43 44" scripts/ablation.sh # every config once per seed (train.seed overridden):
 #                                        # runs/ablation/<name>_seed<N>, one row per config
@@ -25,7 +26,8 @@ case "$set_name" in
     modules) configs=configs/ablation; runs=runs/ablation ;;
     accuracy) configs=configs/ablation_accuracy; runs=runs/ablation_accuracy ;;
     accuracy_hotel) configs=configs/ablation_accuracy_hotel; runs=runs/ablation_accuracy_hotel ;;
-    *) echo "usage: $0 [modules|accuracy|accuracy_hotel]" >&2; exit 2 ;;
+    long) configs=configs/ablation_long; runs=runs/ablation_long ;;
+    *) echo "usage: $0 [modules|accuracy|accuracy_hotel|long]" >&2; exit 2 ;;
 esac
 device="${DEVICE:-ndarray}"
 features=()
