@@ -42,6 +42,7 @@ pub mod mamba;
 pub mod mlp;
 pub mod model;
 pub mod precision;
+pub mod predictor;
 pub mod prioritize;
 pub mod triplet;
 
@@ -68,5 +69,6 @@ pub use mamba::{
 };
 pub use mlp::{Mlp, MlpConfig};
 pub use model::{Sgm, SgmInput, SgmOutput};
+pub use predictor::{Forecast, Mode, Observation, Predictor, PredictorError, PredictorSettings};
 pub use prioritize::{NodePrioritizer, NodePrioritizerConfig, Ordering};
 pub use triplet::{EdgeToken, SocialTriplet, SocialTripletConfig, TripletOutput};

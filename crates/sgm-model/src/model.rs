@@ -310,7 +310,7 @@ pub fn ego_weights(weights: Tensor<3>, ego: Tensor<1, Int>, mask: Tensor<2, Bool
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::config::SgmConfig;
     use crate::loss::{LossConfig, total_loss};
