@@ -28,6 +28,32 @@
 //! (f32) sees it, so large map coordinates keep their precision; the model is translation
 //! invariant, so the shift changes nothing else.
 //!
+//! ```
+//! use burn::prelude::*;
+//! use sgm_model::{Observation, Predictor, PredictorSettings, SgmConfig};
+//!
+//! # #[allow(deprecated)]
+//! let device = Device::ndarray();
+//! // `Predictor::load("models/zara1", &device)?` for a shipped model; here an untrained one.
+//! let config = SgmConfig::cpu().with_d_model(16).with_d_embed(8).with_modes(3);
+//! let settings = PredictorSettings { robot: Some(0), ..PredictorSettings::default() };
+//! let mut predictor = Predictor::new(config.init(&device), &config, &device, settings);
+//! for k in 0..10 {
+//!     let t = 0.1 * k as f64; // the tracker's clock, any rate
+//!     let frame = [
+//!         Observation { id: 0, x: 1.0 * t, y: 0.0 },       // the robot
+//!         Observation { id: 7, x: 5.0 - 1.2 * t, y: 0.4 }, // a pedestrian
+//!     ];
+//!     predictor.update(t, &frame)?;
+//! }
+//! for person in predictor.forecast()? {
+//!     let best = &person.modes[0]; // most probable first
+//!     println!("{}: p = {:.2}, at {:.1} s at {:?}", person.id, best.probability,
+//!              person.times[0], best.path[0]);
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! Dimension legend: N tracked people, T_obs observed steps, T' predicted steps, K modes.
 
 use std::collections::{BTreeMap, HashSet, VecDeque};
