@@ -19,6 +19,7 @@ pub mod metrics;
 pub mod plot;
 pub mod report;
 pub mod run;
+pub mod stream;
 
 pub use baselines::ConstantVelocity;
 pub use device::{DEVICE_NAMES, device};

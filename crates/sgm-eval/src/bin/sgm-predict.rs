@@ -1,0 +1,105 @@
+//! `sgm-predict`: forecasts from a live stream of observations (issue 16).
+//!
+//! ```text
+//! sgm-predict --checkpoint models/zara1 < tracks.csv > forecasts.jsonl
+//! tracker | sgm-predict --robot 0 --top 3 --format csv
+//! ```
+//!
+//! Reads `time,id,x,y` CSV (or `frame,agent,x,y` with `--fps`, or JSON lines with those keys)
+//! from a file or stdin, writes one JSON line per frame (or CSV rows) with every tracked
+//! person's modes, and prints its per-frame latency percentiles to stderr at the end
+//! (`sgm_eval::stream`).
+
+use std::io::{BufReader, BufWriter, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Parser;
+use sgm_eval::device;
+use sgm_eval::stream::{OutputFormat, StreamOptions, run};
+use sgm_model::{Predictor, PredictorSettings};
+
+/// Forecast every tracked person's K futures, frame by frame, from a stream of observations.
+#[derive(Debug, Parser)]
+#[command(name = "sgm-predict", version)]
+struct Args {
+    /// Model directory (a run's `best/` or a shipped `models/<scene>`); default `models/univ`,
+    /// the ETH/UCY model (metres, 0.4 s steps) trained on the other four scenes.
+    #[arg(long, default_value = "models/univ")]
+    checkpoint: PathBuf,
+    /// Observations file (CSV with a header, or JSON lines); default stdin.
+    #[arg(long)]
+    input: Option<PathBuf>,
+    /// Where the forecasts go; default stdout.
+    #[arg(long)]
+    output: Option<PathBuf>,
+    /// Output format.
+    #[arg(long, value_enum, default_value = "json")]
+    format: OutputFormat,
+    /// Keep each person's most probable N modes (default: all K).
+    #[arg(long)]
+    top: Option<usize>,
+    /// Frames per second of `frame,agent,x,y` input.
+    #[arg(long)]
+    fps: Option<f64>,
+    /// The robot's id: forecast too, and the ego of the robot-centric frame.
+    #[arg(long)]
+    robot: Option<i64>,
+    /// Seconds an id may go unseen before it is dropped.
+    #[arg(long, default_value_t = 1.0)]
+    max_unseen: f64,
+    /// m/s: faster moves between two observations of an id are refused (id switches).
+    #[arg(long, default_value_t = 12.0)]
+    max_speed: f64,
+    /// Stop at the first bad row or refused frame (default: report it on stderr, go on).
+    #[arg(long)]
+    strict: bool,
+    /// Backend: ndarray (default), flex or wgpu (cargo features).
+    #[arg(long, default_value = "ndarray")]
+    device: String,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let device = device(&args.device)?;
+    let mut predictor = Predictor::load(&args.checkpoint, &device)
+        .with_context(|| format!("loading the model in {}", args.checkpoint.display()))?
+        .with_settings(PredictorSettings {
+            max_unseen: args.max_unseen,
+            max_speed: args.max_speed,
+            robot: args.robot,
+        });
+    let input: Box<dyn std::io::BufRead> = match &args.input {
+        Some(path) => Box::new(BufReader::new(
+            std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?,
+        )),
+        None => Box::new(std::io::stdin().lock()),
+    };
+    let mut out: Box<dyn Write> = match &args.output {
+        Some(path) => Box::new(BufWriter::new(
+            std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
+        )),
+        None => Box::new(BufWriter::new(std::io::stdout().lock())),
+    };
+    let opts = StreamOptions {
+        fps: args.fps,
+        top: args.top,
+        format: args.format,
+        strict: args.strict,
+    };
+    let source = args
+        .input
+        .as_ref()
+        .map_or("stdin".to_string(), |p| p.display().to_string());
+    let stats = run(
+        &mut predictor,
+        input,
+        &mut out,
+        &mut std::io::stderr(),
+        &opts,
+    )
+    .with_context(|| source.clone())?;
+    out.flush()?;
+    eprintln!("sgm-predict: {source}: {}", stats.summary());
+    Ok(())
+}

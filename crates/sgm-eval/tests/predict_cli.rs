@@ -1,0 +1,107 @@
+//! `sgm-predict` as a user runs it: the shipped zara1 model on the README's sample stream (a
+//! real ETH/UCY excerpt, `examples/streaming/zara1_tracks.csv`), from stdin as from a file, and
+//! a bad line in the middle of a stream.
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// Runs `sgm-predict` from the repository root with `args`, `stdin` piped in.
+fn predict(args: &[&str], stdin: &[u8]) -> std::process::Output {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_sgm-predict"))
+        .current_dir(root())
+        .args(args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child.stdin.take().unwrap().write_all(stdin).unwrap();
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn the_sample_stream_through_the_shipped_zara1_model() {
+    let sample = std::fs::read(root().join("examples/streaming/zara1_tracks.csv")).unwrap();
+    let out = predict(&["--checkpoint", "models/zara1", "--top", "3"], &sample);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("39 frames from 320 rows (0 rows skipped, 0 frames refused)")
+            && stderr.contains("p99"),
+        "{stderr}"
+    );
+    let stdout = String::from_utf8(out.stdout).unwrap();
+    let frames: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(frames.len(), 39);
+    let last = &frames[38];
+    assert_eq!(last["time"].as_f64().unwrap(), 15.2);
+    let people = last["people"].as_array().unwrap();
+    assert!(!people.is_empty());
+    for person in people {
+        let modes = person["modes"].as_array().unwrap();
+        assert_eq!(modes.len(), 3, "--top 3");
+        assert_eq!(person["times"].as_array().unwrap().len(), 12, "T' = 12");
+        let p: Vec<f64> = modes
+            .iter()
+            .map(|m| m["probability"].as_f64().unwrap())
+            .collect();
+        assert!(p.windows(2).all(|w| w[0] >= w[1]), "most probable first");
+        // In the caller's frame: metres inside the zara1 scene (about 0-15 × 0-13 m), not
+        // around the model's local origin.
+        let path = modes[0]["path"].as_array().unwrap();
+        assert_eq!(path.len(), 12);
+        for q in path {
+            let (x, y) = (q[0].as_f64().unwrap(), q[1].as_f64().unwrap());
+            assert!(
+                (-10.0..30.0).contains(&x) && (-10.0..30.0).contains(&y),
+                "{q}"
+            );
+        }
+    }
+    // The same from a file, as CSV.
+    let file = root().join("examples/streaming/zara1_tracks.csv");
+    let out = predict(
+        &[
+            "--checkpoint",
+            "models/zara1",
+            "--input",
+            file.to_str().unwrap(),
+            "--format",
+            "csv",
+            "--top",
+            "1",
+        ],
+        b"",
+    );
+    assert!(out.status.success());
+    let csv = String::from_utf8(out.stdout).unwrap();
+    assert!(csv.starts_with("time,id,mode,probability,step,t,x,y\n"));
+}
+
+#[test]
+fn a_bad_line_is_reported_and_the_stream_goes_on_unless_strict() {
+    let input = b"time,id,x,y\n0.0,1,0.0,0.0\n0.4,1,0.5,oops\n0.4,1,0.5,0.0\n0.8,1,1.0,0.0\n";
+    let out = predict(&["--checkpoint", "models/zara1"], input);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("line 3: field `y`: expected a number, found \"oops\"; row skipped"),
+        "{stderr}"
+    );
+    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 3);
+    let out = predict(&["--checkpoint", "models/zara1", "--strict"], input);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("line 3: field `y`"), "{stderr}");
+    let out = predict(&["--checkpoint", "models/nowhere"], input);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("models/nowhere"));
+}
