@@ -480,7 +480,11 @@ mod tests {
         let people = lines[2]["people"].as_array().unwrap();
         assert_eq!(people.len(), 2, "id 2 unseen at 0.8 but tracked");
         assert_eq!(people[0]["modes"].as_array().unwrap().len(), 3);
-        assert_eq!(people[0]["times"][0].as_f64().unwrap(), 0.8 + 0.4);
+        assert_eq!(
+            people[0]["times"][0].as_f64().unwrap(),
+            1.2,
+            "rounded to the µs"
+        );
         let mut top = opts(OutputFormat::Json);
         top.top = Some(1);
         let (_, out, _) = go(input, &top);
