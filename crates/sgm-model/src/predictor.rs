@@ -271,6 +271,17 @@ impl Predictor {
         &self.settings
     }
 
+    /// Replaces its settings (the history is kept).
+    pub fn set_settings(&mut self, settings: PredictorSettings) {
+        self.settings = settings;
+    }
+
+    /// Forgets every track and the last frame's time (a new stream).
+    pub fn clear(&mut self) {
+        self.tracks.clear();
+        self.now = None;
+    }
+
     /// The model's step (s) and observed steps.
     pub fn grid(&self) -> (f64, usize) {
         (self.dt, self.t_obs)

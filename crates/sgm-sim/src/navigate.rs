@@ -3,18 +3,22 @@
 //! differ only in what the controller is told about the pedestrians.
 //!
 //! ```text
-//! every frame (0.1 s):  last T_obs frames of every agent in the scene ──► forecaster (SGM, CV)
-//!                       ──► K modes + π per pedestrian ──► controller ──► robot acceleration,
-//!                       held for the frame's SFM steps (0.02 s) while the crowd moves
+//! every frame (0.1 s):  every agent in the scene (id, position) ──► online forecaster (SGM
+//!                       through sgm_model::Predictor, CV) ──► K modes + π per pedestrian
+//!                       ──► controller ──► robot acceleration, held for the frame's SFM steps
+//!                       (0.02 s) while the crowd moves
 //! ```
 //!
 //! - [`Variant::Reactive`]: repulsion from the pedestrians' current positions only (λ = 0).
 //! - [`Variant::ConstantVelocity`]: also from their constant-velocity futures.
-//! - [`Variant::Sgm`]: also from SGM's K modes, weighted by π, predicted online from the last
-//!   T_obs observations (the robot is in the scene, as the ego).
+//! - [`Variant::Sgm`]: also from SGM's K modes, weighted by π, predicted online by the same
+//!   [`Predictor`] a robot would run (the robot is in the scene, as the ego).
 //!
-//! An agent that entered less than T_obs frames ago is padded back with its first observed
-//! position. Pedestrians react to the robot with the SFM, as to each other.
+//! Both forecasters see the crowd the same way, frame by frame ([`OnlineForecaster`]): the
+//! predictor keeps the histories (an agent that entered less than T_obs frames ago gets its
+//! first velocity walked back, and is forecast from its second frame on; see
+//! [`sgm_model::predictor`]); constant velocity uses each agent's last two frames. Pedestrians
+//! react to the robot with the SFM, as to each other.
 //!
 //! Per trial: success = goal reached, no collision (robot and pedestrian bodies overlapping at
 //! any SFM step), within the time limit; time to goal; minimum clearance (the smallest gap
@@ -27,8 +31,7 @@ use std::time::Instant;
 use anyhow::{Result, ensure};
 use glam::DVec2;
 use serde::Serialize;
-use sgm_data::{AgentInfo, CoordScale, Unit, Window};
-use sgm_eval::{Forecaster, WindowForecast};
+use sgm_model::{Observation, Predictor, PredictorSettings};
 
 use crate::controller::{ControllerParams, Modes, Perceived, RobotState};
 use crate::scenario::{ScenarioConfig, World, sample};
@@ -168,47 +171,94 @@ pub fn time_to_collision(p: DVec2, v: DVec2, r: f64) -> Option<f64> {
     Some((-b - disc.sqrt()) / a)
 }
 
-/// The window the forecaster sees at the current frame: every agent in the scene, its last
-/// `t_obs` positions (padded back with the first), and `t_pred` placeholder future steps.
-fn observation_window(
-    history: &[(i64, bool, Vec<DVec2>)],
-    t_obs: usize,
-    t_pred: usize,
-    dt: f64,
-) -> Window {
-    let t = t_obs + t_pred;
-    let mut positions = Vec::with_capacity(history.len() * t);
-    for (_, _, h) in history {
-        let last = *h.last().expect("an agent in the scene has a position");
-        for s in 0..t_obs {
-            let back = t_obs - s; // 1 = now
-            let p = if back <= h.len() {
-                h[h.len() - back]
-            } else {
-                h[0]
-            };
-            positions.push([p.x as f32, p.y as f32]);
-        }
-        positions.extend(std::iter::repeat_n([last.x as f32, last.y as f32], t_pred));
+/// A forecaster fed the crowd frame by frame, as a robot's would be.
+pub trait OnlineForecaster {
+    /// Forgets everyone (a new trial); `robot` is the ego's id.
+    fn reset(&mut self, robot: Option<i64>);
+    /// Takes the frame at `time` and returns the modes of every agent it forecasts.
+    ///
+    /// # Errors
+    /// A frame the forecaster refuses, or a model whose outputs cannot be read.
+    fn step(&mut self, time: f64, frame: &[Observation]) -> Result<Vec<(i64, Modes)>>;
+}
+
+impl OnlineForecaster for Predictor {
+    fn reset(&mut self, robot: Option<i64>) {
+        let settings = PredictorSettings {
+            robot,
+            ..self.settings().clone()
+        };
+        self.clear();
+        self.set_settings(settings);
     }
-    Window {
-        scene: "navigate".into(),
-        source: "navigate".into(),
-        frames: (0..t as i64).collect(),
-        t_obs,
-        t_pred,
-        dt: dt as f32,
-        unit: Unit::Meters,
-        coord_scale: CoordScale::IDENTITY,
-        agents: history
-            .iter()
-            .map(|&(id, robot, _)| AgentInfo {
-                id,
-                is_robot: robot,
-                group: None,
+
+    fn step(&mut self, time: f64, frame: &[Observation]) -> Result<Vec<(i64, Modes)>> {
+        self.update(time, frame)?;
+        let forecasts = self
+            .forecast()
+            .map_err(|e| anyhow::anyhow!("reading SGM's forecast: {e:?}"))?;
+        Ok(forecasts
+            .into_iter()
+            .map(|f| {
+                let modes = f
+                    .modes
+                    .into_iter()
+                    .map(|m| {
+                        let path = m.path.iter().map(|q| DVec2::new(q[0], q[1])).collect();
+                        (path, f64::from(m.probability))
+                    })
+                    .collect();
+                (f.id, modes)
             })
-            .collect(),
-        positions,
+            .collect())
+    }
+}
+
+/// Constant velocity from each agent's last two frames (standing still after one), `t_pred`
+/// steps of `dt`: one mode of probability 1.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnlineConstantVelocity {
+    /// Steps forecast.
+    pub t_pred: usize,
+    /// Seconds per step.
+    pub dt: f64,
+    last: std::collections::HashMap<i64, (f64, DVec2)>,
+}
+
+impl OnlineConstantVelocity {
+    /// A forecaster of `t_pred` steps of `dt`.
+    pub fn new(t_pred: usize, dt: f64) -> Self {
+        Self {
+            t_pred,
+            dt,
+            last: Default::default(),
+        }
+    }
+}
+
+impl OnlineForecaster for OnlineConstantVelocity {
+    fn reset(&mut self, _robot: Option<i64>) {
+        self.last.clear();
+    }
+
+    fn step(&mut self, time: f64, frame: &[Observation]) -> Result<Vec<(i64, Modes)>> {
+        let mut out = Vec::with_capacity(frame.len());
+        for o in frame {
+            let p = DVec2::new(o.x, o.y);
+            let v = match self.last.get(&o.id) {
+                Some(&(t0, p0)) if time > t0 => (p - p0) / (time - t0),
+                _ => DVec2::ZERO,
+            };
+            let path = (1..=self.t_pred)
+                .map(|k| p + v * (k as f64 * self.dt))
+                .collect();
+            out.push((o.id, vec![(path, 1.0)]));
+        }
+        self.last = frame
+            .iter()
+            .map(|o| (o.id, (time, DVec2::new(o.x, o.y))))
+            .collect();
+        Ok(out)
     }
 }
 
@@ -216,7 +266,7 @@ fn observation_window(
 pub fn run_trial(
     mut world: World,
     cfg: &NavConfig,
-    mut forecaster: Option<&mut dyn Forecaster>,
+    mut forecaster: Option<&mut dyn OnlineForecaster>,
     mut trace: Option<&mut TrialTrace>,
 ) -> Result<TrialResult> {
     let sc = &cfg.scenario;
@@ -229,7 +279,9 @@ pub fn run_trial(
         .position(|a| a.robot)
         .ok_or_else(|| anyhow::anyhow!("a navigation world needs a robot"))?;
     let max_frames = (cfg.time_limit * sc.fps).round() as usize;
-    let mut histories: Vec<Vec<DVec2>> = vec![Vec::new(); world.agents.len()];
+    if let Some(f) = forecaster.as_deref_mut() {
+        f.reset(Some(world.agents[robot_idx].id));
+    }
     let (mut min_clear, mut min_ttc) = (f64::INFINITY, cfg.ttc_cap);
     let mut closest_frame = f64::INFINITY;
     let (mut collided, mut time_to_goal) = (false, None);
@@ -237,50 +289,35 @@ pub fn run_trial(
     let mut t = 0.0;
     let mut frames = 0;
     for frame in 0..max_frames {
-        // Observe.
-        for (a, h) in world.agents.iter().zip(histories.iter_mut()) {
-            if a.active {
-                h.push(a.pos);
-                if h.len() > cfg.t_obs {
-                    h.remove(0);
-                }
-            }
-        }
         let robot = &world.agents[robot_idx];
         let in_scene: Vec<usize> = (0..world.agents.len())
-            .filter(|&i| world.agents[i].active && !histories[i].is_empty())
+            .filter(|&i| world.agents[i].active)
             .collect();
-        // Forecast.
+        // Observe and forecast, online.
         let mut forecasts: Vec<Modes> = vec![Vec::new(); world.agents.len()];
         if let Some(f) = forecaster.as_deref_mut()
             && robot.active
         {
-            let history: Vec<(i64, bool, Vec<DVec2>)> = in_scene
+            let observed: Vec<Observation> = in_scene
                 .iter()
                 .map(|&i| {
                     let a = &world.agents[i];
-                    (a.id, a.robot, histories[i].clone())
+                    Observation {
+                        id: a.id,
+                        x: a.pos.x,
+                        y: a.pos.y,
+                    }
                 })
                 .collect();
-            let window = observation_window(&history, cfg.t_obs, cfg.t_pred, frame_dt);
             let start = Instant::now();
-            let out: Vec<WindowForecast> = f.forecast(std::slice::from_ref(&window))?;
+            let out = f.step(frame as f64 * frame_dt, &observed)?;
             predict_s += start.elapsed().as_secs_f64();
             predictions += 1;
-            let fc = &out[0];
-            for (slot, &i) in in_scene.iter().enumerate() {
-                forecasts[i] = fc.modes[slot]
-                    .iter()
-                    .zip(&fc.probs[slot])
-                    .map(|(m, &p)| {
-                        (
-                            m.iter()
-                                .map(|q| DVec2::new(q[0] as f64, q[1] as f64))
-                                .collect(),
-                            p as f64,
-                        )
-                    })
-                    .collect();
+            let mut by_id: std::collections::HashMap<i64, Modes> = out.into_iter().collect();
+            for &i in &in_scene {
+                if let Some(modes) = by_id.remove(&world.agents[i].id) {
+                    forecasts[i] = modes;
+                }
             }
         }
         // Control.
@@ -527,34 +564,51 @@ mod tests {
         );
     }
 
+    /// Constant velocity from the last two frames, standing still after one; a reset forgets.
     #[test]
-    fn the_observation_window_pads_late_arrivals_back() {
-        let h = vec![
-            (
-                0,
-                true,
-                (0..12).map(|t| DVec2::new(t as f64, 0.0)).collect(),
-            ),
-            (4, false, vec![DVec2::new(9.0, 9.0), DVec2::new(8.0, 9.0)]),
-        ];
-        let w = observation_window(&h, 3, 2, 0.1);
-        assert_eq!(
-            w.track(0),
-            &[
-                [9.0, 0.0],
-                [10.0, 0.0],
-                [11.0, 0.0],
-                [11.0, 0.0],
-                [11.0, 0.0]
-            ]
+    fn online_constant_velocity_by_hand() {
+        let mut cv = OnlineConstantVelocity::new(3, 0.1);
+        let first = cv
+            .step(
+                0.0,
+                &[Observation {
+                    id: 4,
+                    x: 1.0,
+                    y: 2.0,
+                }],
+            )
+            .unwrap();
+        assert_eq!(first[0].1[0].0, vec![DVec2::new(1.0, 2.0); 3]);
+        let second = cv
+            .step(
+                0.1,
+                &[Observation {
+                    id: 4,
+                    x: 1.1,
+                    y: 2.0,
+                }],
+            )
+            .unwrap();
+        let path = &second[0].1[0].0;
+        assert!(
+            (path[2] - DVec2::new(1.4, 2.0)).length() < 1e-12,
+            "{path:?}"
         );
-        assert_eq!(w.track(1)[..3], [[9.0, 9.0], [9.0, 9.0], [8.0, 9.0]]);
-        assert!(w.agents[0].is_robot && !w.agents[1].is_robot);
-        assert_eq!(w.robot_index(), Some(0));
+        assert_eq!(second[0].1[0].1, 1.0);
+        cv.reset(None);
+        let again = cv
+            .step(
+                0.2,
+                &[Observation {
+                    id: 4,
+                    x: 1.2,
+                    y: 2.0,
+                }],
+            )
+            .unwrap();
+        assert_eq!(again[0].1[0].0, vec![DVec2::new(1.2, 2.0); 3]);
     }
 
-    /// A scripted crossing: the robot drives 8 m along x past one pedestrian standing 1.5 m to
-    /// the side of its line (its goal far away, preferred speed zero).
     fn scripted() -> World {
         World {
             layout: Layout::CounterFlow,
@@ -611,7 +665,7 @@ mod tests {
         // is different from the reactive one, but the trial still succeeds, and every frame
         // asked for a forecast.
         let cfg = NavConfig::default();
-        let mut cv = sgm_eval::ConstantVelocity::new();
+        let mut cv = OnlineConstantVelocity::new(cfg.t_pred, 0.1);
         let r = run_trial(scripted(), &cfg, Some(&mut cv), None).unwrap();
         assert!(r.success(), "{r:?}");
         assert!(r.predict_ms > 0.0);

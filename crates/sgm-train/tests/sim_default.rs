@@ -226,11 +226,12 @@ evaluate_test = true
         t_pred: model_cfg.t_pred,
         ..Default::default()
     };
-    let mut sgm = sgm_eval::ModelForecaster {
+    let mut sgm = sgm_model::Predictor::new(
         model,
-        device: device.clone(),
-        label: "tiny".into(),
-    };
+        &model_cfg,
+        &device,
+        sgm_model::PredictorSettings::default(),
+    );
     let world = sgm_sim::navigate::trial_world(&nav.scenario, 0, 0);
     let r = sgm_sim::navigate::run_trial(world, &nav, Some(&mut sgm), None).unwrap();
     assert_eq!(r.frames, 20, "2 s at 10 FPS, the goal being 14 m away");

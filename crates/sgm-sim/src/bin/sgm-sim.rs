@@ -8,9 +8,11 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
 use clap::{Parser, Subcommand};
-use sgm_eval::{ConstantVelocity, Forecaster, ModelForecaster, RunDir};
+use sgm_eval::RunDir;
+use sgm_model::{Predictor, PredictorSettings};
 use sgm_sim::navigate::{
-    NavConfig, Summary, TrialResult, TrialTrace, Variant, run_trial, table, trial_world,
+    NavConfig, OnlineConstantVelocity, OnlineForecaster, Summary, TrialResult, TrialTrace, Variant,
+    run_trial, table, trial_world,
 };
 use sgm_sim::{ScenarioConfig, generate};
 
@@ -85,11 +87,12 @@ fn navigate(a: NavigateArgs) -> Result<()> {
         a.trials
     );
     let mut cfg = NavConfig::default();
-    let mut variants: Vec<(Variant, Option<Box<dyn Forecaster>>)> = vec![
+    let frame_dt = 1.0 / cfg.scenario.fps;
+    let mut variants: Vec<(Variant, Option<Box<dyn OnlineForecaster>>)> = vec![
         (Variant::Reactive, None),
         (
             Variant::ConstantVelocity,
-            Some(Box::new(ConstantVelocity::new())),
+            Some(Box::new(OnlineConstantVelocity::new(cfg.t_pred, frame_dt))),
         ),
     ];
     match &a.checkpoint {
@@ -105,13 +108,16 @@ fn navigate(a: NavigateArgs) -> Result<()> {
             );
             cfg.t_obs = model_cfg.t_obs;
             cfg.t_pred = model_cfg.t_pred;
+            // Constant velocity over the model's horizon too.
+            variants[1].1 = Some(Box::new(OnlineConstantVelocity::new(cfg.t_pred, frame_dt)));
             variants.push((
                 Variant::Sgm,
-                Some(Box::new(ModelForecaster {
+                Some(Box::new(Predictor::new(
                     model,
-                    device,
-                    label: format!("SGM ({})", dir.display()),
-                })),
+                    &model_cfg,
+                    &device,
+                    PredictorSettings::default(),
+                ))),
             ));
         }
         None => eprintln!("note: no --checkpoint, so no SFM + SGM row"),
@@ -129,7 +135,7 @@ fn navigate(a: NavigateArgs) -> Result<()> {
             let record = (a.plot.is_some() && trial == a.plot_trial).then_some(&mut trace);
             let f = forecaster
                 .as_mut()
-                .map(|f| f.as_mut() as &mut dyn Forecaster);
+                .map(|f| f.as_mut() as &mut dyn OnlineForecaster);
             let r = run_trial(world, &cfg, f, record)
                 .with_context(|| format!("{} trial {trial}", variant.label()))?;
             results.push(r);
