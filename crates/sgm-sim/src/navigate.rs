@@ -70,10 +70,6 @@ pub struct NavConfig {
     pub time_limit: f64,
     /// Time-to-collision above this counts as this, s.
     pub ttc_cap: f64,
-    /// Observed frames given to the forecaster (the model's T_obs).
-    pub t_obs: usize,
-    /// Predicted frames asked for (the model's T_pred).
-    pub t_pred: usize,
 }
 
 impl Default for NavConfig {
@@ -83,8 +79,6 @@ impl Default for NavConfig {
             controller: ControllerParams::default(),
             time_limit: 40.0,
             ttc_cap: 10.0,
-            t_obs: 10,
-            t_pred: 20,
         }
     }
 }
@@ -665,7 +659,7 @@ mod tests {
         // is different from the reactive one, but the trial still succeeds, and every frame
         // asked for a forecast.
         let cfg = NavConfig::default();
-        let mut cv = OnlineConstantVelocity::new(cfg.t_pred, 0.1);
+        let mut cv = OnlineConstantVelocity::new(20, 0.1);
         let r = run_trial(scripted(), &cfg, Some(&mut cv), None).unwrap();
         assert!(r.success(), "{r:?}");
         assert!(r.predict_ms > 0.0);

@@ -222,8 +222,6 @@ evaluate_test = true
     let (model_cfg, model) = sgm_eval::RunDir::open(&out).unwrap().load(&device).unwrap();
     let nav = sgm_sim::navigate::NavConfig {
         time_limit: 2.0,
-        t_obs: model_cfg.t_obs,
-        t_pred: model_cfg.t_pred,
         ..Default::default()
     };
     let mut sgm = sgm_model::Predictor::new(

@@ -86,41 +86,38 @@ fn navigate(a: NavigateArgs) -> Result<()> {
         a.plot_trial,
         a.trials
     );
-    let mut cfg = NavConfig::default();
+    let cfg = NavConfig::default();
     let frame_dt = 1.0 / cfg.scenario.fps;
+    // Constant velocity forecasts over the model's horizon (the simulator's 20 frames without
+    // one).
+    let (t_pred, sgm): (usize, Option<Box<dyn OnlineForecaster>>) = match &a.checkpoint {
+        Some(dir) => {
+            let device = sgm_eval::device(&a.device)?;
+            let (model_cfg, model) = RunDir::open(dir)?.load(&device)?;
+            ensure!(
+                (model_cfg.dt - frame_dt).abs() < 1e-6,
+                "{}: the model was trained on {} s steps; navigate observes the crowd every {frame_dt} s (train on configs/sim.toml)",
+                dir.display(),
+                model_cfg.dt
+            );
+            let predictor =
+                Predictor::new(model, &model_cfg, &device, PredictorSettings::default());
+            (model_cfg.t_pred, Some(Box::new(predictor)))
+        }
+        None => {
+            eprintln!("note: no --checkpoint, so no SFM + SGM row");
+            (20, None)
+        }
+    };
     let mut variants: Vec<(Variant, Option<Box<dyn OnlineForecaster>>)> = vec![
         (Variant::Reactive, None),
         (
             Variant::ConstantVelocity,
-            Some(Box::new(OnlineConstantVelocity::new(cfg.t_pred, frame_dt))),
+            Some(Box::new(OnlineConstantVelocity::new(t_pred, frame_dt))),
         ),
     ];
-    match &a.checkpoint {
-        Some(dir) => {
-            let device = sgm_eval::device(&a.device)?;
-            let (model_cfg, model) = RunDir::open(dir)?.load(&device)?;
-            let frame = 1.0 / cfg.scenario.fps;
-            ensure!(
-                (model_cfg.dt - frame).abs() < 1e-6,
-                "{}: the model was trained on {} s steps; navigate observes the crowd every {frame} s (train on configs/sim.toml)",
-                dir.display(),
-                model_cfg.dt
-            );
-            cfg.t_obs = model_cfg.t_obs;
-            cfg.t_pred = model_cfg.t_pred;
-            // Constant velocity over the model's horizon too.
-            variants[1].1 = Some(Box::new(OnlineConstantVelocity::new(cfg.t_pred, frame_dt)));
-            variants.push((
-                Variant::Sgm,
-                Some(Box::new(Predictor::new(
-                    model,
-                    &model_cfg,
-                    &device,
-                    PredictorSettings::default(),
-                ))),
-            ));
-        }
-        None => eprintln!("note: no --checkpoint, so no SFM + SGM row"),
+    if let Some(sgm) = sgm {
+        variants.push((Variant::Sgm, Some(sgm)));
     }
     let started = Instant::now();
     let mut summaries = Vec::new();
