@@ -130,8 +130,13 @@ impl ModelSection {
         if self.paper_reading == Some(true) {
             c = c.paper_reading();
         }
+        // `set!(key, ...)` for keys named as their field, `set!(key => field.path, ...)` for
+        // keys that set a nested field.
         macro_rules! set {
             ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
+            ($($f:ident => $($path:ident).+),*) => {
+                $( if let Some(v) = self.$f { c.$($path).+ = v; } )*
+            };
         }
         set!(
             d_model,
@@ -191,15 +196,14 @@ impl ModelSection {
             &self.community_graph,
             &graph,
         )?;
-        if let Some(v) = self.community_sigma_d {
-            c.community_affinity.sigma_d = v;
-        }
-        if let Some(v) = self.community_sigma_v {
-            c.community_affinity.sigma_v = v;
-        }
-        if let Some(v) = self.community_affinity_floor {
-            c.community_affinity.floor = v;
-        }
+        set!(
+            community_sigma_d => community_affinity.sigma_d,
+            community_sigma_v => community_affinity.sigma_v,
+            community_affinity_floor => community_affinity.floor,
+            community_kmeans_radius => community_kmeans.radius,
+            community_kmeans_bandwidth => community_kmeans.bandwidth,
+            community_kmeans_velocity_weight => community_kmeans.velocity_weight
+        );
         let assignment = [
             ("mlp", CommunityAssignment::Mlp),
             ("kmeans", CommunityAssignment::KMeans),
@@ -210,15 +214,6 @@ impl ModelSection {
             &self.community_assignment,
             &assignment,
         )?;
-        if let Some(v) = self.community_kmeans_radius {
-            c.community_kmeans.radius = v;
-        }
-        if let Some(v) = self.community_kmeans_bandwidth {
-            c.community_kmeans.bandwidth = v;
-        }
-        if let Some(v) = self.community_kmeans_velocity_weight {
-            c.community_kmeans.velocity_weight = v;
-        }
         let ego = [
             ("robot", EgoMode::Robot),
             ("most_central", EgoMode::MostCentral),
