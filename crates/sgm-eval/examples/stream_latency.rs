@@ -8,6 +8,7 @@
 //! frames, 20 for the paper preset at 200 people).
 
 use burn::prelude::*;
+use sgm_eval::stream::StreamStats;
 use sgm_model::{Observation, Predictor, PredictorSettings, SgmConfig};
 
 fn main() -> anyhow::Result<()> {
@@ -69,18 +70,25 @@ fn main() -> anyhow::Result<()> {
                     books.push(book);
                 }
             }
-            times.sort_by(f64::total_cmp);
-            books.sort_by(f64::total_cmp);
-            let pick = |q: f64| {
-                times[((q * times.len() as f64).ceil() as usize).clamp(1, times.len()) - 1]
-            };
-            println!(
-                "| {name} | {n} | {} | {:.1} | {:.1} | {:.1} | {:.2} |",
+            // The nearest-rank percentiles sgm-predict prints.
+            let (frames_timed, times, books) = (
                 times.len(),
-                pick(0.5),
-                pick(0.99),
-                times[times.len() - 1],
-                books[books.len() / 2]
+                StreamStats {
+                    latencies_ms: times,
+                    ..StreamStats::default()
+                },
+                StreamStats {
+                    latencies_ms: books,
+                    ..StreamStats::default()
+                },
+            );
+            let p = |s: &StreamStats, q| s.percentile(q).expect("frames were timed");
+            println!(
+                "| {name} | {n} | {frames_timed} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                p(&times, 50.0),
+                p(&times, 99.0),
+                p(&times, 100.0),
+                p(&books, 50.0)
             );
         }
     }

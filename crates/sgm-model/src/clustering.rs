@@ -175,7 +175,6 @@ impl SoftKMeans {
 
         // DP-means seeds on the detached embedding.
         let hd = h.clone().detach();
-        let real = mask.clone();
         // The first seed: the highest degree, ties (isolated agents, degree 0) broken by the
         // distance from the scene's mean embedding, in (0, 1e-3): an order-free choice, so that
         // S follows a permutation of the agents (slot identity feeds the prototypes).
@@ -184,18 +183,17 @@ impl SoftKMeans {
         let spread = pairwise_sq(hd.clone(), centroid).reshape([b, n]);
         let degree = adjacency.detach().sum_dim(2).reshape([b, n])
             + (spread.clone() / (spread + 1.0)) * 1e-3;
-        let degree = degree.mask_fill(real.clone().bool_not(), -1.0);
+        let degree = degree.mask_fill(mask.clone().bool_not(), -1.0);
         let pick = |index: Tensor<2, Int>| {
             h.clone()
                 .gather(1, index.reshape([b, 1, 1]).expand([b, 1, width]))
         };
-        let first = degree.argmax(1); // [b, 1]
-        let mut centres = vec![pick(first.clone())];
-        let mut open = vec![real.clone().any_dim(1).reshape([b, 1])]; // [b, 1] each
+        let mut centres = vec![pick(degree.argmax(1))]; // [b, 1, width] each
+        let mut open = vec![mask.clone().any_dim(1).reshape([b, 1])]; // [b, 1] each
         let far = |centre: &Tensor<3>| {
             pairwise_sq(hd.clone(), centre.clone().detach())
                 .reshape([b, n])
-                .mask_fill(real.clone().bool_not(), -1.0)
+                .mask_fill(mask.clone().bool_not(), -1.0)
         };
         let mut nearest = far(&centres[0]); // [b, n]
         let r2 = self.radius * self.radius;
