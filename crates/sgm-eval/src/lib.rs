@@ -14,6 +14,7 @@ pub mod baselines;
 pub mod community;
 pub mod device;
 pub mod export;
+pub mod figure;
 pub mod forecast;
 pub mod metrics;
 pub mod plot;

@@ -332,7 +332,13 @@ fn run() -> Result<()> {
         })?;
         if let Some(dir) = &args.plot {
             let chosen = sgm_eval::plot::choose(&eval.windows, args.plot_count, args.seed);
-            let files = sgm_eval::plot::draw_chosen(dir, &scene, &chosen, &windows, &kept)?;
+            let caption = sgm_eval::plot::Caption {
+                scene: &scene,
+                split: split.name(),
+                method: &method,
+            };
+            let files =
+                sgm_eval::plot::draw_chosen(dir, caption, &chosen, &windows, &kept, &eval.windows)?;
             eprintln!("{scene}: {} figures in {}", files.len(), dir.display());
         }
         results.push(SceneResult {

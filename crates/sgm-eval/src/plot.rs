@@ -1,25 +1,33 @@
 //! `--plot DIR`: the paper's qualitative figure for any run or baseline. For each chosen window,
-//! one PNG: observed tracks (blue, dots at each step), ground truth (green), and the K modes (red,
-//! opacity by probability), on equal axes in the dataset's unit. Windows are chosen by their mean
-//! minADE: the best, the worst, and a seeded random sample.
+//! one PNG: observed tracks (blue, a dot at each step; the robot's in black), ground truth
+//! (green), the most probable mode (dark red, its probability written at its end while the
+//! window has at most 16 agents) and the other modes (red, opacity by probability), on axes at
+//! equal scale in the dataset's unit (metres, pixels for SDD), under a title naming the scene,
+//! split, window, why it was chosen (best, worst, random), its minADE and the forecaster, with a
+//! legend. Windows are chosen by their mean minADE: the best, the worst, and a seeded random
+//! sample.
 //!
 //! Where the window has true groups and the forecaster has community assignments (the model on
 //! simulated data), a second PNG per window is the paper's Fig. 4 in three panels, left to
 //! right: observed tracks coloured by true group, the same tracks coloured by discovered
-//! community (argmax S), and S itself as a heatmap (one row per agent, top to bottom in agent
-//! order; one column per community; white 0, dark blue 1). Matching colours across the first two
-//! panels are not meaningful, only which agents share one. The robot is drawn in black. Plotters
-//! is built without fonts, so panels carry no text.
+//! community (argmax S), people alone (or in a community of one) in grey, and S itself as a
+//! heatmap (one row per agent, top to bottom in agent order; one column per community slot;
+//! white 0, dark blue 1), with the window's ARI and NMI in the title. Matching colours across
+//! the first two panels are not meaningful, only which agents share one. Text, axes and legend:
+//! [`crate::figure`].
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Result, anyhow};
+use anyhow::{Context, Result, anyhow};
 use plotters::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use sgm_data::Window;
 
-use crate::community::{argmax_labels, true_groups};
+use crate::community::{
+    adjusted_rand_index, argmax_labels, normalized_mutual_information, true_groups,
+};
+use crate::figure::{self, Entry, Key, TextStyle, drawing};
 use crate::forecast::{WindowForecast, WindowScore};
 
 /// Which windows to draw: `count` best, `count` worst and `count` random ones (distinct).
@@ -52,72 +60,189 @@ pub fn choose(scores: &[WindowScore], count: usize, seed: u64) -> Vec<(&'static 
     chosen
 }
 
-/// Centre and half-width of square axes around `points` with an 8 % margin (at least 0.5).
-fn equal_axes(points: &[[f32; 2]]) -> (f64, f64, f64) {
-    let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
-    for p in points {
-        x0 = x0.min(p[0]);
-        x1 = x1.max(p[0]);
-        y0 = y0.min(p[1]);
-        y1 = y1.max(p[1]);
-    }
-    let half = ((x1 - x0).max(y1 - y0) * 0.54).max(0.5) as f64;
-    (((x0 + x1) / 2.0) as f64, ((y0 + y1) / 2.0) as f64, half)
+/// What a figure's title says about where its window comes from.
+#[derive(Debug, Clone, Copy)]
+pub struct Caption<'a> {
+    /// Scene (or dataset) label.
+    pub scene: &'a str,
+    /// Split name.
+    pub split: &'a str,
+    /// The forecaster's name (`SGM (runs/hotel/best)`, `CVM`, ...).
+    pub method: &'a str,
 }
 
-/// Draws one window to `path` (PNG).
-pub fn draw_window(path: &Path, window: &Window, forecast: &WindowForecast) -> Result<()> {
-    let mut all: Vec<[f32; 2]> = window.positions.clone();
+/// Agents whose top-mode probability is written at its end, at most (beyond it the labels
+/// would cover the tracks).
+const MAX_PROBABILITY_LABELS: usize = 16;
+
+/// Dark red of the most probable mode; the other modes are [`RED`] at their opacity.
+const TOP_MODE: RGBColor = RGBColor(170, 0, 0);
+/// Grey of people walking alone in the group panels.
+const ALONE: RGBColor = RGBColor(150, 150, 150);
+/// The heatmap's colour at S = 1.
+const HEAT: RGBColor = RGBColor(20, 50, 140);
+
+fn point(p: &[f32; 2]) -> (f64, f64) {
+    (p[0] as f64, p[1] as f64)
+}
+
+/// Draws one window to `path` (PNG): the map with its modes, a title naming scene, split,
+/// window, score and forecaster, and a legend.
+pub fn draw_window(
+    path: &Path,
+    window: &Window,
+    forecast: &WindowForecast,
+    title: &[String],
+) -> Result<()> {
+    draw_window_inner(path, window, forecast, title).with_context(|| path.display().to_string())
+}
+
+fn draw_window_inner(
+    path: &Path,
+    window: &Window,
+    forecast: &WindowForecast,
+    title: &[String],
+) -> Result<()> {
+    let unit = window.unit.suffix();
+    let root = BitMapBackend::new(path, (720 + figure::LEGEND_WIDTH, 790)).into_drawing_area();
+    root.fill(&WHITE).map_err(drawing)?;
+    let below = figure::title(&root, title)?;
+    let (left, right) = figure::with_legend_column(&below);
+    let mut all: Vec<(f64, f64)> = window.positions.iter().map(point).collect();
     for agent in &forecast.modes {
         for mode in agent {
-            all.extend(mode.iter().copied());
+            all.extend(mode.iter().map(point));
         }
     }
-    let (cx, cy, half) = equal_axes(&all);
-    let err = |e: &dyn std::fmt::Debug| anyhow!("{}: {e:?}", path.display());
-
-    let root = BitMapBackend::new(path, (720, 720)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .margin(12)
-        .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
-        .map_err(|e| err(&e))?;
-    let xy = |p: &[f32; 2]| (p[0] as f64, p[1] as f64);
+    let mut chart = figure::map_chart(&left, all, unit, 0.5)?;
+    let n = forecast.modes.len();
+    let mut robot = false;
     for (i, agent) in forecast.modes.iter().enumerate() {
-        let max_p = forecast.probs[i]
-            .iter()
-            .copied()
-            .fold(f32::MIN_POSITIVE, f32::max);
+        let probs = &forecast.probs[i];
+        let max_p = probs.iter().copied().fold(f32::MIN_POSITIVE, f32::max);
         let last = window.pos(i, window.t_obs - 1);
-        for (k, mode) in agent.iter().enumerate() {
-            let alpha = (0.15 + 0.85 * forecast.probs[i][k] / max_p) as f64;
-            let line = std::iter::once(xy(&last)).chain(mode.iter().map(xy));
+        // Least probable first, so the most probable mode is drawn on top.
+        let mut order: Vec<usize> = (0..agent.len()).collect();
+        order.sort_by(|&a, &b| probs[a].total_cmp(&probs[b]));
+        for (rank, &k) in order.iter().rev().enumerate().rev() {
+            let line = std::iter::once(point(&last)).chain(agent[k].iter().map(point));
+            let style = if rank == 0 {
+                TOP_MODE.stroke_width(3)
+            } else {
+                RED.mix((0.1 + 0.7 * probs[k] / max_p) as f64)
+                    .stroke_width(2)
+            };
             chart
-                .draw_series(LineSeries::new(line, RED.mix(alpha).stroke_width(2)))
-                .map_err(|e| err(&e))?;
+                .draw_series(LineSeries::new(line, style))
+                .map_err(drawing)?;
         }
         let track = window.track(i);
         let observed = &track[..window.t_obs];
         let truth = &track[window.t_obs - 1..];
-        chart
-            .draw_series(LineSeries::new(truth.iter().map(xy), GREEN.stroke_width(3)))
-            .map_err(|e| err(&e))?;
+        let colour = if window.agents[i].is_robot {
+            robot = true;
+            BLACK
+        } else {
+            BLUE
+        };
         chart
             .draw_series(LineSeries::new(
-                observed.iter().map(xy),
-                BLUE.stroke_width(3),
+                truth.iter().map(point),
+                GREEN.stroke_width(3),
             ))
-            .map_err(|e| err(&e))?;
+            .map_err(drawing)?;
+        chart
+            .draw_series(LineSeries::new(
+                observed.iter().map(point),
+                colour.stroke_width(3),
+            ))
+            .map_err(drawing)?;
         chart
             .draw_series(
                 observed
                     .iter()
-                    .map(|p| Circle::new(xy(p), 3, BLUE.filled())),
+                    .map(|p| Circle::new(point(p), 3, colour.filled())),
             )
-            .map_err(|e| err(&e))?;
+            .map_err(drawing)?;
     }
-    root.present().map_err(|e| err(&e))?;
+    // The top mode's probability at its end.
+    let labelled = n <= MAX_PROBABILITY_LABELS;
+    if labelled {
+        let (bx, by) = left.get_base_pixel();
+        let style = TextStyle::new(figure::TICK_SIZE - 1).colour(TOP_MODE);
+        for (i, agent) in forecast.modes.iter().enumerate() {
+            let probs = &forecast.probs[i];
+            let Some((k, p)) = probs.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
+                continue;
+            };
+            if let Some(end) = agent[k].last() {
+                let (px, py) = chart.backend_coord(&point(end));
+                figure::draw_text(&left, &format!("{p:.2}"), (px - bx + 4, py - by), style)?;
+            }
+        }
+    }
+    let k = forecast.probs.first().map_or(0, Vec::len);
+    let secs = |steps: usize| steps as f32 * window.dt;
+    let mut entries = vec![
+        Entry::new(
+            Key::DottedLine(BLUE.to_rgba(), 3),
+            format!(
+                "observed: {} steps, {:.1} s",
+                window.t_obs,
+                secs(window.t_obs)
+            ),
+        ),
+        Entry::new(
+            Key::Line(GREEN.to_rgba(), 3),
+            format!(
+                "ground truth: {} steps, {:.1} s",
+                window.t_pred,
+                secs(window.t_pred)
+            ),
+        ),
+        Entry::new(
+            Key::Line(TOP_MODE.to_rgba(), 3),
+            if labelled {
+                "most probable mode,\nits probability at its end".to_string()
+            } else {
+                "most probable mode".to_string()
+            },
+        ),
+        Entry::new(
+            Key::Opacities(RED.to_rgba()),
+            format!(
+                "the other {} modes,\nopacity ∝ probability",
+                k.saturating_sub(1)
+            ),
+        ),
+    ];
+    if robot {
+        entries.push(Entry::new(
+            Key::DottedLine(BLACK.to_rgba(), 3),
+            "robot (observed)",
+        ));
+    }
+    entries.push(Entry::new(
+        Key::None,
+        format!("{}, K = {k}; axes in {}", agents(n), unit_name(unit)),
+    ));
+    figure::legend(&right, &entries)?;
+    root.present().map_err(drawing)?;
     Ok(())
+}
+
+/// `1 agent`, `2 agents`.
+fn agents(n: usize) -> String {
+    if n == 1 {
+        "1 agent".into()
+    } else {
+        format!("{n} agents")
+    }
+}
+
+/// `metres` or `pixels`.
+fn unit_name(suffix: &str) -> &'static str {
+    if suffix == "px" { "pixels" } else { "metres" }
 }
 
 /// Small colour indices for labels, in order of first appearance.
@@ -135,13 +260,36 @@ fn colour_indices(labels: &[i64]) -> Vec<usize> {
         .collect()
 }
 
+/// Members per label.
+fn sizes(labels: &[i64]) -> std::collections::BTreeMap<i64, usize> {
+    let mut count = std::collections::BTreeMap::new();
+    for l in labels {
+        *count.entry(*l).or_insert(0) += 1;
+    }
+    count
+}
+
 /// Draws the community figure (see the module docs) of one window to `path`; returns false
 /// (and writes nothing) when the window has no true groups or the forecast no assignments.
-pub fn draw_communities(path: &Path, window: &Window, forecast: &WindowForecast) -> Result<bool> {
+pub fn draw_communities(
+    path: &Path,
+    window: &Window,
+    forecast: &WindowForecast,
+    title: &[String],
+) -> Result<bool> {
     let (Some(s), Some(_)) = (&forecast.assignments, true_groups(window)) else {
         return Ok(false);
     };
-    let err = |e: &dyn std::fmt::Debug| anyhow!("{}: {e:?}", path.display());
+    draw_communities_inner(path, window, s, title).with_context(|| path.display().to_string())?;
+    Ok(true)
+}
+
+fn draw_communities_inner(
+    path: &Path,
+    window: &Window,
+    s: &[Vec<f32>],
+    title: &[String],
+) -> Result<()> {
     let n = window.num_agents();
     let truth: Vec<i64> = window
         .agents
@@ -150,86 +298,156 @@ pub fn draw_communities(path: &Path, window: &Window, forecast: &WindowForecast)
         .map(|(i, a)| a.group.unwrap_or(-1 - i as i64))
         .collect();
     let found = argmax_labels(s);
-    let observed: Vec<[f32; 2]> = (0..n)
-        .flat_map(|i| window.track(i)[..window.t_obs].iter().copied())
+    let ari = adjusted_rand_index(&truth, &found);
+    let nmi = normalized_mutual_information(&truth, &found);
+    let unit = window.unit.suffix();
+    let observed: Vec<(f64, f64)> = (0..n)
+        .flat_map(|i| window.track(i)[..window.t_obs].iter().map(point))
         .collect();
-    let (cx, cy, half) = equal_axes(&observed);
-    let xy = |p: &[f32; 2]| (p[0] as f64, p[1] as f64);
 
-    let root = BitMapBackend::new(path, (1560, 520)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
-    let panels = root.split_evenly((1, 3));
-    for (panel, labels) in panels.iter().zip([&truth, &found]) {
+    let root = BitMapBackend::new(path, (3 * 540 + figure::LEGEND_WIDTH, 640)).into_drawing_area();
+    root.fill(&WHITE).map_err(drawing)?;
+    let mut lines = title.to_vec();
+    lines.push(format!(
+        "{} · found against true: ARI {ari:.2}, NMI {nmi:.2}",
+        agents(n)
+    ));
+    let below = figure::title(&root, &lines)?;
+    let (left, right) = figure::with_legend_column(&below);
+    let panels = left.split_evenly((1, 3));
+    let groups = |labels: &[i64]| {
+        let count = sizes(labels);
+        let together = count.values().filter(|&&c| c > 1).count();
+        let alone = count.values().filter(|&&c| c == 1).count();
+        (together, alone)
+    };
+    let (tg, ta) = groups(&truth);
+    let (fg, fa) = groups(&found);
+    let captions = [
+        format!("true groups: {tg}, and {ta} alone"),
+        format!("communities (argmax S): {fg}, and {fa} alone"),
+    ];
+    for ((panel, labels), caption) in panels.iter().zip([&truth, &found]).zip(&captions) {
         let colours = colour_indices(labels);
-        let mut chart = ChartBuilder::on(panel)
-            .margin(12)
-            .build_cartesian_2d(cx - half..cx + half, cy - half..cy + half)
-            .map_err(|e| err(&e))?;
+        let count = sizes(labels);
+        let area = figure::caption(panel, caption)?;
+        let mut chart = figure::map_chart(&area, observed.iter().copied(), unit, 0.5)?;
         for (i, &colour) in colours.iter().enumerate() {
             let colour = if window.agents[i].is_robot {
                 BLACK.to_rgba()
+            } else if count[&labels[i]] == 1 {
+                ALONE.to_rgba()
             } else {
                 Palette99::pick(colour).to_rgba()
             };
-            let observed = &window.track(i)[..window.t_obs];
+            let track = &window.track(i)[..window.t_obs];
             chart
                 .draw_series(LineSeries::new(
-                    observed.iter().map(xy),
+                    track.iter().map(point),
                     colour.stroke_width(3),
                 ))
-                .map_err(|e| err(&e))?;
+                .map_err(drawing)?;
             chart
                 .draw_series(std::iter::once(Circle::new(
-                    xy(&observed[window.t_obs - 1]),
+                    point(&track[window.t_obs - 1]),
                     6,
                     colour.filled(),
                 )))
-                .map_err(|e| err(&e))?;
+                .map_err(drawing)?;
         }
     }
+    // S as a heatmap: agent i's row at y = n − 1 − i (first agent on top), slot k at x = k.
     let c = s.first().map_or(1, Vec::len).max(1);
-    let mut heat = ChartBuilder::on(&panels[2])
-        .margin(12)
-        .build_cartesian_2d(0.0..c as f64, 0.0..n.max(1) as f64)
-        .map_err(|e| err(&e))?;
+    let area = figure::caption(&panels[2], "soft assignments S")?;
+    let mut heat = figure::chart(&area, (-0.5, c as f64 - 0.5), (-0.5, n.max(1) as f64 - 0.5))?;
+    // Every slot; every agent up to 12, else every other (or sparser), first agent on top.
+    let every = n.div_ceil(12).max(1);
+    let slots = figure::Axis {
+        ticks: (0..c).map(|k| (k as f64, format!("{}", k + 1))).collect(),
+        name: "community slot".into(),
+    };
+    let agents = figure::Axis {
+        ticks: (0..n)
+            .step_by(every)
+            .map(|i| ((n - 1 - i) as f64, format!("{}", i + 1)))
+            .collect(),
+        name: "agent (first on top)".into(),
+    };
     heat.draw_series(s.iter().enumerate().flat_map(|(i, row)| {
         row.iter().enumerate().map(move |(k, &v)| {
-            let v = v.clamp(0.0, 1.0) as f64;
-            let shade = |hi: f64| (255.0 - v * (255.0 - hi)) as u8;
-            let top = (n - i) as f64;
+            let y = (n - 1 - i) as f64;
             Rectangle::new(
-                [(k as f64, top - 1.0), (k as f64 + 1.0, top)],
-                RGBColor(shade(20.0), shade(50.0), shade(140.0)).filled(),
+                [(k as f64 - 0.5, y - 0.5), (k as f64 + 0.5, y + 0.5)],
+                figure::shade(HEAT, v as f64).filled(),
             )
         })
     }))
-    .map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
-    Ok(true)
+    .map_err(drawing)?;
+    figure::axes(&area, &heat, &slots, &agents, false)?;
+    let swatches: Vec<RGBAColor> = (0..4).map(|i| Palette99::pick(i).to_rgba()).collect();
+    let mut entries = vec![
+        Entry::new(
+            Key::Swatches(swatches),
+            "one colour per group\n(left) or community\n(middle); colours are\nnot matched across them",
+        ),
+        Entry::new(
+            Key::Line(ALONE.to_rgba(), 3),
+            "walking alone / a\ncommunity of one",
+        ),
+        Entry::new(
+            Key::Dot(RGBColor(90, 90, 90).to_rgba(), 6),
+            "position at the last\nobserved step",
+        ),
+    ];
+    if window.agents.iter().any(|a| a.is_robot) {
+        entries.push(Entry::new(Key::Line(BLACK.to_rgba(), 3), "robot"));
+    }
+    entries.push(Entry::new(Key::Ramp(HEAT), "S from 0 (white) to 1"));
+    entries.push(Entry::new(
+        Key::None,
+        format!(
+            "observed {} steps; axes in {}",
+            window.t_obs,
+            unit_name(unit)
+        ),
+    ));
+    figure::legend(&right, &entries)?;
+    root.present().map_err(drawing)?;
+    Ok(())
 }
 
 /// Draws the chosen windows of one scene into `dir` (and their community figures, where
 /// [`draw_communities`] has one); returns the files written.
 pub fn draw_chosen(
     dir: &Path,
-    scene: &str,
+    caption: Caption<'_>,
     chosen: &[(&str, usize)],
     windows: &[Window],
     forecasts: &std::collections::BTreeMap<usize, WindowForecast>,
+    scores: &[WindowScore],
 ) -> Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).map_err(|e| anyhow!("{}: {e}", dir.display()))?;
+    let scene = caption.scene;
     let mut written = Vec::new();
     for (n, (kind, index)) in chosen.iter().enumerate() {
         let Some(forecast) = forecasts.get(index) else {
             continue;
         };
+        let window = &windows[*index];
+        let score = scores
+            .iter()
+            .find(|s| s.index == *index)
+            .map(|s| format!(", minADE {:.3} {}", s.min_ade, window.unit.suffix()))
+            .unwrap_or_default();
+        let head = format!("{scene} {} · window {index} ({kind}{score})", caption.split);
+        let title = [head, caption.method.to_string()];
         let path = dir.join(format!("{scene}_{kind}_{n:02}_window{index}.png"));
-        draw_window(&path, &windows[*index], forecast)?;
+        draw_window(&path, window, forecast, &title)?;
         written.push(path);
         let path = dir.join(format!(
             "{scene}_{kind}_{n:02}_window{index}_communities.png"
         ));
-        if draw_communities(&path, &windows[*index], forecast)? {
+        if draw_communities(&path, window, forecast, &title)? {
             written.push(path);
         }
     }
@@ -271,15 +489,55 @@ mod tests {
         };
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("c.png");
-        assert!(draw_communities(&path, &w, &f).unwrap());
+        let title = ["toy test · window 0".to_string()];
+        assert!(draw_communities(&path, &w, &f, &title).unwrap());
         assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
         std::fs::remove_file(&path).unwrap();
         f.assignments = None;
-        assert!(!draw_communities(&path, &w, &f).unwrap());
+        assert!(!draw_communities(&path, &w, &f, &title).unwrap());
         f.assignments = Some(vec![vec![1.0, 0.0]; 3]);
         w.agents.iter_mut().for_each(|a| a.group = None);
-        assert!(!draw_communities(&path, &w, &f).unwrap());
+        assert!(!draw_communities(&path, &w, &f, &title).unwrap());
         assert!(!path.exists());
+    }
+
+    #[test]
+    fn a_window_figure_is_drawn_and_its_errors_name_the_file() {
+        use sgm_data::{AgentInfo, CoordScale, Unit};
+        let (t_obs, t_pred) = (3, 2);
+        let positions = (0..2)
+            .flat_map(|i| (0..t_obs + t_pred).map(move |t| [t as f32 * 0.4, i as f32]))
+            .collect();
+        let mut agents: Vec<AgentInfo> = (0..2).map(AgentInfo::pedestrian).collect();
+        agents[1].is_robot = true;
+        let w = Window {
+            scene: "toy".into(),
+            source: "toy".into(),
+            frames: (0..5).collect(),
+            t_obs,
+            t_pred,
+            dt: 0.4,
+            unit: Unit::Pixels,
+            coord_scale: CoordScale::IDENTITY,
+            agents,
+            positions,
+        };
+        let mode = |dy: f32| vec![[1.2, dy], [1.6, dy]];
+        let f = WindowForecast {
+            modes: vec![vec![mode(0.0), mode(0.3)], vec![mode(1.0), mode(1.4)]],
+            probs: vec![vec![0.2, 0.8], vec![0.5, 0.5]],
+            assignments: None,
+        };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("w.png");
+        let title = ["toy test · window 0 (best)".to_string(), "CVM".to_string()];
+        draw_window(&path, &w, &f, &title).unwrap();
+        assert!(std::fs::read(&path).unwrap().starts_with(b"\x89PNG"));
+        assert_eq!(super::agents(1), "1 agent");
+        assert_eq!(unit_name(w.unit.suffix()), "pixels");
+        let bad = dir.path().join("missing").join("w.png");
+        let e = draw_window(&bad, &w, &f, &title).unwrap_err();
+        assert!(format!("{e:#}").contains("w.png"), "{e:#}");
     }
 
     #[test]

@@ -10,6 +10,7 @@ use anyhow::{Context, Result, ensure};
 use clap::{Parser, Subcommand};
 use sgm_eval::RunDir;
 use sgm_model::{Predictor, PredictorSettings};
+use sgm_sim::nav_plot::Panel;
 use sgm_sim::navigate::{
     NavConfig, OnlineConstantVelocity, OnlineForecaster, Summary, TrialResult, TrialTrace, Variant,
     run_trial, table, trial_world,
@@ -164,8 +165,26 @@ fn navigate(a: NavigateArgs) -> Result<()> {
             .find(|x| x.robot)
             .map(|r| r.goal)
             .unwrap_or_default();
-        let refs: Vec<&TrialTrace> = traces.iter().collect();
-        sgm_sim::nav_plot::draw_trial(path, &refs, cfg.scenario.arena, goal)?;
+        let panels: Vec<Panel> = all
+            .iter()
+            .zip(&traces)
+            .map(|((variant, results), trace)| Panel {
+                label: variant.label(),
+                trace,
+                result: &results[a.plot_trial],
+            })
+            .collect();
+        let model = a
+            .checkpoint
+            .as_ref()
+            .map_or("no model (no --checkpoint)".to_string(), |c| {
+                format!("SGM: {}", c.display())
+            });
+        let title = [
+            format!("navigate · trial {} of seed {}", a.plot_trial, a.seed),
+            format!("{model}; the same crowd for every controller"),
+        ];
+        sgm_sim::nav_plot::draw_trial(path, &panels, cfg.scenario.arena, goal, frame_dt, &title)?;
         eprintln!("trial {} drawn to {}", a.plot_trial, path.display());
     }
     if let Some(path) = &a.json {
