@@ -40,6 +40,22 @@ pub struct StreamOptions {
     pub format: OutputFormat,
     /// Stop at the first bad row or refused frame.
     pub strict: bool,
+    /// Model units (metres) per input unit: positions are multiplied by it on the way in and
+    /// forecasts divided by it on the way out (1 for metres; an SDD scene's metres per pixel
+    /// for pixel tracks).
+    pub scale: f64,
+}
+
+impl Default for StreamOptions {
+    fn default() -> Self {
+        StreamOptions {
+            fps: None,
+            top: None,
+            format: OutputFormat::Json,
+            strict: false,
+            scale: 1.0,
+        }
+    }
 }
 
 /// What a stream did.
@@ -208,7 +224,12 @@ fn write_frame(
                             let path: Vec<[f64; 2]> = m
                                 .path
                                 .iter()
-                                .map(|p| [round(p[0], 1e-4), round(p[1], 1e-4)])
+                                .map(|p| {
+                                    [
+                                        round(p[0] / opts.scale, 1e-4),
+                                        round(p[1] / opts.scale, 1e-4),
+                                    ]
+                                })
                                 .collect();
                             json!({
                                 "probability": round(f64::from(m.probability), 1e-6),
@@ -241,8 +262,8 @@ fn write_frame(
                             round(f64::from(mode.probability), 1e-6),
                             s + 1,
                             round(*t, 1e-6),
-                            round(p[0], 1e-4),
-                            round(p[1], 1e-4)
+                            round(p[0] / opts.scale, 1e-4),
+                            round(p[1] / opts.scale, 1e-4)
                         )?;
                     }
                 }
@@ -307,7 +328,7 @@ impl Stream<'_> {
 
     /// One parsed (or failed) row.
     fn take(&mut self, row: std::result::Result<Row, String>) -> Result<()> {
-        let row = match row {
+        let mut row = match row {
             Ok(row) => row,
             Err(message) => {
                 self.stats.bad_rows += 1;
@@ -319,6 +340,8 @@ impl Stream<'_> {
             }
         };
         self.stats.rows += 1;
+        row.obs.x *= self.opts.scale;
+        row.obs.y *= self.opts.scale;
         match &mut self.pending {
             Some(p) if p.time == row.time => p.rows.push(row.obs),
             _ => {
@@ -332,6 +355,121 @@ impl Stream<'_> {
         }
         Ok(())
     }
+}
+
+/// The shipped models (`models/<name>`), each with the words a file or folder name may call
+/// its kind of data by (ETH/UCY's file names, SDD's scenes).
+pub const SHIPPED: &[(&str, &[&str])] = &[
+    ("eth", &["eth"]),
+    ("hotel", &["hotel"]),
+    ("univ", &["univ", "uni", "students001", "students003"]),
+    ("zara1", &["zara1", "zara01"]),
+    ("zara2", &["zara2", "zara02"]),
+    (
+        "sdd",
+        &[
+            "sdd",
+            "stanford",
+            "bookstore",
+            "coupa",
+            "deathcircle",
+            "gates",
+            "hyang",
+            "little",
+            "nexus",
+            "quad",
+        ],
+    ),
+    ("sim", &["sim", "simulated"]),
+];
+
+/// The model used when nothing names one: the ETH/UCY model trained on the other four scenes.
+pub const FALLBACK: &str = "univ";
+
+/// The shipped model a path names by its words (split at anything not a letter or digit,
+/// case-folded): the file name first, then its folders from the nearest up. A name that calls
+/// two kinds of data (or `eth_ucy`, all five scenes) says nothing.
+pub fn scene_of_path(path: &std::path::Path) -> Option<&'static str> {
+    let parts: Vec<String> = path
+        .iter()
+        .rev()
+        .enumerate()
+        .map(|(i, part)| {
+            let part = part.to_string_lossy().to_lowercase();
+            // The file name without its extension.
+            if i == 0 {
+                part.rsplit_once('.')
+                    .map_or(part.clone(), |(stem, _)| stem.to_string())
+            } else {
+                part
+            }
+        })
+        .collect();
+    for part in parts {
+        if matches!(part.as_str(), "eth_ucy" | "ethucy" | "eth-ucy") {
+            continue;
+        }
+        let words: Vec<&str> = part.split(|c: char| !c.is_ascii_alphanumeric()).collect();
+        let named: std::collections::BTreeSet<&'static str> = SHIPPED
+            .iter()
+            .filter(|(_, aliases)| words.iter().any(|w| aliases.contains(w)))
+            .map(|(name, _)| *name)
+            .collect();
+        if named.len() == 1 {
+            return named.into_iter().next();
+        }
+    }
+    None
+}
+
+/// Which model `sgm-predict` loads, and why: `checkpoint` when given; else `models/<scene>`
+/// for `scene`; else the shipped model for the scene type the input file's name calls its data
+/// by ([`scene_of_path`]); else `models/univ` ([`FALLBACK`]).
+///
+/// # Errors
+/// A `scene` that is not a shipped model's name, or a chosen `models/<name>` that is not there.
+pub fn choose_checkpoint(
+    checkpoint: Option<&std::path::Path>,
+    scene: Option<&str>,
+    input: Option<&std::path::Path>,
+    models: &std::path::Path,
+) -> Result<(std::path::PathBuf, String)> {
+    if let Some(dir) = checkpoint {
+        return Ok((dir.to_path_buf(), "--checkpoint".into()));
+    }
+    let names = || {
+        SHIPPED
+            .iter()
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    let (name, why) = match (scene, input.and_then(scene_of_path)) {
+        (Some(scene), _) => {
+            let Some((name, _)) = SHIPPED.iter().find(|(n, _)| *n == scene) else {
+                bail!("--scene {scene}: not a shipped model (one of {})", names());
+            };
+            (*name, format!("--scene {name}"))
+        }
+        (None, Some(name)) => {
+            let file = input.map(|p| p.display().to_string()).unwrap_or_default();
+            (name, format!("{file} names {name}'s data"))
+        }
+        (None, None) => (
+            FALLBACK,
+            "the default: no --checkpoint or --scene, and the input's name calls no scene"
+                .to_string(),
+        ),
+    };
+    let dir = models.join(name);
+    if !dir.join("model_config.json").is_file() {
+        bail!(
+            "{}: no shipped model there ({why}); run from the repository root, set \
+             --models-dir (SGM_MODELS_DIR), or pass --checkpoint",
+            dir.display()
+        );
+    }
+    Ok((dir, why))
 }
 
 /// The row of one JSON line (its keys play the CSV header's part).
@@ -356,8 +494,8 @@ fn json_row(line_no: usize, line: &str, fps: Option<f64>) -> std::result::Result
 /// `out`; reports skipped rows and refused frames on `err`.
 ///
 /// # Errors
-/// Unreadable input, a CSV header without the needed columns, a failed write, or (with
-/// `strict`) the first bad row or refused frame.
+/// Unreadable input, a CSV header without the needed columns, a failed write, a scale that is
+/// not a positive number, or (with `strict`) the first bad row or refused frame.
 pub fn run(
     predictor: &mut Predictor,
     mut input: impl BufRead,
@@ -365,6 +503,12 @@ pub fn run(
     err: &mut dyn Write,
     opts: &StreamOptions,
 ) -> Result<StreamStats> {
+    if !(opts.scale.is_finite() && opts.scale > 0.0) {
+        bail!(
+            "the scale must be a positive number of model units per input unit, not {}",
+            opts.scale
+        );
+    }
     let json_lines = input
         .fill_buf()
         .context("reading the input")?
@@ -445,10 +589,8 @@ mod tests {
 
     fn opts(format: OutputFormat) -> StreamOptions {
         StreamOptions {
-            fps: None,
-            top: None,
             format,
-            strict: false,
+            ..StreamOptions::default()
         }
     }
 
@@ -460,6 +602,110 @@ mod tests {
             String::from_utf8(out).unwrap(),
             String::from_utf8(err).unwrap(),
         )
+    }
+
+    #[test]
+    fn input_names_pick_the_shipped_model_for_their_data() {
+        use std::path::Path;
+        let of = |p: &str| scene_of_path(Path::new(p));
+        assert_eq!(of("examples/streaming/zara1_tracks.csv"), Some("zara1"));
+        assert_eq!(of("/data/eth_ucy/hotel/test/biwi_hotel.txt"), Some("hotel"));
+        assert_eq!(of("/data/eth_ucy/univ/test/students003.txt"), Some("univ"));
+        assert_eq!(of("crowds_zara02.txt"), Some("zara2"));
+        assert_eq!(of("/data/eth_ucy/tracks.csv"), None, "eth_ucy is all five");
+        assert_eq!(of("runs/SDD/DeathCircle-video1.csv"), Some("sdd"));
+        assert_eq!(of("sim/test/scene_004.txt"), Some("sim"));
+        assert_eq!(of("hotel_vs_zara1.csv"), None, "two kinds: no word");
+        assert_eq!(
+            of("my/hotel/hotel_vs_zara1.csv"),
+            Some("hotel"),
+            "then its folder"
+        );
+        assert_eq!(of("lab/tracker.csv"), None);
+        assert_eq!(of("gatesville.csv"), None, "whole words only");
+
+        let root = tempfile::tempdir().unwrap();
+        let models = root.path();
+        for name in ["univ", "zara1"] {
+            std::fs::create_dir_all(models.join(name)).unwrap();
+            std::fs::write(models.join(name).join("model_config.json"), "{}").unwrap();
+        }
+        let choose = |c: Option<&str>, s: Option<&str>, i: Option<&str>| {
+            choose_checkpoint(c.map(Path::new), s, i.map(Path::new), models)
+        };
+        let (dir, why) = choose(Some("runs/x/best"), Some("zara1"), None).unwrap();
+        assert_eq!(
+            (dir.as_path(), why.as_str()),
+            (Path::new("runs/x/best"), "--checkpoint")
+        );
+        let (dir, why) = choose(None, Some("zara1"), Some("hotel.csv")).unwrap();
+        assert_eq!(dir, models.join("zara1"));
+        assert_eq!(why, "--scene zara1");
+        let (dir, why) = choose(None, None, Some("examples/zara1_tracks.csv")).unwrap();
+        assert_eq!(dir, models.join("zara1"));
+        assert!(why.contains("zara1_tracks.csv names zara1"), "{why}");
+        let (dir, why) = choose(None, None, None).unwrap();
+        assert_eq!(dir, models.join("univ"));
+        assert!(why.contains("default"), "{why}");
+        let e = choose(None, Some("atlantis"), None)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("--scene atlantis") && e.contains("zara1, zara2"),
+            "{e}"
+        );
+        let e = choose(None, None, Some("biwi_hotel.txt"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("hotel: no shipped model there") && e.contains("--checkpoint"),
+            "{e}"
+        );
+    }
+
+    /// Pixel tracks with a scale give the metre tracks' forecasts, in pixels.
+    #[test]
+    fn a_scale_maps_input_units_to_the_models_and_back() {
+        let metres = "time,id,x,y\n0.0,1,0.0,0.0\n0.0,2,5.0,1.0\n0.4,1,0.5,0.0\n0.4,2,4.5,1.0\n";
+        let pixels =
+            "time,id,x,y\n0.0,1,0.0,0.0\n0.0,2,250.0,50.0\n0.4,1,25.0,0.0\n0.4,2,225.0,50.0\n";
+        let (_, m, _) = go(metres, &opts(OutputFormat::Json));
+        let scaled = StreamOptions {
+            scale: 0.02,
+            ..opts(OutputFormat::Json)
+        };
+        let (r, px, err) = go(pixels, &scaled);
+        r.unwrap();
+        assert!(err.is_empty(), "{err}");
+        let last = |s: &str| -> serde_json::Value {
+            serde_json::from_str(s.lines().last().unwrap()).unwrap()
+        };
+        let (m, px) = (last(&m), last(&px));
+        let path = |v: &serde_json::Value| -> Vec<f64> {
+            v["people"][1]["modes"][0]["path"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(|p| [p[0].as_f64().unwrap(), p[1].as_f64().unwrap()])
+                .collect()
+        };
+        let (a, b) = (path(&m), path(&px));
+        assert!(!a.is_empty());
+        for (a, b) in a.iter().zip(&b) {
+            assert!((a * 50.0 - b).abs() < 1e-2, "{a} m against {b} px");
+        }
+        assert!(
+            a.iter().any(|v| v.abs() > 1.0),
+            "the forecast is not at the origin"
+        );
+        // A scale that is no scale.
+        for bad in [0.0, -1.0, f64::NAN] {
+            let o = StreamOptions {
+                scale: bad,
+                ..opts(OutputFormat::Json)
+            };
+            assert!(go(metres, &o).0.is_err());
+        }
     }
 
     /// Two walkers over three frames: a JSON line per frame, people once seen twice, K modes

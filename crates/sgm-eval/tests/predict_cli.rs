@@ -14,6 +14,7 @@ fn root() -> PathBuf {
 fn predict(args: &[&str], stdin: &[u8]) -> std::process::Output {
     let mut child = Command::new(env!("CARGO_BIN_EXE_sgm-predict"))
         .current_dir(root())
+        .env_remove("SGM_MODELS_DIR")
         .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
@@ -104,4 +105,47 @@ fn a_bad_line_is_reported_and_the_stream_goes_on_unless_strict() {
     let out = predict(&["--checkpoint", "models/nowhere"], input);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("models/nowhere"));
+}
+
+#[test]
+fn the_default_model_is_the_shipped_one_for_the_inputs_scene() {
+    let input = b"time,id,x,y\n0.0,1,0.0,0.0\n0.4,1,0.5,0.0\n";
+    // From the file's name: the sample is zara1's.
+    let out = predict(
+        &[
+            "--input",
+            "examples/streaming/zara1_tracks.csv",
+            "--top",
+            "1",
+        ],
+        b"",
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains(
+            "model models/zara1 (examples/streaming/zara1_tracks.csv names zara1's data)"
+        ),
+        "{stderr}"
+    );
+    // Named: --scene.
+    let out = predict(&["--scene", "hotel"], input);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("model models/hotel (--scene hotel)"),
+        "{stderr}"
+    );
+    // Nothing names one (stdin): models/univ, said so.
+    let out = predict(&[], input);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("model models/univ (the default"),
+        "{stderr}"
+    );
+    // A scene that is not shipped.
+    let out = predict(&["--scene", "atlantis"], input);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--scene atlantis: not a shipped model"));
 }

@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! sgm-predict --checkpoint models/zara1 < tracks.csv > forecasts.jsonl
-//! tracker | sgm-predict --robot 0 --top 3 --format csv
+//! sgm-predict --input examples/streaming/zara1_tracks.csv   # models/zara1, from the name
+//! tracker | sgm-predict --scene sim --robot 0 --top 3 --format csv
 //! ```
 //!
 //! Reads `time,id,x,y` CSV (or `frame,agent,x,y` with `--fps`, or JSON lines with those keys)
@@ -16,17 +17,26 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Parser;
 use sgm_eval::device;
-use sgm_eval::stream::{OutputFormat, StreamOptions, run};
+use sgm_eval::stream::{OutputFormat, StreamOptions, choose_checkpoint, run};
 use sgm_model::{Predictor, PredictorSettings};
 
 /// Forecast every tracked person's K futures, frame by frame, from a stream of observations.
 #[derive(Debug, Parser)]
 #[command(name = "sgm-predict", version)]
 struct Args {
-    /// Model directory (a run's `best/` or a shipped `models/<scene>`); default `models/univ`,
-    /// the ETH/UCY model (metres, 0.4 s steps) trained on the other four scenes.
-    #[arg(long, default_value = "models/univ")]
-    checkpoint: PathBuf,
+    /// Model directory (a run's `best/` or a shipped `models/<scene>`). Default: the shipped
+    /// model for `--scene`, else for the scene the input file's name calls its data by
+    /// (`zara1_tracks.csv` → `models/zara1`; SDD scene names → `models/sdd`), else
+    /// `models/univ`, the ETH/UCY model trained on the other four scenes. Which one and why
+    /// goes to stderr.
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Use the shipped model of this scene type: eth, hotel, univ, zara1, zara2, sdd or sim.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Where the shipped models are.
+    #[arg(long, env = "SGM_MODELS_DIR", default_value = "models")]
+    models_dir: PathBuf,
     /// Observations file (CSV with a header, or JSON lines); default stdin.
     #[arg(long)]
     input: Option<PathBuf>,
@@ -51,6 +61,11 @@ struct Args {
     /// m/s: faster moves between two observations of an id are refused (id switches).
     #[arg(long, default_value_t = 12.0)]
     max_speed: f64,
+    /// Model units (metres) per input unit: 1 for metres; for pixel tracks the scene's metres
+    /// per pixel (SDD's are in the dataset's `meters_per_pixel.csv`). Forecasts come back in
+    /// the input's units.
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
     /// Stop at the first bad row or refused frame (default: report it on stderr, go on).
     #[arg(long)]
     strict: bool,
@@ -62,8 +77,15 @@ struct Args {
 fn main() -> Result<()> {
     let args = Args::parse();
     let device = device(&args.device)?;
-    let mut predictor = Predictor::load(&args.checkpoint, &device)
-        .with_context(|| format!("loading the model in {}", args.checkpoint.display()))?
+    let (checkpoint, why) = choose_checkpoint(
+        args.checkpoint.as_deref(),
+        args.scene.as_deref(),
+        args.input.as_deref(),
+        &args.models_dir,
+    )?;
+    eprintln!("sgm-predict: model {} ({why})", checkpoint.display());
+    let mut predictor = Predictor::load(&checkpoint, &device)
+        .with_context(|| format!("loading the model in {}", checkpoint.display()))?
         .with_settings(PredictorSettings {
             max_unseen: args.max_unseen,
             max_speed: args.max_speed,
@@ -86,6 +108,7 @@ fn main() -> Result<()> {
         top: args.top,
         format: args.format,
         strict: args.strict,
+        scale: args.scale,
     };
     let source = args
         .input
