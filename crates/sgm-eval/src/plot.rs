@@ -458,30 +458,38 @@ pub fn draw_chosen(
 mod tests {
     use super::*;
 
-    #[test]
-    fn the_community_figure_needs_groups_and_assignments() {
-        use sgm_data::{AgentInfo, CoordScale, Unit};
+    use sgm_data::{AgentInfo, CoordScale, Unit};
+
+    /// A window of `agents` walking along x in rows one apart, observed 3 steps, 2 to come.
+    fn toy_window(agents: Vec<AgentInfo>, unit: Unit) -> Window {
         let (t_obs, t_pred) = (3, 2);
-        let positions = (0..3)
+        let positions = (0..agents.len())
             .flat_map(|i| (0..t_obs + t_pred).map(move |t| [t as f32 * 0.4, i as f32]))
             .collect();
-        let mut w = Window {
+        Window {
             scene: "toy".into(),
             source: "toy".into(),
             frames: (0..5).collect(),
             t_obs,
             t_pred,
             dt: 0.4,
-            unit: Unit::Meters,
+            unit,
             coord_scale: CoordScale::IDENTITY,
-            agents: (0..3)
-                .map(|i| AgentInfo {
-                    group: Some(i / 2),
-                    ..AgentInfo::pedestrian(i)
-                })
-                .collect(),
+            agents,
             positions,
-        };
+        }
+    }
+
+    #[test]
+    fn the_community_figure_needs_groups_and_assignments() {
+        let agents = (0..3)
+            .map(|i| AgentInfo {
+                group: Some(i / 2),
+                ..AgentInfo::pedestrian(i)
+            })
+            .collect();
+        let mut w = toy_window(agents, Unit::Meters);
+        let t_pred = w.t_pred;
         let mut f = WindowForecast {
             modes: vec![vec![vec![[0.0, 0.0]; t_pred]]; 3],
             probs: vec![vec![1.0]; 3],
@@ -503,25 +511,9 @@ mod tests {
 
     #[test]
     fn a_window_figure_is_drawn_and_its_errors_name_the_file() {
-        use sgm_data::{AgentInfo, CoordScale, Unit};
-        let (t_obs, t_pred) = (3, 2);
-        let positions = (0..2)
-            .flat_map(|i| (0..t_obs + t_pred).map(move |t| [t as f32 * 0.4, i as f32]))
-            .collect();
         let mut agents: Vec<AgentInfo> = (0..2).map(AgentInfo::pedestrian).collect();
         agents[1].is_robot = true;
-        let w = Window {
-            scene: "toy".into(),
-            source: "toy".into(),
-            frames: (0..5).collect(),
-            t_obs,
-            t_pred,
-            dt: 0.4,
-            unit: Unit::Pixels,
-            coord_scale: CoordScale::IDENTITY,
-            agents,
-            positions,
-        };
+        let w = toy_window(agents, Unit::Pixels);
         let mode = |dy: f32| vec![[1.2, dy], [1.6, dy]];
         let f = WindowForecast {
             modes: vec![vec![mode(0.0), mode(0.3)], vec![mode(1.0), mode(1.4)]],

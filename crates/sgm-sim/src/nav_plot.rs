@@ -51,156 +51,149 @@ pub fn draw_trial(
     frame_dt: f64,
     title: &[String],
 ) -> Result<()> {
-    draw(path, panels, arena, goal, frame_dt, title).with_context(|| path.display().to_string())
-}
-
-fn draw(
-    path: &Path,
-    panels: &[Panel<'_>],
-    arena: f64,
-    goal: DVec2,
-    frame_dt: f64,
-    title: &[String],
-) -> Result<()> {
-    let count = panels.len().max(1);
-    let size = (560 * count as u32 + figure::LEGEND_WIDTH, 690);
-    let root = BitMapBackend::new(path, size).into_drawing_area();
-    root.fill(&WHITE).map_err(drawing)?;
-    let below = figure::title(&root, title)?;
-    let (left, right) = figure::with_legend_column(&below);
-    let h = arena / 2.0 + 0.5;
-    let mut any_forecast = false;
-    for (area, panel) in left.split_evenly((1, count)).iter().zip(panels) {
-        let trace = panel.trace;
-        let area = figure::caption(area, &format!("{}: {}", panel.label, outcome(panel.result)))?;
-        let mut chart = figure::map_chart(&area, [(-h, -h), (h, h)], "m", 0.5)?;
-        chart
-            .draw_series(std::iter::once(Rectangle::new(
-                [(-arena / 2.0, -arena / 2.0), (arena / 2.0, arena / 2.0)],
-                BLACK.mix(0.3).stroke_width(1),
-            )))
-            .map_err(drawing)?;
-        // Paths per agent.
-        let mut paths: BTreeMap<i64, (Traced, Vec<(f64, f64)>)> = BTreeMap::new();
-        for frame in &trace.frames {
-            for a in frame {
-                paths
-                    .entry(a.id)
-                    .or_insert((*a, Vec::new()))
-                    .1
-                    .push((a.pos.x, a.pos.y));
-            }
-        }
-        // Pedestrians first, the robot on top.
-        let mut order: Vec<&(Traced, Vec<(f64, f64)>)> = paths.values().collect();
-        order.sort_by_key(|(a, _)| a.robot);
-        for (a, pts) in order {
-            let style = match (a.robot, a.group) {
-                (true, _) => BLACK.stroke_width(4),
-                (false, Some(g)) => Palette99::pick(g).stroke_width(2),
-                (false, None) => ALONE.stroke_width(1),
-            };
+    let draw = || -> Result<()> {
+        let count = panels.len().max(1);
+        let size = (560 * count as u32 + figure::LEGEND_WIDTH, 690);
+        let root = BitMapBackend::new(path, size).into_drawing_area();
+        root.fill(&WHITE).map_err(drawing)?;
+        let below = figure::title(&root, title)?;
+        let (left, right) = figure::with_legend_column(&below);
+        let h = arena / 2.0 + 0.5;
+        let mut any_forecast = false;
+        for (area, panel) in left.split_evenly((1, count)).iter().zip(panels) {
+            let trace = panel.trace;
+            let area =
+                figure::caption(area, &format!("{}: {}", panel.label, outcome(panel.result)))?;
+            let mut chart = figure::map_chart(&area, [(-h, -h), (h, h)], "m", 0.5)?;
             chart
-                .draw_series(LineSeries::new(pts.iter().copied(), style))
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(-arena / 2.0, -arena / 2.0), (arena / 2.0, arena / 2.0)],
+                    BLACK.mix(0.3).stroke_width(1),
+                )))
                 .map_err(drawing)?;
-            if a.robot
-                && let Some(&start) = pts.first()
-            {
-                chart
-                    .draw_series(std::iter::once(Rectangle::new(
-                        [
-                            (start.0 - 0.2, start.1 - 0.2),
-                            (start.0 + 0.2, start.1 + 0.2),
-                        ],
-                        BLACK.filled(),
-                    )))
-                    .map_err(drawing)?;
+            // Paths per agent.
+            let mut paths: BTreeMap<i64, (Traced, Vec<(f64, f64)>)> = BTreeMap::new();
+            for frame in &trace.frames {
+                for a in frame {
+                    paths
+                        .entry(a.id)
+                        .or_insert((*a, Vec::new()))
+                        .1
+                        .push((a.pos.x, a.pos.y));
+                }
             }
-        }
-        chart
-            .draw_series(std::iter::once(Cross::new(
-                (goal.x, goal.y),
-                8,
-                BLACK.stroke_width(3),
-            )))
-            .map_err(drawing)?;
-        // The closest frame: positions and forecasts.
-        if let Some(closest) = &trace.closest
-            && let Some(agents) = trace.frames.get(closest.frame)
-        {
-            for (id, modes) in &closest.forecasts {
-                let Some(now) = agents.iter().find(|a| a.id == *id).map(|a| a.pos) else {
-                    continue;
+            // Pedestrians first, the robot on top.
+            let mut order: Vec<&(Traced, Vec<(f64, f64)>)> = paths.values().collect();
+            order.sort_by_key(|(a, _)| a.robot);
+            for (a, pts) in order {
+                let style = match (a.robot, a.group) {
+                    (true, _) => BLACK.stroke_width(4),
+                    (false, Some(g)) => Palette99::pick(g).stroke_width(2),
+                    (false, None) => ALONE.stroke_width(1),
                 };
-                let max_p = modes.iter().map(|m| m.1).fold(1e-12, f64::max);
-                for (mode, p) in modes {
-                    any_forecast = true;
-                    let line =
-                        std::iter::once((now.x, now.y)).chain(mode.iter().map(|q| (q.x, q.y)));
+                chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), style))
+                    .map_err(drawing)?;
+                if a.robot
+                    && let Some(&start) = pts.first()
+                {
                     chart
-                        .draw_series(LineSeries::new(
-                            line,
-                            RED.mix(0.1 + 0.8 * p / max_p).stroke_width(1),
-                        ))
+                        .draw_series(std::iter::once(Rectangle::new(
+                            [
+                                (start.0 - 0.2, start.1 - 0.2),
+                                (start.0 + 0.2, start.1 + 0.2),
+                            ],
+                            BLACK.filled(),
+                        )))
                         .map_err(drawing)?;
                 }
             }
-            for &Traced {
-                pos: p,
-                robot,
-                group,
-                ..
-            } in agents
+            chart
+                .draw_series(std::iter::once(Cross::new(
+                    (goal.x, goal.y),
+                    8,
+                    BLACK.stroke_width(3),
+                )))
+                .map_err(drawing)?;
+            // The closest frame: positions and forecasts.
+            if let Some(closest) = &trace.closest
+                && let Some(agents) = trace.frames.get(closest.frame)
             {
-                let colour = match (robot, group) {
-                    (true, _) => BLACK.to_rgba(),
-                    (false, Some(g)) => Palette99::pick(g).to_rgba(),
-                    (false, None) => ALONE.to_rgba(),
-                };
-                chart
-                    .draw_series(std::iter::once(Circle::new(
-                        (p.x, p.y),
-                        if robot { 7 } else { 5 },
-                        colour.filled(),
-                    )))
-                    .map_err(drawing)?;
+                for (id, modes) in &closest.forecasts {
+                    let Some(now) = agents.iter().find(|a| a.id == *id).map(|a| a.pos) else {
+                        continue;
+                    };
+                    let max_p = modes.iter().map(|m| m.1).fold(1e-12, f64::max);
+                    for (mode, p) in modes {
+                        any_forecast = true;
+                        let line =
+                            std::iter::once((now.x, now.y)).chain(mode.iter().map(|q| (q.x, q.y)));
+                        chart
+                            .draw_series(LineSeries::new(
+                                line,
+                                RED.mix(0.1 + 0.8 * p / max_p).stroke_width(1),
+                            ))
+                            .map_err(drawing)?;
+                    }
+                }
+                for &Traced {
+                    pos: p,
+                    robot,
+                    group,
+                    ..
+                } in agents
+                {
+                    let colour = match (robot, group) {
+                        (true, _) => BLACK.to_rgba(),
+                        (false, Some(g)) => Palette99::pick(g).to_rgba(),
+                        (false, None) => ALONE.to_rgba(),
+                    };
+                    chart
+                        .draw_series(std::iter::once(Circle::new(
+                            (p.x, p.y),
+                            if robot { 7 } else { 5 },
+                            colour.filled(),
+                        )))
+                        .map_err(drawing)?;
+                }
             }
         }
-    }
-    let closest_at = panels
-        .iter()
-        .filter_map(|p| p.trace.closest.as_ref())
-        .map(|c| format!("{:.1}", c.frame as f64 * frame_dt))
-        .collect::<Vec<_>>()
-        .join(" / ");
-    let swatches: Vec<RGBAColor> = (0..4).map(|i| Palette99::pick(i).to_rgba()).collect();
-    let mut entries = vec![
-        Entry::new(Key::Line(BLACK.to_rgba(), 4), "robot's path"),
-        Entry::new(Key::Square(BLACK.to_rgba()), "robot's start"),
-        Entry::new(Key::Cross(BLACK.to_rgba()), "robot's goal"),
-        Entry::new(
-            Key::Swatches(swatches),
-            "pedestrians in a group,\none colour per group",
-        ),
-        Entry::new(Key::Line(ALONE.to_rgba(), 1), "pedestrians walking alone"),
-        Entry::new(
-            Key::Dot(RGBColor(90, 90, 90).to_rgba(), 5),
-            format!("everyone at the robot's\nclosest approach\n(t = {closest_at} s)"),
-        ),
-    ];
-    if any_forecast {
+        let closest_at = panels
+            .iter()
+            .filter_map(|p| p.trace.closest.as_ref())
+            .map(|c| format!("{:.1}", c.frame as f64 * frame_dt))
+            .collect::<Vec<_>>()
+            .join(" / ");
+        let swatches: Vec<RGBAColor> = (0..4).map(|i| Palette99::pick(i).to_rgba()).collect();
+        let mut entries = vec![
+            Entry::new(Key::Line(BLACK.to_rgba(), 4), "robot's path"),
+            Entry::new(Key::Square(BLACK.to_rgba()), "robot's start"),
+            Entry::new(Key::Cross(BLACK.to_rgba()), "robot's goal"),
+            Entry::new(
+                Key::Swatches(swatches),
+                "pedestrians in a group,\none colour per group",
+            ),
+            Entry::new(Key::Line(ALONE.to_rgba(), 1), "pedestrians walking alone"),
+            Entry::new(
+                Key::Dot(RGBColor(90, 90, 90).to_rgba(), 5),
+                format!("everyone at the robot's\nclosest approach\n(t = {closest_at} s)"),
+            ),
+        ];
+        if any_forecast {
+            entries.push(Entry::new(
+                Key::Opacities(RED.to_rgba()),
+                "forecasts the controller\nhad then, opacity ∝ p",
+            ));
+        }
         entries.push(Entry::new(
-            Key::Opacities(RED.to_rgba()),
-            "forecasts the controller\nhad then, opacity ∝ p",
+            Key::Line(BLACK.mix(0.3), 1),
+            "arena; axes in metres",
         ));
-    }
-    entries.push(Entry::new(
-        Key::Line(BLACK.mix(0.3), 1),
-        "arena; axes in metres",
-    ));
-    figure::legend(&right, &entries)?;
-    root.present().map_err(drawing)?;
-    Ok(())
+        figure::legend(&right, &entries)?;
+        root.present().map_err(drawing)?;
+        Ok(())
+    };
+    draw().with_context(|| path.display().to_string())
 }
 
 #[cfg(test)]
