@@ -177,7 +177,17 @@ fn draw_window_inner(
             };
             if let Some(end) = agent[k].last() {
                 let (px, py) = chart.backend_coord(&point(end));
-                figure::draw_text(&left, &format!("{p:.2}"), (px - bx + 4, py - by), style)?;
+                let (x, y) = (px - bx + 4, py - by);
+                let label = format!("{p:.2}");
+                // On a light box, so it reads over the modes.
+                let w = figure::text_width(&label, style.size).ceil() as i32;
+                let h = style.size as i32;
+                left.draw(&Rectangle::new(
+                    [(x - 2, y - 1), (x + w + 2, y + h + 1)],
+                    WHITE.mix(0.8).filled(),
+                ))
+                .map_err(drawing)?;
+                figure::draw_text(&left, &label, (x, y), style)?;
             }
         }
     }
