@@ -14,7 +14,7 @@
 use anyhow::{Context, Result};
 use burn::prelude::*;
 use sgm_data::{SceneBatch, Window};
-use sgm_model::{Anchors, SgmConfig, fit_anchors};
+use sgm_model::{Anchors, SgmConfig, fit_anchors, plausible_residuals};
 
 use crate::forecast::ModelForecaster;
 
@@ -26,13 +26,14 @@ pub const SEED: u64 = 0;
 const BATCH: usize = 256;
 
 /// Fits `config.modes` anchors on `windows` (model units, the frame `config` decodes in),
-/// seeded by `seed`.
+/// seeded by `seed`, on the agents within `config.anchor_max_speed` of constant velocity; also
+/// returns how many agents were left out.
 pub fn fit_on_windows(
     config: &SgmConfig,
     windows: &[Window],
     seed: u64,
     device: &Device,
-) -> Result<Anchors> {
+) -> Result<(Anchors, usize)> {
     let mut residuals = Vec::new();
     for chunk in windows.chunks(BATCH) {
         let batch = SceneBatch::from_windows(chunk, device).context("batching windows")?;
@@ -47,7 +48,22 @@ pub fn fit_on_windows(
         residuals.iter().all(|r| r.is_finite()),
         "a non-finite future residual (positions too large for f32 in model units?)"
     );
-    Ok(fit_anchors(&residuals, config.modes, config.t_pred, seed))
+    let (kept, dropped) = plausible_residuals(
+        &residuals,
+        config.t_pred,
+        config.dt,
+        config.anchor_max_speed,
+    );
+    anyhow::ensure!(
+        !kept.is_empty(),
+        "every one of the {dropped} training agents leaves constant velocity faster than \
+         model.anchor_max_speed = {} (units per second): are the positions in metres?",
+        config.anchor_max_speed
+    );
+    Ok((
+        fit_anchors(&kept, config.modes, config.t_pred, seed),
+        dropped,
+    ))
 }
 
 /// The CV + anchors baseline for windows like `train` (same T_obs, T', dt): anchors fitted on
@@ -64,7 +80,7 @@ pub fn cv_anchors(
         .with_t_obs(first.t_obs)
         .with_t_pred(first.t_pred)
         .with_dt(first.dt as f64);
-    let anchors = fit_on_windows(&config, train, seed, device)?;
+    let (anchors, _) = fit_on_windows(&config, train, seed, device)?;
     device.seed(seed);
     let mut model = config.init(device);
     model.set_anchors(&anchors);

@@ -4,12 +4,21 @@
 //! ```text
 //! r_i = local_i(Y_i) − CV_i                        [T'·2] per real training agent
 //!       local_i: agent i's heading frame (crate::frame), CV_i = t·R_i(p_i^T − p_i^{T−1})
-//! anchors a_k, k = 1..K = k-means(r) (k-means++ seeding, Lloyd iterations, seeded)
+//! kept: max_k |r_i,k| / (k·dt) ≤ v_max             (anchor_max_speed, 3 m/s; 0: keep all)
+//! anchors a_k, k = 1..K = k-means(kept r) (k-means++ seeding, Lloyd iterations, seeded)
 //! weights w_k = |cluster k| / Σ|cluster|           (the decoder's initial mode probabilities)
 //! ```
 //!
 //! So that at initialisation the decoder's K modes CV + a_k, weighted by w_k, are a data-fitted
-//! sampled constant-velocity model, which training refines. The fit runs on host vectors; the
+//! sampled constant-velocity model, which training refines.
+//!
+//! The speed bound leaves tracking glitches out of the fit: an agent whose future leaves its
+//! constant-velocity line faster than `v_max` on average up to some step (a id switch or a
+//! coordinate jump, not a walk). k-means++ seeds favour such far points and an emptied cluster
+//! is reseeded at the farthest one, so without the bound 6 of SDD's 20 anchors sat 17-108 m
+//! from constant velocity after 4.8 s on the 0.7 % of its training agents that break 3 m/s. No
+//! ETH/UCY or simulated training agent breaks it, so their anchors are the same with or
+//! without it. The fit runs on host vectors; the
 //! residuals come from the same frame code the model predicts in.
 //!
 //! Dimension legend: B scenes, N agents, T = T_obs + T' steps, K modes.
@@ -213,6 +222,36 @@ pub fn kmeans(
     (centres, shares)
 }
 
+/// The residuals (`T' · 2` values per agent, from [`future_residuals`]) of the agents whose
+/// distance from their constant-velocity line at every step k = 1..T' is at most
+/// `max_speed · k · dt` (model units and seconds), and how many were left out. `max_speed`
+/// 0 keeps every agent.
+pub fn plausible_residuals(
+    residuals: &[f32],
+    t_pred: usize,
+    dt: f64,
+    max_speed: f64,
+) -> (Vec<f32>, usize) {
+    let dim = t_pred * 2;
+    if max_speed <= 0.0 || dim == 0 {
+        return (residuals.to_vec(), 0);
+    }
+    let mut kept = Vec::with_capacity(residuals.len());
+    let mut dropped = 0;
+    for agent in residuals.chunks_exact(dim) {
+        let plausible = agent.chunks_exact(2).enumerate().all(|(k, r)| {
+            let bound = max_speed * (k + 1) as f64 * dt;
+            f64::from(r[0]).hypot(f64::from(r[1])) <= bound
+        });
+        if plausible {
+            kept.extend_from_slice(agent);
+        } else {
+            dropped += 1;
+        }
+    }
+    (kept, dropped)
+}
+
 /// Fits K anchors to residuals from [`future_residuals`] (`T' · 2` values per agent).
 /// At most `max_samples` agents are used, evenly spaced (k-means is O(samples · K) per pass).
 pub fn fit_anchors(residuals: &[f32], modes: usize, t_pred: usize, seed: u64) -> Anchors {
@@ -245,6 +284,39 @@ pub fn fit_anchors(residuals: &[f32], modes: usize, t_pred: usize, seed: u64) ->
 mod tests {
     use super::*;
     use crate::mamba::scan::tests::device;
+
+    #[test]
+    fn implausible_residuals_are_left_out_of_the_fit() {
+        // T' = 3, dt 0.4, bound 3 m/s: 1.2, 2.4, 3.6 m at steps 1, 2, 3.
+        let walk = [0.1f32, 0.0, 0.5, 0.2, 1.0, 0.5]; // a turn
+        let edge = [1.19f32, 0.0, 0.0, 2.39, 3.59, 0.0]; // just inside the bound at every step
+        let glitch = [0.0f32, 0.0, 0.0, 0.0, 30.0, 40.0]; // 50 m at the end
+        let early = [1.3f32, 0.0, 0.0, 0.0, 0.0, 0.0]; // too far at the first step only
+        let all: Vec<f32> = [walk, edge, glitch, early].concat();
+        let (kept, dropped) = plausible_residuals(&all, 3, 0.4, 3.0);
+        assert_eq!(dropped, 2);
+        assert_eq!(kept, [walk, edge].concat());
+        // 0: every agent.
+        assert_eq!(plausible_residuals(&all, 3, 0.4, 0.0), (all.clone(), 0));
+        // Outliers pull anchors out without the bound, not with it: 50 agents near zero and
+        // one glitch, two anchors.
+        let mut many: Vec<f32> = (0..50)
+            .flat_map(|i| {
+                let e = i as f32 * 0.001;
+                [e, 0.0, 2.0 * e, 0.0, 3.0 * e, 0.0]
+            })
+            .collect();
+        many.extend_from_slice(&glitch);
+        let far = |a: &Anchors| {
+            a.offsets
+                .chunks(6)
+                .map(|c| c[4].hypot(c[5]))
+                .fold(0.0f32, f32::max)
+        };
+        assert!(far(&fit_anchors(&many, 2, 3, 0)) > 40.0);
+        let (kept, _) = plausible_residuals(&many, 3, 0.4, 3.0);
+        assert!(far(&fit_anchors(&kept, 2, 3, 0)) < 0.5);
+    }
 
     #[test]
     fn kmeans_finds_separated_clusters_and_their_shares() {

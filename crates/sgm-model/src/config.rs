@@ -172,6 +172,12 @@ pub struct SgmConfig {
     /// of predicted deltas). The anchors are fitted by the trainer on the training split.
     #[config(default = true)]
     pub motion_prior: bool,
+    /// The anchors are fitted on the training agents whose future stays within this speed
+    /// (model units per second, averaged from the last observation to each step) of their
+    /// constant-velocity line, leaving tracking glitches out (crate::anchors); 0 fits on every
+    /// agent, as DECISIONS 13 first did. No ETH/UCY or simulated training agent exceeds 3.
+    #[config(default = 3.0)]
+    pub anchor_max_speed: f64,
     /// How w_ej enters the ego and goal tokens (`Scaled` is the paper's w_ej·z).
     #[config(default = "EdgeToken::Feature")]
     pub edge_token: EdgeToken,
@@ -369,6 +375,7 @@ impl SgmConfig {
         }
         self.community_kmeans.validate("model.community_kmeans")?;
         non_negative_f32("model.heading_min_step", self.heading_min_step)?;
+        non_negative_f32("model.anchor_max_speed", self.anchor_max_speed)?;
         non_negative_f32("model.perm_noise", self.perm_noise)?;
         self.graph.validate()
     }

@@ -47,7 +47,7 @@ pub mod prioritize;
 pub mod triplet;
 
 pub use affinity::{GroupAffinity, GroupAffinityConfig};
-pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans};
+pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans, plausible_residuals};
 pub use attention::{AgentAttention, AgentAttentionConfig};
 pub use checkpoint::{CheckpointError, load_model, save_model};
 pub use clustering::{SoftKMeans, SoftKMeansConfig};

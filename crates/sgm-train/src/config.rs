@@ -112,6 +112,8 @@ pub struct ModelSection {
     pub agent_features: Option<bool>,
     pub decoder_heading: Option<bool>,
     pub motion_prior: Option<bool>,
+    /// m/s: the anchors are fitted on the agents within it of constant velocity (0: all).
+    pub anchor_max_speed: Option<f64>,
     /// `feature` (default) or `scaled` (the paper's w·z).
     pub edge_token: Option<String>,
     pub heading_min_step: Option<f64>,
@@ -168,6 +170,7 @@ impl ModelSection {
             agent_features,
             decoder_heading,
             motion_prior,
+            anchor_max_speed,
             heading_min_step
         );
         use CommunityGraph::{Affinity, Interaction};
@@ -525,6 +528,7 @@ mod tests {
             ("community_init_scale", "-1.0"),
             ("community_collapse", "-0.1"),
             ("community_temperature", "0.0"),
+            ("anchor_max_speed", "-3.0"),
         ] {
             let f =
                 TrainFile::parse(&format!("{BASE}[model]\n{key} = {value}\n"), "x.toml").unwrap();
@@ -565,6 +569,13 @@ mod tests {
         let m = f.model.resolve(8, 12, 0.4).unwrap();
         assert_eq!((m.d_model, m.modes), (64, 5));
         assert!(!m.community && !m.triplet && !m.global_scan);
+        assert_eq!(m.anchor_max_speed, 3.0, "the default");
+        let f = TrainFile::parse(
+            &format!("{BASE}[model]\nanchor_max_speed = 0.0\n"),
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(f.model.resolve(8, 12, 0.4).unwrap().anchor_max_speed, 0.0);
         let back = TrainFile::parse(&f.to_toml().unwrap(), "resolved").unwrap();
         assert_eq!(back, f);
     }

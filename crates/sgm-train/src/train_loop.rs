@@ -305,13 +305,20 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         ad.seed(tc.seed);
         let mut model = model_cfg.init(&ad);
         if model_cfg.motion_prior {
-            let anchors = sgm_eval::anchors::fit_on_windows(
+            let (anchors, dropped) = sgm_eval::anchors::fit_on_windows(
                 &model_cfg,
                 &train_windows,
                 sgm_eval::anchors::SEED,
                 &device,
             )
             .context("fitting the decoder's anchors on the training split")?;
+            if dropped > 0 {
+                eprintln!(
+                    "anchors: {dropped} training agents left out of the fit (their future \
+                     leaves constant velocity faster than model.anchor_max_speed = {} m/s)",
+                    model_cfg.anchor_max_speed
+                );
+            }
             model.set_anchors(&anchors);
         }
         let state = TrainState {
