@@ -18,7 +18,7 @@ use sgm_data::dataset::DatasetConfig;
 use sgm_data::split::Split;
 use sgm_data::window::Window;
 use sgm_eval::community::{
-    GroupingBaseline, adjusted_rand_index, normalized_mutual_information, true_groups,
+    GroupingBaseline, adjusted_rand_index, normalized_mutual_information, on_scored, true_groups,
 };
 use sgm_model::GroupAffinityConfig;
 use sgm_model::graph::velocities;
@@ -207,7 +207,7 @@ fn main() -> anyhow::Result<()> {
             .map(|&i| idx.iter().map(|&j| a[i][j]).collect())
             .collect();
         let base_all = baseline.labels(w);
-        let mut parts = vec![truth.clone(), idx.iter().map(|&i| base_all[i]).collect()];
+        let mut parts = vec![truth.clone(), on_scored(&idx, &base_all)];
         parts.extend(THRESHOLDS.iter().map(|&th| components(&sub, th)));
         for (k, &floor) in FLOORS.iter().enumerate() {
             let floored: Vec<Vec<f32>> = sub

@@ -206,6 +206,12 @@ pub fn true_groups(window: &Window) -> Option<(Vec<usize>, Vec<i64>)> {
     (idx.len() >= 2).then_some((idx, groups))
 }
 
+/// `labels` (one per agent of a window) restricted to its scored agents `idx` (the first
+/// half of [`true_groups`]), in the same order as their true group ids.
+pub fn on_scored(idx: &[usize], labels: &[i64]) -> Vec<i64> {
+    idx.iter().map(|&i| labels[i]).collect()
+}
+
 /// Hard communities: the argmax of each agent's row of S.
 pub fn argmax_labels(assignments: &[Vec<f32>]) -> Vec<i64> {
     assignments
@@ -226,6 +232,23 @@ pub struct Recovery {
     pub ari: f64,
     /// Normalised mutual information.
     pub nmi: f64,
+}
+
+impl Recovery {
+    /// ARI and NMI of the partition `found` against `truth` (the same agents, in order).
+    pub fn between(truth: &[i64], found: &[i64]) -> Self {
+        Recovery {
+            ari: adjusted_rand_index(truth, found),
+            nmi: normalized_mutual_information(truth, found),
+        }
+    }
+}
+
+impl std::ops::AddAssign for Recovery {
+    fn add_assign(&mut self, other: Self) {
+        self.ari += other.ari;
+        self.nmi += other.nmi;
+    }
 }
 
 /// Community recovery on one split.
@@ -283,16 +306,12 @@ impl CommunitySums {
         self.windows += 1;
         self.agents += idx.len();
         self.true_groups += distinct(&truth) as f64;
-        let all = self.baseline.labels(window);
-        let base: Vec<i64> = idx.iter().map(|&i| all[i]).collect();
-        self.base.ari += adjusted_rand_index(&truth, &base);
-        self.base.nmi += normalized_mutual_information(&truth, &base);
+        let base = on_scored(&idx, &self.baseline.labels(window));
+        self.base += Recovery::between(&truth, &base);
         if let Some(s) = assignments {
-            let all = argmax_labels(s);
-            let model: Vec<i64> = idx.iter().map(|&i| all[i]).collect();
+            let model = on_scored(&idx, &argmax_labels(s));
             self.model_windows += 1;
-            self.model.ari += adjusted_rand_index(&truth, &model);
-            self.model.nmi += normalized_mutual_information(&truth, &model);
+            self.model += Recovery::between(&truth, &model);
             self.model_groups += distinct(&model) as f64;
         }
     }
