@@ -12,7 +12,8 @@
 //! right: observed tracks coloured by true group, the same tracks coloured by discovered
 //! community (argmax S), people alone (or in a community of one) in grey, and S itself as a
 //! heatmap (one row per agent, top to bottom in agent order; one column per community slot;
-//! white 0, dark blue 1), with the window's ARI and NMI in the title. Matching colours across
+//! white 0, dark blue 1), with the window's ARI and NMI in the title (on its scored agents,
+//! [`crate::community::true_groups`], as the community table scores every window). Matching colours across
 //! the first two panels are not meaningful, only which agents share one. Text, axes and legend:
 //! [`crate::figure`].
 
@@ -24,9 +25,7 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use sgm_data::Window;
 
-use crate::community::{
-    adjusted_rand_index, argmax_labels, normalized_mutual_information, true_groups,
-};
+use crate::community::{Recovery, argmax_labels, on_scored, true_groups};
 use crate::figure::{self, Entry, Key, TextStyle, drawing};
 use crate::forecast::{WindowForecast, WindowScore};
 
@@ -117,6 +116,8 @@ fn draw_window_inner(
     let mut chart = figure::map_chart(&left, all, unit, 0.5)?;
     let n = forecast.modes.len();
     let mut robot = false;
+    // Each agent's most probable mode: where it ends, and its probability.
+    let mut top_ends: Vec<([f32; 2], f32)> = Vec::with_capacity(n);
     for (i, agent) in forecast.modes.iter().enumerate() {
         let probs = &forecast.probs[i];
         let max_p = probs.iter().copied().fold(f32::MIN_POSITIVE, f32::max);
@@ -124,9 +125,14 @@ fn draw_window_inner(
         // Least probable first, so the most probable mode is drawn on top.
         let mut order: Vec<usize> = (0..agent.len()).collect();
         order.sort_by(|&a, &b| probs[a].total_cmp(&probs[b]));
-        for (rank, &k) in order.iter().rev().enumerate().rev() {
+        if let Some(&top) = order.last()
+            && let Some(end) = agent[top].last()
+        {
+            top_ends.push((*end, probs[top]));
+        }
+        for (j, &k) in order.iter().enumerate() {
             let line = std::iter::once(point(&last)).chain(agent[k].iter().map(point));
-            let style = if rank == 0 {
+            let style = if j + 1 == order.len() {
                 TOP_MODE.stroke_width(3)
             } else {
                 RED.mix((0.1 + 0.7 * probs[k] / max_p) as f64)
@@ -170,25 +176,19 @@ fn draw_window_inner(
     if labelled {
         let (bx, by) = left.get_base_pixel();
         let style = TextStyle::new(figure::TICK_SIZE - 1).colour(TOP_MODE);
-        for (i, agent) in forecast.modes.iter().enumerate() {
-            let probs = &forecast.probs[i];
-            let Some((k, p)) = probs.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)) else {
-                continue;
-            };
-            if let Some(end) = agent[k].last() {
-                let (px, py) = chart.backend_coord(&point(end));
-                let (x, y) = (px - bx + 4, py - by);
-                let label = format!("{p:.2}");
-                // On a light box, so it reads over the modes.
-                let w = figure::text_width(&label, style.size).ceil() as i32;
-                let h = style.size as i32;
-                left.draw(&Rectangle::new(
-                    [(x - 2, y - 1), (x + w + 2, y + h + 1)],
-                    WHITE.mix(0.8).filled(),
-                ))
-                .map_err(drawing)?;
-                figure::draw_text(&left, &label, (x, y), style)?;
-            }
+        for (end, p) in &top_ends {
+            let (px, py) = chart.backend_coord(&point(end));
+            let (x, y) = (px - bx + 4, py - by);
+            let label = format!("{p:.2}");
+            // On a light box, so it reads over the modes.
+            let w = figure::text_width(&label, style.size).ceil() as i32;
+            let h = style.size as i32;
+            left.draw(&Rectangle::new(
+                [(x - 2, y - 1), (x + w + 2, y + h + 1)],
+                WHITE.mix(0.8).filled(),
+            ))
+            .map_err(drawing)?;
+            figure::draw_text(&left, &label, (x, y), style)?;
         }
     }
     let k = forecast.probs.first().map_or(0, Vec::len);
@@ -287,10 +287,11 @@ pub fn draw_communities(
     forecast: &WindowForecast,
     title: &[String],
 ) -> Result<bool> {
-    let (Some(s), Some(_)) = (&forecast.assignments, true_groups(window)) else {
+    let (Some(s), Some(scored)) = (&forecast.assignments, true_groups(window)) else {
         return Ok(false);
     };
-    draw_communities_inner(path, window, s, title).with_context(|| path.display().to_string())?;
+    draw_communities_inner(path, window, s, &scored, title)
+        .with_context(|| path.display().to_string())?;
     Ok(true)
 }
 
@@ -298,9 +299,12 @@ fn draw_communities_inner(
     path: &Path,
     window: &Window,
     s: &[Vec<f32>],
+    (idx, scored_truth): &(Vec<usize>, Vec<i64>),
     title: &[String],
 ) -> Result<()> {
     let n = window.num_agents();
+    // Colours for every agent (someone without a group id is a group of one); the scores and
+    // the counts on the scored agents only, as `sgm-eval`'s community table has them.
     let truth: Vec<i64> = window
         .agents
         .iter()
@@ -308,8 +312,8 @@ fn draw_communities_inner(
         .map(|(i, a)| a.group.unwrap_or(-1 - i as i64))
         .collect();
     let found = argmax_labels(s);
-    let ari = adjusted_rand_index(&truth, &found);
-    let nmi = normalized_mutual_information(&truth, &found);
+    let scored_found = on_scored(idx, &found);
+    let Recovery { ari, nmi } = Recovery::between(scored_truth, &scored_found);
     let unit = window.unit.suffix();
     let observed: Vec<(f64, f64)> = (0..n)
         .flat_map(|i| window.track(i)[..window.t_obs].iter().map(point))
@@ -319,8 +323,10 @@ fn draw_communities_inner(
     root.fill(&WHITE).map_err(drawing)?;
     let mut lines = title.to_vec();
     lines.push(format!(
-        "{} · found against true: ARI {ari:.2}, NMI {nmi:.2}",
-        agents(n)
+        "{}, {} scored (pedestrians with a group id) · found against true: ARI {ari:.2}, \
+         NMI {nmi:.2}",
+        agents(n),
+        idx.len()
     ));
     let below = figure::title(&root, &lines)?;
     let (left, right) = figure::with_legend_column(&below);
@@ -331,21 +337,27 @@ fn draw_communities_inner(
         let alone = count.values().filter(|&&c| c == 1).count();
         (together, alone)
     };
-    let (tg, ta) = groups(&truth);
-    let (fg, fa) = groups(&found);
+    let (tg, ta) = groups(scored_truth);
+    let (fg, fa) = groups(&scored_found);
     let captions = [
         format!("true groups: {tg}, and {ta} alone"),
         format!("communities (argmax S): {fg}, and {fa} alone"),
     ];
     for ((panel, labels), caption) in panels.iter().zip([&truth, &found]).zip(&captions) {
         let colours = colour_indices(labels);
-        let count = sizes(labels);
+        // Members among the pedestrians: someone whose community holds only the robot besides
+        // them is alone, as the caption counts them.
+        let pedestrians: Vec<i64> = (0..n)
+            .filter(|&i| !window.agents[i].is_robot)
+            .map(|i| labels[i])
+            .collect();
+        let count = sizes(&pedestrians);
         let area = figure::caption(panel, caption)?;
         let mut chart = figure::map_chart(&area, observed.iter().copied(), unit, 0.5)?;
         for (i, &colour) in colours.iter().enumerate() {
             let colour = if window.agents[i].is_robot {
                 BLACK.to_rgba()
-            } else if count[&labels[i]] == 1 {
+            } else if count.get(&labels[i]) == Some(&1) {
                 ALONE.to_rgba()
             } else {
                 Palette99::pick(colour).to_rgba()
