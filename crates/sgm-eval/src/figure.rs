@@ -22,7 +22,7 @@
 
 use std::sync::OnceLock;
 
-use ab_glyph::{Font, FontRef, PxScale, ScaleFont, point};
+use ab_glyph::{Font, FontRef, GlyphId, PxScale, ScaleFont, point};
 use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
@@ -119,9 +119,11 @@ impl TextStyle {
     }
 }
 
-/// Width of `text` at `size` px: the sum of its advances and kerning.
-pub fn text_width(text: &str, size: u32) -> f32 {
+/// `text` laid out along a line at `size` px: each glyph with its pen position (advances and
+/// kerning from 0), and the line's width.
+fn layout(text: &str, size: u32) -> (Vec<(GlyphId, f32)>, f32) {
     let scaled = font().as_scaled(PxScale::from(size as f32));
+    let mut glyphs = Vec::with_capacity(text.len());
     let mut pen = 0.0;
     let mut prev = None;
     for c in text.chars() {
@@ -129,10 +131,16 @@ pub fn text_width(text: &str, size: u32) -> f32 {
         if let Some(p) = prev {
             pen += scaled.kern(p, id);
         }
+        glyphs.push((id, pen));
         pen += scaled.h_advance(id);
         prev = Some(id);
     }
-    pen
+    (glyphs, pen)
+}
+
+/// Width of `text` at `size` px: the sum of its advances and kerning.
+pub fn text_width(text: &str, size: u32) -> f32 {
+    layout(text, size).1
 }
 
 /// Draws `text` (one line) on `area` with its anchor at `at` (the area's pixels).
@@ -141,7 +149,7 @@ pub fn draw_text(area: &Area<'_>, text: &str, at: (i32, i32), style: TextStyle) 
     let scale = PxScale::from(style.size as f32);
     let scaled = f.as_scaled(scale);
     let (ascent, descent) = (scaled.ascent(), scaled.descent());
-    let width = text_width(text, style.size);
+    let (glyphs, width) = layout(text, style.size);
     let offset = |align, length: f32| match align {
         Align::Start => 0.0,
         Align::Middle => -length / 2.0,
@@ -150,17 +158,9 @@ pub fn draw_text(area: &Area<'_>, text: &str, at: (i32, i32), style: TextStyle) 
     // Layout along the line: x from the anchor along the text, y down from the anchor.
     let x0 = offset(style.h, width);
     let y0 = offset(style.v, ascent - descent) + ascent;
-    let mut pen = x0;
-    let mut prev = None;
     let mut failed = None;
-    for c in text.chars() {
-        let id = scaled.glyph_id(c);
-        if let Some(p) = prev {
-            pen += scaled.kern(p, id);
-        }
-        prev = Some(id);
-        let glyph = id.with_scale_and_position(scale, point(pen, y0));
-        pen += scaled.h_advance(id);
+    for (id, pen) in glyphs {
+        let glyph = id.with_scale_and_position(scale, point(x0 + pen, y0));
         let Some(outline) = f.outline_glyph(glyph) else {
             continue;
         };
