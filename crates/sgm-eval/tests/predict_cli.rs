@@ -25,18 +25,30 @@ fn predict(args: &[&str], stdin: &[u8]) -> std::process::Output {
     child.wait_with_output().unwrap()
 }
 
+/// Runs `sgm-predict`, asserts that it succeeded, and returns its stdout and stderr.
+fn succeeds(args: &[&str], stdin: &[u8]) -> (String, String) {
+    let out = predict(args, stdin);
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{args:?}: {stderr}");
+    (String::from_utf8(out.stdout).unwrap(), stderr)
+}
+
+/// Runs `sgm-predict`, asserts that it failed, and returns its stderr.
+fn fails(args: &[&str], stdin: &[u8]) -> String {
+    let out = predict(args, stdin);
+    assert!(!out.status.success(), "{args:?} succeeded");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
 #[test]
 fn the_sample_stream_through_the_shipped_zara1_model() {
     let sample = std::fs::read(root().join("examples/streaming/zara1_tracks.csv")).unwrap();
-    let out = predict(&["--checkpoint", "models/zara1", "--top", "3"], &sample);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let (stdout, stderr) = succeeds(&["--checkpoint", "models/zara1", "--top", "3"], &sample);
     assert!(
         stderr.contains("39 frames from 320 rows (0 rows skipped, 0 frames refused)")
             && stderr.contains("p99"),
         "{stderr}"
     );
-    let stdout = String::from_utf8(out.stdout).unwrap();
     let frames: Vec<serde_json::Value> = stdout
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -69,7 +81,7 @@ fn the_sample_stream_through_the_shipped_zara1_model() {
     }
     // The same from a file, as CSV.
     let file = root().join("examples/streaming/zara1_tracks.csv");
-    let out = predict(
+    let (csv, _) = succeeds(
         &[
             "--checkpoint",
             "models/zara1",
@@ -82,46 +94,34 @@ fn the_sample_stream_through_the_shipped_zara1_model() {
         ],
         b"",
     );
-    assert!(out.status.success());
-    let csv = String::from_utf8(out.stdout).unwrap();
     assert!(csv.starts_with("time,id,mode,probability,step,t,x,y\n"));
 }
 
 #[test]
 fn a_bad_line_is_reported_and_the_stream_goes_on_unless_strict() {
     let input = b"time,id,x,y\n0.0,1,0.0,0.0\n0.4,1,0.5,oops\n0.4,1,0.5,0.0\n0.8,1,1.0,0.0\n";
-    let out = predict(&["--checkpoint", "models/zara1"], input);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let (stdout, stderr) = succeeds(&["--checkpoint", "models/zara1"], input);
     assert!(
         stderr.contains("line 3: field `y`: expected a number, found \"oops\"; row skipped"),
         "{stderr}"
     );
-    assert_eq!(String::from_utf8(out.stdout).unwrap().lines().count(), 3);
-    let out = predict(&["--checkpoint", "models/zara1", "--strict"], input);
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(stdout.lines().count(), 3);
+    let stderr = fails(&["--checkpoint", "models/zara1", "--strict"], input);
     assert!(stderr.contains("line 3: field `y`"), "{stderr}");
-    let out = predict(&["--checkpoint", "models/nowhere"], input);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("models/nowhere"));
+    assert!(fails(&["--checkpoint", "models/nowhere"], input).contains("models/nowhere"));
 }
 
 #[test]
 fn the_default_model_is_the_shipped_one_for_the_inputs_scene() {
     let input = b"time,id,x,y\n0.0,1,0.0,0.0\n0.4,1,0.5,0.0\n";
     // From the file's name: the sample is zara1's.
-    let out = predict(
-        &[
-            "--input",
-            "examples/streaming/zara1_tracks.csv",
-            "--top",
-            "1",
-        ],
-        b"",
-    );
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let sample = [
+        "--input",
+        "examples/streaming/zara1_tracks.csv",
+        "--top",
+        "1",
+    ];
+    let (_, stderr) = succeeds(&sample, b"");
     assert!(
         stderr.contains(
             "model models/zara1 (examples/streaming/zara1_tracks.csv names zara1's data)"
@@ -129,23 +129,21 @@ fn the_default_model_is_the_shipped_one_for_the_inputs_scene() {
         "{stderr}"
     );
     // Named: --scene.
-    let out = predict(&["--scene", "hotel"], input);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let (_, stderr) = succeeds(&["--scene", "hotel"], input);
     assert!(
         stderr.contains("model models/hotel (--scene hotel)"),
         "{stderr}"
     );
     // Nothing names one (stdin): models/univ, said so.
-    let out = predict(&[], input);
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "{stderr}");
+    let (_, stderr) = succeeds(&[], input);
     assert!(
         stderr.contains("model models/univ (the default"),
         "{stderr}"
     );
     // A scene that is not shipped.
-    let out = predict(&["--scene", "atlantis"], input);
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("--scene atlantis: not a shipped model"));
+    let stderr = fails(&["--scene", "atlantis"], input);
+    assert!(
+        stderr.contains("--scene atlantis: not a shipped model"),
+        "{stderr}"
+    );
 }
