@@ -119,12 +119,13 @@ impl TextStyle {
     }
 }
 
-/// `text` laid out along a line at `size` px: each glyph with its pen position (advances and
-/// kerning from 0), and the line's width.
-fn layout(text: &str, size: u32) -> (Vec<(GlyphId, f32)>, f32) {
+/// `text` laid out along a line at `size` px from `origin`: each glyph with its pen position
+/// (advances and kerning summed from the origin, so a glyph's position does not depend on
+/// where the sum started rounding), and where the pen ends.
+fn layout(text: &str, size: u32, origin: f32) -> (Vec<(GlyphId, f32)>, f32) {
     let scaled = font().as_scaled(PxScale::from(size as f32));
     let mut glyphs = Vec::with_capacity(text.len());
-    let mut pen = 0.0;
+    let mut pen = origin;
     let mut prev = None;
     for c in text.chars() {
         let id = scaled.glyph_id(c);
@@ -140,7 +141,7 @@ fn layout(text: &str, size: u32) -> (Vec<(GlyphId, f32)>, f32) {
 
 /// Width of `text` at `size` px: the sum of its advances and kerning.
 pub fn text_width(text: &str, size: u32) -> f32 {
-    layout(text, size).1
+    layout(text, size, 0.0).1
 }
 
 /// Draws `text` (one line) on `area` with its anchor at `at` (the area's pixels).
@@ -149,7 +150,7 @@ pub fn draw_text(area: &Area<'_>, text: &str, at: (i32, i32), style: TextStyle) 
     let scale = PxScale::from(style.size as f32);
     let scaled = f.as_scaled(scale);
     let (ascent, descent) = (scaled.ascent(), scaled.descent());
-    let (glyphs, width) = layout(text, style.size);
+    let width = text_width(text, style.size);
     let offset = |align, length: f32| match align {
         Align::Start => 0.0,
         Align::Middle => -length / 2.0,
@@ -159,8 +160,8 @@ pub fn draw_text(area: &Area<'_>, text: &str, at: (i32, i32), style: TextStyle) 
     let x0 = offset(style.h, width);
     let y0 = offset(style.v, ascent - descent) + ascent;
     let mut failed = None;
-    for (id, pen) in glyphs {
-        let glyph = id.with_scale_and_position(scale, point(x0 + pen, y0));
+    for (id, pen) in layout(text, style.size, x0).0 {
+        let glyph = id.with_scale_and_position(scale, point(pen, y0));
         let Some(outline) = f.outline_glyph(glyph) else {
             continue;
         };
