@@ -30,6 +30,15 @@ pub struct Panel<'a> {
     pub result: &'a TrialResult,
 }
 
+/// An agent's colour: the robot black, a pedestrian its group's, one walking alone grey.
+fn colour(a: &Traced) -> RGBAColor {
+    match (a.robot, a.group) {
+        (true, _) => BLACK.to_rgba(),
+        (false, Some(g)) => Palette99::pick(g).to_rgba(),
+        (false, None) => ALONE.to_rgba(),
+    }
+}
+
 /// How a trial ended, in a few words.
 fn outcome(r: &TrialResult) -> String {
     let end = match (r.collided, r.time_to_goal) {
@@ -86,11 +95,12 @@ pub fn draw_trial(
             let mut order: Vec<&(Traced, Vec<(f64, f64)>)> = paths.values().collect();
             order.sort_by_key(|(a, _)| a.robot);
             for (a, pts) in order {
-                let style = match (a.robot, a.group) {
-                    (true, _) => BLACK.stroke_width(4),
-                    (false, Some(g)) => Palette99::pick(g).stroke_width(2),
-                    (false, None) => ALONE.stroke_width(1),
+                let width = match (a.robot, a.group) {
+                    (true, _) => 4,
+                    (false, Some(_)) => 2,
+                    (false, None) => 1,
                 };
+                let style = colour(a).stroke_width(width);
                 chart
                     .draw_series(LineSeries::new(pts.iter().copied(), style))
                     .map_err(drawing)?;
@@ -136,23 +146,12 @@ pub fn draw_trial(
                             .map_err(drawing)?;
                     }
                 }
-                for &Traced {
-                    pos: p,
-                    robot,
-                    group,
-                    ..
-                } in agents
-                {
-                    let colour = match (robot, group) {
-                        (true, _) => BLACK.to_rgba(),
-                        (false, Some(g)) => Palette99::pick(g).to_rgba(),
-                        (false, None) => ALONE.to_rgba(),
-                    };
+                for a in agents {
                     chart
                         .draw_series(std::iter::once(Circle::new(
-                            (p.x, p.y),
-                            if robot { 7 } else { 5 },
-                            colour.filled(),
+                            (a.pos.x, a.pos.y),
+                            if a.robot { 7 } else { 5 },
+                            colour(a).filled(),
                         )))
                         .map_err(drawing)?;
                 }
