@@ -209,21 +209,27 @@ fn main() -> anyhow::Result<()> {
         let base_all = baseline.labels(w);
         let mut parts = vec![truth.clone(), on_scored(&idx, &base_all)];
         parts.extend(THRESHOLDS.iter().map(|&th| components(&sub, th)));
-        for (k, &floor) in FLOORS.iter().enumerate() {
-            let floored: Vec<Vec<f32>> = sub
-                .iter()
-                .map(|r| r.iter().map(|&x| (x - floor).max(0.0)).collect())
-                .collect();
-            let greedy = greedy_modularity(&floored, 1.0);
-            q_true[k] += modularity(&floored, &truth);
-            q_greedy[k] += modularity(&floored, &greedy);
+        // The graph with each floor, A = max(0, a − θ).
+        let floored: Vec<Vec<Vec<f32>>> = FLOORS
+            .iter()
+            .map(|&floor| {
+                sub.iter()
+                    .map(|r| r.iter().map(|&x| (x - floor).max(0.0)).collect())
+                    .collect()
+            })
+            .collect();
+        for (k, graph) in floored.iter().enumerate() {
+            let greedy = greedy_modularity(graph, 1.0);
+            q_true[k] += modularity(graph, &truth);
+            q_greedy[k] += modularity(graph, &greedy);
             parts.push(greedy);
         }
         parts.extend(GAMMAS.iter().map(|&g| greedy_modularity(&sub, g)));
-        let floored: Vec<Vec<f32>> = sub
+        // DP-means runs on the graph at the model's floor, θ = 0.2.
+        let floored = &floored[FLOORS
             .iter()
-            .map(|r| r.iter().map(|&x| (x - 0.2).max(0.0)).collect())
-            .collect();
+            .position(|&f| f == 0.2)
+            .expect("0.2 is a floor")];
         let steps = w.seq_len();
         for &(st, r, vw) in &DP {
             let feats: Vec<Vec<f32>> = idx
@@ -237,7 +243,7 @@ fn main() -> anyhow::Result<()> {
                     vec![p1[0], p1[1], v[0], v[1]]
                 })
                 .collect();
-            parts.push(dp_means(&floored, &feats, st, r, 5));
+            parts.push(dp_means(floored, &feats, st, r, 5));
         }
         for (row, p) in rows.iter_mut().zip(&parts) {
             row.ari += adjusted_rand_index(&truth, p);
