@@ -6,6 +6,7 @@
 //! (Table "Module ablation"): `global_scan`, `community`, `triplet`, and [`SgmConfig::minimal`]
 //! (graph + embedding + decoder only).
 
+use burn::nn::LinearConfig;
 use burn::prelude::*;
 
 use crate::affinity::GroupAffinityConfig;
@@ -21,6 +22,7 @@ use crate::global_scan::GlobalInteractionScanConfig;
 use crate::graph::InteractionGraphConfig;
 use crate::mamba::{MambaConfig, ScanKind};
 use crate::model::Sgm;
+use crate::neighbourhood::{NeighbourMixer, NeighbourhoodEncoderConfig};
 use crate::prioritize::NodePrioritizerConfig;
 use crate::triplet::{EdgeToken, SocialTripletConfig};
 
@@ -146,6 +148,18 @@ pub struct SgmConfig {
     /// Social triplet on (off: fused features are the projected features).
     #[config(default = true)]
     pub triplet: bool,
+    /// Each agent's neighbourhood context from its own graph neighbours, added to the features
+    /// before the triplet and read by the decoder ([`crate::neighbourhood`]; off: the paper's
+    /// channels only, the ego token and the global scan).
+    #[config(default = true)]
+    pub neighbourhood: bool,
+    /// Neighbours each agent reads: the strongest edges of its graph row (at most the graph's
+    /// top-k).
+    #[config(default = 8)]
+    pub neighbourhood_k: usize,
+    /// How the neighbour tokens are mixed: a Mamba scan in ascending w_ij, or pooling.
+    #[config(default = "NeighbourMixer::Scan")]
+    pub neighbourhood_mixer: NeighbourMixer,
     /// Scan evaluation inside every Mamba block.
     #[config(default = "ScanKind::Fused")]
     pub scan: ScanKind,
@@ -217,6 +231,7 @@ impl SgmConfig {
             .with_community_log_degree(false)
             .with_community_message_passing(false)
             .with_community_assignment(CommunityAssignment::Mlp)
+            .with_neighbourhood(false)
     }
 
     /// The residuals the anchors are fitted to (`local_i(Y_i) − CV_i` of every real agent, in
@@ -241,6 +256,7 @@ impl SgmConfig {
         self.with_global_scan(false)
             .with_community(false)
             .with_triplet(false)
+            .with_neighbourhood(false)
     }
 
     /// The mixer configuration every Mamba block uses.
@@ -261,9 +277,10 @@ impl SgmConfig {
     /// Analytic floating-point operations of the Mamba mixers in one forward over a batch of one
     /// scene with `n_agents` agents ([`MambaConfig::forward_flops`] per call): each triplet
     /// branch's Cycle Mamba layers (temporal over the 2T cycle, egocentric and goal-centric over
-    /// 2(T + 1)) and the global scan over the agents at each step (`eval_orderings` times at
-    /// eval). These are the bulk of the model's arithmetic; the embedding, graph, community
-    /// encoder, gate, attention baseline and decoder are not counted.
+    /// 2(T + 1)), the global scan over the agents at each step (`eval_orderings` times at
+    /// eval) and the neighbourhood scan over each agent's k neighbours. These are the bulk of
+    /// the model's arithmetic; the embedding, graph, community encoder, gate, attention
+    /// baseline and decoder are not counted.
     pub fn mixer_flops(&self, n_agents: usize) -> u64 {
         let m = self.mamba();
         let t = self.t_obs;
@@ -278,7 +295,14 @@ impl SgmConfig {
         } else {
             0
         };
-        triplet + global
+        let scans_neighbours =
+            self.neighbourhood && self.neighbourhood_mixer == NeighbourMixer::Scan;
+        let neighbourhood = if scans_neighbours && n_agents > 1 {
+            m.forward_flops(n_agents, self.neighbourhood_k)
+        } else {
+            0
+        };
+        triplet + global + neighbourhood
     }
 
     /// Checks sizes; the message names the offending field.
@@ -297,6 +321,7 @@ impl SgmConfig {
             ("goal_steps", self.goal_steps),
             ("graph.top_k", self.graph.top_k),
             ("attention_heads", self.attention_heads),
+            ("neighbourhood_k", self.neighbourhood_k),
         ];
         if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
             return Err(format!("model.{name} must be at least 1"));
@@ -333,6 +358,7 @@ impl SgmConfig {
             ("triplet_layers", self.triplet_layers, 64),
             ("attention_heads", self.attention_heads, 256),
             ("graph.top_k", self.graph.top_k, 1 << 20),
+            ("neighbourhood_k", self.neighbourhood_k, 1024),
         ];
         if let Some((name, v, max)) = limits.iter().find(|(_, v, max)| v > max) {
             return Err(format!(
@@ -419,6 +445,16 @@ impl SgmConfig {
                     .init(device)
             }),
             gate: self.triplet.then(|| SocialGateConfig::new(d).init(device)),
+            neighbourhood: self.neighbourhood.then(|| {
+                NeighbourhoodEncoderConfig::new(mamba.clone())
+                    .with_neighbours(self.neighbourhood_k)
+                    .with_mixer(self.neighbourhood_mixer)
+                    .with_position_scale(self.position_scale)
+                    .init(device)
+            }),
+            social_in: self
+                .neighbourhood
+                .then(|| LinearConfig::new(d, d).init(device)),
             global_scan: self
                 .mixes_agents_by(GlobalInteraction::Scan)
                 .then(|| GlobalInteractionScanConfig::new(mamba.clone()).init(device)),
@@ -433,6 +469,7 @@ impl SgmConfig {
                 .with_t_pred(self.t_pred)
                 .with_communities(self.community.then_some(self.max_communities))
                 .with_motion_prior(self.motion_prior)
+                .with_social(self.neighbourhood)
                 .with_d_motion(if self.agent_features {
                     4 * self.t_obs
                 } else {
@@ -502,9 +539,11 @@ mod tests {
         let cfg = SgmConfig::paper();
         let m = cfg.mamba();
         let (n, t) = (50, cfg.t_obs);
-        // Two layers × (temporal over 2T + two branches over 2(T + 1)) + the global scan.
+        // Two layers × (temporal over 2T + two branches over 2(T + 1)) + the global scan + the
+        // neighbourhood scan over k = 8 neighbours per agent.
         let want = 2 * (m.forward_flops(n, 2 * t) + 2 * m.forward_flops(n, 2 * (t + 1)))
-            + m.forward_flops(t, n);
+            + m.forward_flops(t, n)
+            + m.forward_flops(n, 8);
         assert_eq!(cfg.mixer_flops(n), want);
         assert_eq!(cfg.clone().minimal().mixer_flops(n), 0);
         let attention = cfg.with_global_interaction(GlobalInteraction::Attention);

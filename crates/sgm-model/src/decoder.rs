@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! m_i = MLP_motion(own motion of i in its frame)            [B, N, d]   (shallow skip, optional)
-//! f_i = MLP_enc([Z_i^global[last] ; S_i·P ; m_i])           [B, N, d]   (S·P only with community)
+//! f_i = MLP_enc([Z_i^global[last] ; S_i·P ; c_i ; m_i])     [B, N, d]   (S·P only with community,
+//!                                                                      c_i with the neighbourhood)
 //! o_i^(k) = MLP_k(f_i),  k = 1..K   d → d_h → T'·2         K dedicated heads (batched weights)
 //! prior (default):  Ŷ_i^(k) = CV_i + a_k + o_i^(k)          in agent i's frame (crate::frame),
 //!                   a_k fitted anchors (crate::anchors), last head layer zero at init
@@ -53,12 +54,16 @@ pub struct MultimodalDecoderConfig {
     /// Features d_m of the shallow motion skip into MLP_enc; 0: no skip (the paper).
     #[config(default = 0)]
     pub d_motion: usize,
+    /// MLP_enc also reads each agent's social context c_i `[B, N, d]`
+    /// (crate::neighbourhood); off: the paper's inputs.
+    #[config(default = false)]
+    pub social: bool,
 }
 
 /// K trajectory heads and the mode classifier.
 #[derive(Module, Debug)]
 pub struct MultimodalDecoder {
-    /// MLP_enc: d (+ d) (+ d) → d → d.
+    /// MLP_enc: d (+ d) (+ d) (+ d) → d → d.
     pub encoder: Mlp,
     /// MLP_motion: d_m → d → d, the shallow skip from the agent's own motion.
     pub motion: Option<Mlp>,
@@ -96,6 +101,9 @@ pub struct DecoderOutput {
     pub trajectories: Tensor<5>,
     /// Mode logits `[B, N, K]`.
     pub logits: Tensor<3>,
+    /// MLP_enc's input blocks, each `[B, N, d]`, in order: `global` (Z^global's last step),
+    /// `community` (S·P), `social` (c_i), `motion` (MLP_motion(m_i)), those present.
+    pub encoder_inputs: Vec<(&'static str, Tensor<3>)>,
 }
 
 fn linear_init(fan_in: usize) -> Initializer {
@@ -110,7 +118,9 @@ impl MultimodalDecoderConfig {
     /// Builds the decoder.
     pub fn init(&self, device: &Device) -> MultimodalDecoder {
         let (d, h, k, out) = (self.d_model, self.d_hidden, self.modes, self.t_pred * 2);
-        let extra = usize::from(self.communities.is_some()) + usize::from(self.d_motion > 0);
+        let extra = usize::from(self.communities.is_some())
+            + usize::from(self.social)
+            + usize::from(self.d_motion > 0);
         let d_enc = d * (1 + extra);
         let last = if self.motion_prior {
             Initializer::Zeros
@@ -189,6 +199,7 @@ impl MultimodalDecoder {
     /// - `z_last`: `[B, N, d]` global features at the last observed step
     /// - `base`: see [`DecoderBase`]
     /// - `community`: `(S [B, N, C], S·P [B, N, d])` when the community module is on
+    /// - `social`: `[B, N, d]` the agents' social contexts, when the decoder reads them
     /// - `motion`: `[B, N, d_m]` the agent's own motion features, when the skip is on
     /// - output: trajectories `[B, N, K, T', 2]`, logits `[B, N, K]`
     pub fn forward(
@@ -196,17 +207,23 @@ impl MultimodalDecoder {
         z_last: Tensor<3>,
         base: DecoderBase,
         community: Option<(Tensor<3>, Tensor<3>)>,
+        social: Option<Tensor<3>>,
         motion: Option<Tensor<3>>,
     ) -> DecoderOutput {
         let [b, n, d] = z_last.dims();
         let (k, tp) = (self.modes(), self.t_pred);
-        let mut enc_in = vec![z_last];
+        let mut blocks = vec![("global", z_last)];
         if let Some((_, c_proto)) = &community {
-            enc_in.push(c_proto.clone());
+            blocks.push(("community", c_proto.clone()));
+        }
+        if let Some(c) = social {
+            assert_shape!(c, [b, n, d]);
+            blocks.push(("social", c));
         }
         if let (Some(mlp), Some(m)) = (&self.motion, motion) {
-            enc_in.push(mlp.forward(m));
+            blocks.push(("motion", mlp.forward(m)));
         }
+        let enc_in = blocks.iter().map(|(_, x)| x.clone()).collect();
         let f = self.encoder.forward(Tensor::cat(enc_in, 2)); // [b, n, d]
 
         let f_k = f.clone().reshape([1, b * n, d]).expand([k, b * n, d]);
@@ -236,6 +253,7 @@ impl MultimodalDecoder {
         DecoderOutput {
             trajectories,
             logits,
+            encoder_inputs: blocks,
         }
     }
 }
@@ -259,7 +277,13 @@ mod tests {
             .init(&device);
         let z = Tensor::<3>::random([2, 2, 6], Distribution::Normal(0.0, 1.0), &device);
         let last = Tensor::<3>::random([2, 2, 2], Distribution::Normal(0.0, 1.0), &device);
-        let out = dec.forward(z.clone(), DecoderBase::Cumsum(last.clone()), None, None);
+        let out = dec.forward(
+            z.clone(),
+            DecoderBase::Cumsum(last.clone()),
+            None,
+            None,
+            None,
+        );
         assert_eq!(out.trajectories.dims(), [2, 2, 3, 4, 2]);
         assert_eq!(out.logits.dims(), [2, 2, 3]);
         // Mode 1 by hand: cumsum(W2ᵀ relu(W1ᵀ f + b1) + b2) + p.
@@ -300,6 +324,7 @@ mod tests {
             DecoderBase::Cumsum(Tensor::zeros([1, 2, 2], &device)),
             Some((s, Tensor::zeros([1, 2, 4], &device))),
             None,
+            None,
         );
         let base = dec.forward(
             z,
@@ -308,6 +333,7 @@ mod tests {
                 Tensor::zeros([1, 2, 2], &device),
                 Tensor::zeros([1, 2, 4], &device),
             )),
+            None,
             None,
         );
         let shift: Vec<f32> = (out.logits - base.logits)
@@ -344,6 +370,7 @@ mod tests {
             z,
             DecoderBase::Prior(cv.clone()),
             Some((s, Tensor::zeros([2, 3, 6], &device))),
+            None,
             Some(motion),
         );
         let a = Tensor::<3>::from_data(TensorData::new(anchors.offsets, [k, tp, 2]), &device);

@@ -197,12 +197,26 @@ impl InteractionGraph {
         let w_vel = relu(cos).mask_fill(moving.bool_not(), 0.0) * self.beta;
 
         let rel_speed = dv.clone().powi_scalar(2).sum_dim(4).reshape(shape).sqrt();
-        let closing = (dp * dv).sum_dim(4).reshape(shape).lower_elem(0.0);
-        let ttc = dist.clone() / rel_speed.clamp_min(self.speed_eps);
-        let w_ttc = ((ttc + self.ttc_eps).recip() * self.gamma)
-            .clamp_max(self.ttc_cap)
-            .mask_fill(closing.bool_not(), 0.0);
+        let closing_rate = (dp * dv).sum_dim(4).reshape(shape);
+        let w_ttc = self.ttc_weight(dist.clone(), rel_speed, closing_rate);
         (w_dist + w_vel + w_ttc, dist)
+    }
+
+    /// The time-to-collision term of Eq. 3: `min(γ / (TTC + ε), cap)` with TTC = |Δp| / |Δv|
+    /// where the pair approaches (Δp·Δv < 0), else 0.
+    ///
+    /// # Shapes
+    /// - `dist` |Δp|, `rel_speed` |Δv|, `closing_rate` Δp·Δv: the same shape → that shape
+    pub fn ttc_weight<const D: usize>(
+        &self,
+        dist: Tensor<D>,
+        rel_speed: Tensor<D>,
+        closing_rate: Tensor<D>,
+    ) -> Tensor<D> {
+        let ttc = dist / rel_speed.clamp_min(self.speed_eps);
+        ((ttc + self.ttc_eps).recip() * self.gamma)
+            .clamp_max(self.ttc_cap)
+            .mask_fill(closing_rate.lower_elem(0.0).bool_not(), 0.0)
     }
 
     /// The pruned graph of every observed step.

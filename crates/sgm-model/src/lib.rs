@@ -5,6 +5,7 @@
 //! ```text
 //! positions [B,N,T,2] ─► graph (W, degree) ─► embed [p̄,v] → MLP → d_e → proj → d
 //!   ─► community enrichment (S, Z', H^comm) ─► node prioritization (order per step)
+//!   ─► neighbourhood (each agent's top-k graph neighbours → social context c_i)
 //!   ─► social triplet (temporal / egocentric / goalcentric Cycle Mamba) ─► social gate
 //!   ─► global interaction scan (Mamba along agents, prioritized order, restored;
 //!       or, as a latency baseline, attention over the agents: `attention`)
@@ -33,6 +34,7 @@ pub mod community;
 pub mod config;
 pub mod decoder;
 pub mod embed;
+pub mod flow;
 pub mod frame;
 pub mod gate;
 pub mod global_scan;
@@ -41,6 +43,7 @@ pub mod loss;
 pub mod mamba;
 pub mod mlp;
 pub mod model;
+pub mod neighbourhood;
 pub mod precision;
 pub mod predictor;
 pub mod prioritize;
@@ -58,6 +61,7 @@ pub use community::{
 pub use config::{EgoMode, GlobalInteraction, SgmConfig};
 pub use decoder::{DecoderBase, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
 pub use embed::{Embedding, EmbeddingConfig};
+pub use flow::{FlowSums, PairKind};
 pub use frame::AgentFrames;
 pub use gate::{SocialGate, SocialGateConfig};
 pub use global_scan::{GlobalInteractionScan, GlobalInteractionScanConfig};
@@ -68,7 +72,10 @@ pub use mamba::{
     ScanKind,
 };
 pub use mlp::{Mlp, MlpConfig};
-pub use model::{Sgm, SgmInput, SgmOutput};
+pub use model::{Sgm, SgmInput, SgmOutput, SgmTrace};
+pub use neighbourhood::{
+    NeighbourMixer, NeighbourhoodEncoder, NeighbourhoodEncoderConfig, Neighbours,
+};
 pub use predictor::{Forecast, Mode, Observation, Predictor, PredictorError, PredictorSettings};
 pub use prioritize::{NodePrioritizer, NodePrioritizerConfig, Ordering};
 pub use triplet::{EdgeToken, SocialTriplet, SocialTripletConfig, TripletOutput};

@@ -7,10 +7,13 @@
 //!    position, axes along its heading (`ego_heading`), positions / `position_scale`
 //!  → embed [p̄, v̄ (, own motion in own heading frame)] → Z [B,N,T,d]
 //!  → community (Z', S, H^comm, L_comm)
+//!  → neighbourhood: each agent's top-k graph neighbours in its heading frame → c_i [B,N,d];
+//!    Z += Linear(c_i) at every step
 //!  → scores H + H^comm → order per step (noise in training; chunked by community)
 //!  → triplet (T, E, G) → gate → global scan along agents (order restored)
-//!  → decoder on the last step, in each agent's frame (CV + anchor + residual, with a skip
-//!    from the agent's own motion) → mapped back exactly → K trajectories and mode logits
+//!  → decoder on the last step (and c_i), in each agent's frame (CV + anchor + residual, with
+//!    a skip from the agent's own motion) → mapped back exactly → K trajectories and mode
+//!    logits
 //! ```
 //!
 //! The model owns its frames: outputs are in the caller's frame. It is translation invariant by
@@ -23,6 +26,7 @@
 //! Dimension legend: B scenes, N agents, T observed steps, T' predicted steps, d model,
 //! K modes, C communities.
 
+use burn::nn::Linear;
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
@@ -36,6 +40,7 @@ use crate::frame::AgentFrames;
 use crate::gate::SocialGate;
 use crate::global_scan::GlobalInteractionScan;
 use crate::graph::{InteractionGraph, velocities};
+use crate::neighbourhood::NeighbourhoodEncoder;
 use crate::prioritize::NodePrioritizer;
 use crate::triplet::SocialTriplet;
 
@@ -54,6 +59,10 @@ pub struct Sgm {
     pub triplet: Option<SocialTriplet>,
     /// Social gate (with the triplet).
     pub gate: Option<SocialGate>,
+    /// Each agent's neighbourhood context (switch `neighbourhood`).
+    pub neighbourhood: Option<NeighbourhoodEncoder>,
+    /// The context's projection added to every step's features (with the neighbourhood).
+    pub social_in: Option<Linear>,
     /// Global interaction scan (switch `global_scan`).
     pub global_scan: Option<GlobalInteractionScan>,
     /// The attention baseline in its place (`global_interaction = Attention`).
@@ -127,6 +136,16 @@ pub struct SgmOutput {
     pub gate_weights: Option<Tensor<3>>,
 }
 
+/// Intermediate tensors of one forward, for diagnostics ([`Sgm::forward_traced`]).
+#[derive(Debug, Clone)]
+pub struct SgmTrace {
+    /// The decoder's MLP_enc input blocks by name, each `[B, N, d]` (see
+    /// [`DecoderOutput::encoder_inputs`](crate::decoder::DecoderOutput::encoder_inputs)).
+    pub decoder_inputs: Vec<(&'static str, Tensor<3>)>,
+    /// The pruned graph of the last observed step `[B, N, N]`.
+    pub last_weights: Tensor<3>,
+}
+
 impl SgmOutput {
     /// Mode probabilities π `[B, N, K]`.
     pub fn probabilities(&self) -> Tensor<3> {
@@ -148,6 +167,14 @@ impl Sgm {
     /// - `input.positions`: `[B, N, T_obs, 2]`, `input.mask`: `[B, N]`
     /// - output: see [`SgmOutput`]
     pub fn forward(&self, input: SgmInput) -> SgmOutput {
+        self.forward_traced(input).0
+    }
+
+    /// [`forward`](Self::forward), also returning what the diagnostics read.
+    ///
+    /// # Shapes
+    /// As [`forward`](Self::forward); see [`SgmTrace`].
+    pub fn forward_traced(&self, input: SgmInput) -> (SgmOutput, SgmTrace) {
         let SgmInput {
             positions,
             mask,
@@ -167,6 +194,7 @@ impl Sgm {
             .graph
             .forward(positions.clone(), vel.clone(), mask.clone());
         let ego = self.resolve_ego(ego, graph.last_degree(), mask.clone());
+        let last_weights = graph.last_weights(); // [b, n, n]
 
         // DECISIONS 1 and 13: the robot-centric frame (origin the ego's last observed position,
         // axes the world's or the ego's heading) for the interaction modules, each agent's own
@@ -202,9 +230,25 @@ impl Sgm {
             scores = scores + c.centrality.clone().reshape([b, 1, n]);
         }
 
+        // Each agent's own neighbourhood (crate::neighbourhood), before the triplet.
+        let social = self.neighbourhood.as_ref().map(|nb| {
+            let z_last = z.clone().narrow(2, t - 1, 1).reshape([b, n, d]);
+            nb.forward(
+                &self.graph,
+                z_last,
+                positions.clone(),
+                vel.clone(),
+                &frames,
+                last_weights.clone(),
+            ) * mask_f.clone().reshape([b, n, 1])
+        });
+        if let (Some(c), Some(proj)) = (&social, &self.social_in) {
+            z = z + proj.forward(c.clone()).reshape([b, n, 1, d]) * mask4.clone();
+        }
+
         let (fused, gate_weights) = match (&self.triplet, &self.gate) {
             (Some(triplet), Some(gate)) => {
-                let w_e = ego_weights(graph.last_weights(), ego.clone(), mask.clone());
+                let w_e = ego_weights(last_weights.clone(), ego.clone(), mask.clone());
                 let (fused, w) = gate.forward(triplet.forward(z, ego.clone(), w_e));
                 (fused, Some(w))
             }
@@ -254,11 +298,17 @@ impl Sgm {
             DecoderBase::Cumsum(Tensor::zeros([b, n, 2], &device))
         };
         let motion = own_motion.map(|m| m.reshape([b, n, t * 4]));
-        let decoded = self.decoder.forward(z_last, base, conditioning, motion);
+        let decoded = self
+            .decoder
+            .forward(z_last, base, conditioning, social, motion);
+        let trace = SgmTrace {
+            decoder_inputs: decoded.encoder_inputs,
+            last_weights,
+        };
         let mask5 = mask_f.clone().reshape([b, n, 1, 1, 1]);
         let trajectories = decoder_frames.to_world(decoded.trajectories) * mask5;
         let logits = decoded.logits * mask_f.reshape([b, n, 1]);
-        SgmOutput {
+        let output = SgmOutput {
             trajectories,
             logits,
             community_loss: community
@@ -268,7 +318,8 @@ impl Sgm {
             assignments: community.map(|c| c.assignments),
             ego,
             gate_weights,
-        }
+        };
+        (output, trace)
     }
 
     /// The given robot index where the mode allows it, else the most central real agent.
@@ -332,7 +383,7 @@ pub(crate) mod tests {
     }
 
     /// Walkers with random starts and velocities: positions `[b, n, t, 2]`.
-    fn walkers(b: usize, n: usize, t: usize, seed: u64, device: &Device) -> Tensor<4> {
+    pub(crate) fn walkers(b: usize, n: usize, t: usize, seed: u64, device: &Device) -> Tensor<4> {
         device.seed(seed);
         let start = Tensor::<4>::random([b, n, 1, 2], Distribution::Uniform(-4.0, 4.0), device);
         let vel = Tensor::<4>::random([b, n, 1, 2], Distribution::Uniform(-0.6, 0.6), device);
@@ -672,7 +723,7 @@ pub(crate) mod tests {
 
     /// `model` after `steps` AdamW steps on [`batch`] (the motion prior's zero-initialised
     /// layers block some gradients until the first step moves them).
-    fn trained(mut model: Sgm, steps: usize, device: &Device) -> Sgm {
+    pub(crate) fn trained(mut model: Sgm, steps: usize, device: &Device) -> Sgm {
         use burn::optim::{AdamWConfig, GradientsParams};
         let mut optim = AdamWConfig::new().init();
         let (input, target, mask) = batch(device);

@@ -113,8 +113,9 @@ mod tests {
             parts.len() >= 2 && HALF_FIELDS.contains(&parts[parts.len() - 2])
         };
         let mixers = v.seen.iter().filter(|(p, _)| p.ends_with(".a_log")).count();
-        // Three triplet branches of one Cycle Mamba layer each, and the global scan.
-        assert_eq!(mixers, 3 + 1);
+        // Three triplet branches of one Cycle Mamba layer each, the global scan and the
+        // neighbourhood scan.
+        assert_eq!(mixers, 3 + 1 + 1);
         for (path, cast) in &v.seen {
             assert_eq!(*cast, is_projection(path), "{path}");
         }

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 use sgm_data::DatasetConfig;
 use sgm_model::{
     CommunityAssignment, CommunityGraph, CommunityLoss, EdgeToken, EgoMode, GlobalInteraction,
-    LossConfig, ProbTarget, ScanKind, SgmConfig,
+    LossConfig, NeighbourMixer, ProbTarget, ScanKind, SgmConfig,
 };
 
 /// A whole config file.
@@ -98,6 +98,12 @@ pub struct ModelSection {
     pub global_scan: Option<bool>,
     pub community: Option<bool>,
     pub triplet: Option<bool>,
+    /// Each agent's neighbourhood context (off: the paper's channels only).
+    pub neighbourhood: Option<bool>,
+    /// Neighbours each agent reads (default 8).
+    pub neighbourhood_k: Option<usize>,
+    /// `scan` (default: a Mamba pass over the neighbours) or `pool` (mean and max).
+    pub neighbourhood_mixer: Option<String>,
     /// `fused` (default), `sequential` or `prefix`.
     pub scan: Option<String>,
     /// `scan` (the paper) or `attention` (the latency baseline).
@@ -165,6 +171,8 @@ impl ModelSection {
             global_scan,
             community,
             triplet,
+            neighbourhood,
+            neighbourhood_k,
             position_scale,
             ego_heading,
             agent_features,
@@ -228,6 +236,16 @@ impl ModelSection {
             ("prefix", Prefix),
         ];
         choose(&mut c.scan, "scan", &self.scan, &scan)?;
+        let neighbour_mixer = [
+            ("scan", NeighbourMixer::Scan),
+            ("pool", NeighbourMixer::Pool),
+        ];
+        choose(
+            &mut c.neighbourhood_mixer,
+            "neighbourhood_mixer",
+            &self.neighbourhood_mixer,
+            &neighbour_mixer,
+        )?;
         let mixer = [("scan", Scan), ("attention", Attention)];
         choose(
             &mut c.global_interaction,
