@@ -15,6 +15,7 @@ pub mod community;
 pub mod device;
 pub mod export;
 pub mod figure;
+pub mod flow;
 pub mod forecast;
 pub mod metrics;
 pub mod plot;

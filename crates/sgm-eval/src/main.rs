@@ -10,6 +10,7 @@
 //! sgm-eval --scene all --baseline cv-anchors  # anchors fitted on each scene's train split
 //! sgm-eval --checkpoint runs/x --json r.json --export-predictions p.csv
 //! sgm-eval --ablation runs/ablation --markdown  # the two ablation tables (scripts/ablation.sh)
+//! sgm-eval --flow runs/a,runs/b               # how far neighbours move each forecast
 //! ```
 
 use std::path::{Path, PathBuf};
@@ -118,6 +119,14 @@ struct Args {
     /// tables (each run on its own data's test split, with all its modes).
     #[arg(long, conflicts_with_all = ["checkpoint", "baseline", "plot", "export_predictions", "json"])]
     ablation: Option<PathBuf>,
+    /// Runs (comma-separated) whose information flow to print: how far each agent's expected
+    /// forecast moves per metre a neighbour's observed track moves, at initialisation and
+    /// trained, on the first --flow-windows windows of each run's test split.
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["checkpoint", "baseline", "plot", "export_predictions", "json", "ablation"])]
+    flow: Vec<PathBuf>,
+    /// Windows per run for --flow.
+    #[arg(long, default_value_t = 40)]
+    flow_windows: usize,
 }
 
 impl Args {
@@ -274,6 +283,12 @@ fn run() -> Result<()> {
             "{}",
             sgm_eval::ablation::AblationTables::new(&runs).render(args.markdown)
         );
+        return Ok(());
+    }
+    if !args.flow.is_empty() {
+        let device = device(&args.device)?;
+        let rows = sgm_eval::flow::flow_rows(&args.flow, &data, &device, args.flow_windows, 2)?;
+        print!("{}", sgm_eval::flow::render(&rows, args.markdown));
         return Ok(());
     }
     let split = match args.split {

@@ -307,6 +307,15 @@ impl Report {
     }
 }
 
+/// [`markdown_table`] or [`text_table`] of the same cells.
+pub fn table(header: &[String], cells: &[Vec<String>], markdown: bool) -> String {
+    if markdown {
+        markdown_table(header, cells)
+    } else {
+        text_table(header, cells)
+    }
+}
+
 /// Columns padded to their widest cell; the first left-aligned, the rest right-aligned.
 pub fn text_table(header: &[String], cells: &[Vec<String>]) -> String {
     let widths: Vec<usize> = (0..header.len())
