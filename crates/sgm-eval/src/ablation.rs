@@ -5,10 +5,12 @@
 //! Every run's best checkpoint is scored on the test split of the data it was trained on, with
 //! all of its K modes. A run's row is placed by its model config, not its name:
 //! - "Module ablation": the runs with the largest K, one row per module combination (global
-//!   scan, community, triplet), most modules first; with community recovery (ARI / NMI of
+//!   scan, community, triplet, neighbourhood), most modules first, with the most probable
+//!   mode's ADE / FDE beside the best of K; with community recovery (ARI / NMI of
 //!   argmax S against the true groups) where the data has groups and the model has S.
-//! - "Number of modes": the runs with all three modules on, one row per K, ascending.
-//! - "Accuracy ablation" (DECISIONS 13): the runs with all three modules on and the largest K,
+//! - "Number of modes": the runs with all four modules on, one row per K, ascending.
+//! - "Accuracy ablation" (DECISIONS 13): the runs with the paper's three modules on (the
+//!   neighbourhood either way: the paper's reading switches it off) and the largest K,
 //!   one row per run with the switches of the frames, the decoder's motion prior, the edge
 //!   token and the probability target, full first, then by how many are off
 //!   (`configs/ablation_accuracy/*.toml`, `scripts/ablation.sh accuracy`).
@@ -21,7 +23,7 @@ use burn::prelude::*;
 use sgm_data::Split;
 use sgm_model::SgmConfig;
 
-use crate::report::{Report, markdown_table, text_table};
+use crate::report::{Report, table};
 use crate::run::{RunDir, score_run};
 
 /// One scored run.
@@ -60,11 +62,13 @@ impl AblationRun {
         ]
     }
 
-    fn modules(&self) -> [bool; 3] {
+    /// Global scan, community, triplet, neighbourhood.
+    fn modules(&self) -> [bool; 4] {
         [
             self.config.global_scan,
             self.config.community,
             self.config.triplet,
+            self.config.neighbourhood,
         ]
     }
 }
@@ -287,8 +291,11 @@ impl AblationTables {
                 "global scan".into(),
                 "community".into(),
                 "triplet".into(),
+                "neighbourhood".into(),
                 format!("minADE_{max_k} ({unit})"),
                 format!("minFDE_{max_k} ({unit})"),
+                format!("ADE ({unit})"),
+                format!("FDE ({unit})"),
                 "community ARI".into(),
                 "community NMI".into(),
                 "communities".into(),
@@ -299,15 +306,18 @@ impl AblationTables {
             module_rows
                 .iter()
                 .map(|row| {
-                    let [g, c, t] = row.first().modules();
+                    let [g, c, t, nb] = row.first().modules();
                     vec![
                         row.name.clone(),
                         row.runs.len().to_string(),
                         tick(g),
                         tick(c),
                         tick(t),
+                        tick(nb),
                         row.stat(|r| Some(metrics(r).min_ade)),
                         row.stat(|r| Some(metrics(r).min_fde)),
+                        row.stat(|r| Some(metrics(r).ade)),
+                        row.stat(|r| Some(metrics(r).fde)),
                         row.stat(|r| recovery(r).map(|m| m.ari)),
                         row.stat(|r| recovery(r).map(|m| m.nmi)),
                         row.stat(|r| r.report.scenes[0].community.and_then(|c| c.model_groups)),
@@ -317,7 +327,7 @@ impl AblationTables {
                 })
                 .collect(),
         );
-        let mut mode_rows = rows(runs.iter().filter(|r| r.modules() == [true; 3]));
+        let mut mode_rows = rows(runs.iter().filter(|r| r.modules() == [true; 4]));
         mode_rows.sort_by_key(|r| r.first().config.modes);
         let modes = (
             [
@@ -349,7 +359,7 @@ impl AblationTables {
         );
         let mut accuracy_rows = rows(
             runs.iter()
-                .filter(|r| r.modules() == [true; 3] && r.config.modes == max_k),
+                .filter(|r| r.modules()[..3] == [true; 3] && r.config.modes == max_k),
         );
         accuracy_rows.sort_by_key(|r| {
             r.first()
@@ -401,13 +411,7 @@ impl AblationTables {
 
     /// Both tables as markdown (or aligned text), with their titles.
     pub fn render(&self, markdown: bool) -> String {
-        let table = |(h, c): &(Vec<String>, Vec<Vec<String>>)| {
-            if markdown {
-                markdown_table(h, c)
-            } else {
-                text_table(h, c)
-            }
-        };
+        let table = |(h, c): &(Vec<String>, Vec<Vec<String>>)| table(h, c, markdown);
         let title = |t: &str| {
             if markdown {
                 format!("**{t}**\n\n")
@@ -481,13 +485,13 @@ mod tests {
         let names: Vec<&str> = t.modules.1.iter().map(|r| r[0].as_str()).collect();
         assert_eq!(names, ["c_full", "d_no_triplet", "a_minimal"]);
         assert_eq!(&t.modules.1[1][2..5], ["✓", "✓", "✗"]);
-        assert_eq!(t.modules.1[0][5], "0.200");
-        assert_eq!(t.modules.1[0][11], "12");
+        assert_eq!(t.modules.1[0][6], "0.200");
+        assert_eq!(t.modules.1[0][14], "12");
         let ks: Vec<&str> = t.modes.1.iter().map(|r| r[2].as_str()).collect();
         assert_eq!(ks, ["1", "5", "20"]);
         let md = t.render(true);
         assert!(
-            md.contains("| c_full | 1 | ✓ | ✓ | ✓ | 0.200 | 0.400 | - | - | - | 10 | 12 |"),
+            md.contains("| c_full | 1 | ✓ | ✓ | ✓ | ✓ | 0.200 | 0.400 | 0.200 | 0.200 | - | - | - | 10 | 12 |"),
             "{md}"
         );
         assert!(md.contains("| e_k1 | 1 | 1 | 0.900 | 1.800 |"), "{md}");
@@ -534,11 +538,11 @@ mod tests {
         assert_eq!(names, ["full", "x_seed", "no_community"]);
         // mean 0.12, std sqrt((0.02² + 0 + 0.02²) / 2) = 0.02; minFDE twice that.
         assert_eq!(t.modules.1[0][1], "3");
-        assert_eq!(t.modules.1[0][5], "0.1200 ± 0.0200");
-        assert_eq!(t.modules.1[0][6], "0.2400 ± 0.0400");
-        assert_eq!(t.modules.1[0][11], "13", "mean of 12.4, 12.4, 15.4");
-        assert_eq!(t.modules.1[2][5], "0.2000 ± 0.0000");
-        assert_eq!(t.modules.1[1][5], "0.300");
+        assert_eq!(t.modules.1[0][6], "0.1200 ± 0.0200");
+        assert_eq!(t.modules.1[0][7], "0.2400 ± 0.0400");
+        assert_eq!(t.modules.1[0][14], "13", "mean of 12.4, 12.4, 15.4");
+        assert_eq!(t.modules.1[2][6], "0.2000 ± 0.0000");
+        assert_eq!(t.modules.1[1][6], "0.300");
         assert_eq!(base_name("full_seed42"), "full");
         assert_eq!(base_name("full_seedling"), "full_seedling");
         assert_eq!(base_name("_seed1"), "_seed1");
