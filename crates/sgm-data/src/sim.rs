@@ -60,7 +60,7 @@ pub struct SimConfig {
 }
 
 /// How much simulated data to generate, for configs that make their own (`configs/sim.toml`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GenerateSpec {
     /// Scenarios in all (split 70 / 10 / 20 % into train / val / test).
@@ -68,6 +68,9 @@ pub struct GenerateSpec {
     /// Seed of the generator.
     #[serde(default)]
     pub seed: u64,
+    /// An interaction probe instead of the crowd (`"follow"`; `sgm-sim generate --layout`).
+    #[serde(default)]
+    pub probe: Option<String>,
 }
 
 mod defaults {

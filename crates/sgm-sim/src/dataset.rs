@@ -18,7 +18,7 @@ use sgm_data::sim::{AGENTS_SUFFIX, META_FILE, agents_path, write_agents};
 use sgm_data::windowing::Row;
 use sgm_data::{Split, ethucy::write_text};
 
-use crate::scenario::{Layout, ScenarioConfig, sample};
+use crate::scenario::{Layout, ScenarioConfig, record};
 
 /// What was generated.
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -108,7 +108,7 @@ pub fn generate(
         config: cfg.clone(),
     };
     for index in 0..scenarios {
-        let rec = sample(cfg, seed, index).simulate(cfg);
+        let rec = record(cfg, seed, index);
         let dir = out.join(split_of(index, counts).name());
         let track_file: PathBuf = dir.join(format!("scenario_{index:04}.txt"));
         let rows: Vec<Row> = rec

@@ -4,7 +4,7 @@
 //! Model ([`sfm`]) with Moussaïd group forces ([`groups`]) and a robot, scenarios of one robot
 //! and 15-29 pedestrians in 3-5 groups ([`scenario`]), and the dataset writer behind
 //! `sgm-sim generate` ([`dataset`]), whose files sgm-data reads with robot flags and
-//! ground-truth groups; and the robot navigation experiment behind `sgm-sim navigate`
+//! ground-truth groups; the interaction probes ([`probe`]); and the robot navigation experiment behind `sgm-sim navigate`
 //! ([`navigate`], with the robot's [`controller`] and [`nav_plot`]).
 //!
 //! ```text
@@ -19,10 +19,12 @@ pub mod dataset;
 pub mod groups;
 pub mod nav_plot;
 pub mod navigate;
+pub mod probe;
 pub mod scenario;
 pub mod sfm;
 
 pub use dataset::{GenerateReport, generate};
 pub use groups::GroupParams;
+pub use probe::Probe;
 pub use scenario::{Layout, ScenarioConfig, World};
 pub use sfm::{Agent, SfmParams};

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use sgm_data::SimAgent;
 
 use crate::groups::GroupParams;
+use crate::probe::{FollowParams, Probe, follow};
 use crate::sfm::{Agent, SfmParams, step};
 
 /// Where agents start and go.
@@ -35,6 +36,8 @@ pub enum Layout {
     Circle,
     /// Starts and goals anywhere on the border.
     Random,
+    /// The `follow` interaction probe ([`crate::probe`]), not one of the crowd's layouts.
+    Follow,
 }
 
 impl Layout {
@@ -82,6 +85,8 @@ pub struct ScenarioConfig {
     pub sfm: SfmParams,
     /// Group model.
     pub group_forces: GroupParams,
+    /// An interaction probe instead of the crowd ([`crate::probe`]; ours, not the paper's).
+    pub probe: Option<Probe>,
 }
 
 impl Default for ScenarioConfig {
@@ -102,6 +107,7 @@ impl Default for ScenarioConfig {
             max_seconds: 40.0,
             sfm: SfmParams::default(),
             group_forces: GroupParams::default(),
+            probe: None,
         }
     }
 }
@@ -222,6 +228,17 @@ fn start_goal(rng: &mut StdRng, layout: Layout, stream: usize, s: f64) -> (DVec2
             }
             (a, b)
         }
+        // `sample` draws from `Layout::ALL`, the crowd's layouts; the probe is `crate::probe`.
+        Layout::Follow => unreachable!("the follow probe has no starts and goals"),
+    }
+}
+
+/// Scenario `index` of `seed`, recorded: the crowd ([`sample`] and [`World::simulate`]) or
+/// the probe `cfg.probe` names.
+pub fn record(cfg: &ScenarioConfig, seed: u64, index: usize) -> Recording {
+    match cfg.probe {
+        None => sample(cfg, seed, index).simulate(cfg),
+        Some(Probe::Follow) => follow(cfg, &FollowParams::default(), seed, index),
     }
 }
 

@@ -194,7 +194,7 @@ pub fn prepare_data(data: &DatasetConfig, data_dir: &Path, quiet: bool) -> Resul
     let DatasetConfig::Sim(sim) = data else {
         return Ok(());
     };
-    let Some(spec) = sim.generate else {
+    let Some(spec) = &sim.generate else {
         return Ok(());
     };
     if sim.exists(data_dir) {
@@ -202,14 +202,18 @@ pub fn prepare_data(data: &DatasetConfig, data_dir: &Path, quiet: bool) -> Resul
     }
     let root = sim.root(data_dir);
     let started = Instant::now();
-    let report = sgm_sim::generate(
-        &root,
-        spec.scenarios,
-        spec.seed,
-        &sgm_sim::ScenarioConfig::default(),
-        true,
-    )
-    .with_context(|| format!("generating the simulated dataset in {}", root.display()))?;
+    let probe = spec
+        .probe
+        .as_deref()
+        .map(sgm_sim::Probe::parse)
+        .transpose()
+        .map_err(|e| anyhow::anyhow!("data.generate.probe: {e}"))?;
+    let scenario = sgm_sim::ScenarioConfig {
+        probe,
+        ..Default::default()
+    };
+    let report = sgm_sim::generate(&root, spec.scenarios, spec.seed, &scenario, true)
+        .with_context(|| format!("generating the simulated dataset in {}", root.display()))?;
     if !quiet {
         println!(
             "generated {}: {} / {} / {} train / val / test scenarios (seed {}) in {:.1}s",

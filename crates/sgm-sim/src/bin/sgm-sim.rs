@@ -1,5 +1,5 @@
 //! ```text
-//! sgm-sim generate --out DIR --scenarios N --seed S [--force]
+//! sgm-sim generate --out DIR --scenarios N --seed S [--layout crowd|follow] [--force]
 //! sgm-sim navigate --checkpoint DIR --trials 100 --seed S [--plot FILE] [--markdown]
 //! ```
 
@@ -39,6 +39,10 @@ enum Command {
         /// Seed: the same seed gives the same files, bit for bit.
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// `crowd` (the paper's simulated crowds) or an interaction probe: `follow` (chains of
+        /// walkers, each repeating its predecessor's path one second later).
+        #[arg(long, default_value = "crowd")]
+        layout: String,
         /// Replace a dataset already in `--out`.
         #[arg(long)]
         force: bool,
@@ -212,10 +216,22 @@ fn run() -> Result<()> {
             out,
             scenarios,
             seed,
+            layout,
             force,
         } => {
             let started = Instant::now();
-            let r = generate(&out, scenarios, seed, &ScenarioConfig::default(), force)?;
+            let probe = match layout.as_str() {
+                "crowd" => None,
+                name => Some(
+                    sgm_sim::Probe::parse(name)
+                        .map_err(|e| anyhow::anyhow!("--layout: {e} or \"crowd\""))?,
+                ),
+            };
+            let cfg = ScenarioConfig {
+                probe,
+                ..Default::default()
+            };
+            let r = generate(&out, scenarios, seed, &cfg, force)?;
             println!(
                 "{}: {} train / {} val / {} test scenarios, {} frames, {} rows, seed {} ({:.1}s)",
                 out.display(),
