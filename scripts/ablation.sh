@@ -9,6 +9,10 @@
 #   scripts/ablation.sh accuracy_hotel   # the same ten on hotel (configs/ablation_accuracy_hotel,
 #                                        # configs/quick/hotel.toml's job; needs $SGM_DATA_DIR)
 #   scripts/ablation.sh long             # full and no_community at 24 epochs (configs/ablation_long)
+#   scripts/ablation.sh neighbourhood    # the CPU recipe with the neighbourhood scan, pooling,
+#                                        # off, and minimal (configs/ablation_neighbourhood)
+#   scripts/ablation.sh probe            # full and minimal on the follow probe (configs/probe;
+#                                        # scripts/probe.sh adds the CVM rows and the flow table)
 #   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
 #   SEEDS="42 43 44" scripts/ablation.sh # every config once per seed (train.seed overridden):
 #                                        # runs/ablation/<name>_seed<N>, one row per config
@@ -27,7 +31,9 @@ case "$set_name" in
     accuracy) configs=configs/ablation_accuracy; runs=runs/ablation_accuracy ;;
     accuracy_hotel) configs=configs/ablation_accuracy_hotel; runs=runs/ablation_accuracy_hotel ;;
     long) configs=configs/ablation_long; runs=runs/ablation_long ;;
-    *) echo "usage: $0 [modules|accuracy|accuracy_hotel|long]" >&2; exit 2 ;;
+    neighbourhood) configs=configs/ablation_neighbourhood; runs=runs/ablation_neighbourhood ;;
+    probe) configs=configs/probe; runs=runs/probe ;;
+    *) echo "usage: $0 [modules|accuracy|accuracy_hotel|long|neighbourhood|probe]" >&2; exit 2 ;;
 esac
 device="${DEVICE:-ndarray}"
 features=()

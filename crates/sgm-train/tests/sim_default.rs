@@ -22,7 +22,7 @@ fn configs_sim_toml_is_the_offline_default() {
 
 #[test]
 fn the_accuracy_ablation_switches_one_default_off_per_config() {
-    // The full run is exactly the offline default's job.
+    // The full run is the offline default's job without its lambda_top (top_mode's switch).
     check_accuracy_ablation("ablation_accuracy", "sim.toml");
 }
 
@@ -57,6 +57,7 @@ fn check_accuracy_ablation(dir: &str, reference: &str) {
     assert_eq!(full.model, job.model);
     let mut job_train = job.train.clone();
     job_train.evaluate_test = false;
+    job_train.lambda_top = 0.0;
     assert_eq!(full.train, job_train);
     let switches = |f: &TrainFile| {
         let m = f.model.resolve(10, 20, 0.1).unwrap();
@@ -131,12 +132,15 @@ fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
             a.global_scan != b.global_scan,
             a.community != b.community,
             a.triplet != b.triplet,
+            a.neighbourhood != b.neighbourhood,
             a.modes != b.modes,
         ];
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         match name.as_str() {
             "full" => assert!(!differences.iter().any(|&d| d)),
-            "minimal" => assert!(!b.global_scan && !b.community && !b.triplet),
+            "minimal" => {
+                assert!(!b.global_scan && !b.community && !b.triplet && !b.neighbourhood)
+            }
             _ => assert_eq!(differences.iter().filter(|&&d| d).count(), 1, "{name}"),
         }
         names.push(name);
@@ -151,6 +155,7 @@ fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
             "minimal",
             "no_community",
             "no_global_scan",
+            "no_neighbourhood",
             "no_triplet"
         ]
     );
