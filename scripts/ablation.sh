@@ -11,6 +11,8 @@
 #   scripts/ablation.sh long             # full and no_community at 24 epochs (configs/ablation_long)
 #   scripts/ablation.sh neighbourhood    # the CPU recipe with the neighbourhood scan, pooling,
 #                                        # off, and minimal (configs/ablation_neighbourhood)
+#   scripts/ablation.sh curves           # the CPU recipe (configs/cpu/sim.toml) as full, minimal
+#                                        # and no_triplet (configs/curves): its module ablation
 #   scripts/ablation.sh probe            # full and minimal on the follow probe (configs/probe;
 #                                        # scripts/probe.sh adds the CVM rows and the flow table)
 #   DEVICE=wgpu scripts/ablation.sh      # on a GPU (builds with --features wgpu)
@@ -32,8 +34,9 @@ case "$set_name" in
     accuracy_hotel) configs=configs/ablation_accuracy_hotel; runs=runs/ablation_accuracy_hotel ;;
     long) configs=configs/ablation_long; runs=runs/ablation_long ;;
     neighbourhood) configs=configs/ablation_neighbourhood; runs=runs/ablation_neighbourhood ;;
+    curves) configs=configs/curves; runs=runs/curves ;;
     probe) configs=configs/probe; runs=runs/probe ;;
-    *) echo "usage: $0 [modules|accuracy|accuracy_hotel|long|neighbourhood|probe]" >&2; exit 2 ;;
+    *) echo "usage: $0 [modules|accuracy|accuracy_hotel|long|neighbourhood|curves|probe]" >&2; exit 2 ;;
 esac
 device="${DEVICE:-ndarray}"
 features=()

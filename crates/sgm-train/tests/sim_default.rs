@@ -2,7 +2,8 @@
 //! the trainer generate the simulated dataset when it is missing (and only then), train on it
 //! and score the run on its test split, community recovery included. The same run then feeds
 //! the ablation tables and drives the robot of the navigation experiment for a short trial.
-//! `configs/sim.toml` and every `configs/ablation/*.toml` parse.
+//! `configs/sim.toml`, every `configs/ablation/*.toml` and the CPU recipe's `configs/curves/*.toml`
+//! parse, each a one-key change of its set's full model.
 
 mod common;
 
@@ -118,9 +119,40 @@ fn check_accuracy_ablation(dir: &str, reference: &str) {
 
 #[test]
 fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
-    let dir = common::configs_dir().join("ablation");
-    let full = TrainFile::load(&dir.join("full.toml")).unwrap();
-    let mut names = Vec::new();
+    check_module_ablation(
+        "ablation",
+        "",
+        &[
+            "full",
+            "k1",
+            "k5",
+            "minimal",
+            "no_community",
+            "no_global_scan",
+            "no_neighbourhood",
+            "no_triplet",
+        ],
+    );
+}
+
+#[test]
+fn the_cpu_recipe_module_ablation_is_configs_cpu_sim_toml_with_one_module_off() {
+    check_module_ablation("curves", "_4x", &["full_4x", "minimal_4x", "no_triplet_4x"]);
+    let configs = common::configs_dir();
+    let full = TrainFile::load(&configs.join("curves/full_4x.toml")).unwrap();
+    let recipe = TrainFile::load(&configs.join("cpu/sim.toml")).unwrap();
+    assert_eq!(
+        (full.data, full.model, full.train),
+        (recipe.data, recipe.model, recipe.train)
+    );
+}
+
+/// Every config in `dir` (relative to `configs/`) is `full<suffix>.toml`'s job with one model key
+/// changed (`minimal<suffix>`: every module off); the file stems are `names`.
+fn check_module_ablation(dir: &str, suffix: &str, names: &[&str]) {
+    let dir = common::configs_dir().join(dir);
+    let full = TrainFile::load(&dir.join(format!("full{suffix}.toml"))).unwrap();
+    let mut seen = Vec::new();
     for entry in std::fs::read_dir(&dir).unwrap() {
         let path = entry.unwrap().path();
         let f = TrainFile::load(&path).unwrap();
@@ -136,29 +168,17 @@ fn the_ablation_configs_are_sim_jobs_that_differ_from_full_in_one_model_key() {
             a.modes != b.modes,
         ];
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
-        match name.as_str() {
+        match name.strip_suffix(suffix).unwrap_or(&name) {
             "full" => assert!(!differences.iter().any(|&d| d)),
             "minimal" => {
                 assert!(!b.global_scan && !b.community && !b.triplet && !b.neighbourhood)
             }
             _ => assert_eq!(differences.iter().filter(|&&d| d).count(), 1, "{name}"),
         }
-        names.push(name);
+        seen.push(name);
     }
-    names.sort();
-    assert_eq!(
-        names,
-        [
-            "full",
-            "k1",
-            "k5",
-            "minimal",
-            "no_community",
-            "no_global_scan",
-            "no_neighbourhood",
-            "no_triplet"
-        ]
-    );
+    seen.sort();
+    assert_eq!(seen, names);
 }
 
 #[test]
