@@ -27,7 +27,7 @@ pub mod tracks;
 pub mod window;
 pub mod windowing;
 
-pub use augment::{RandomRotation, rotate_window};
+pub use augment::{RandomRotation, RandomSpeed, rotate_window, scale_window};
 pub use batch::{SceneBatch, SceneBatcher};
 pub use budget::{MAX_WINDOW_MEMORY_ENV, WindowBudget};
 pub use dataset::{DatasetConfig, SplitData, SplitStats, mean_observed_speed};

@@ -310,6 +310,10 @@ pub struct TrainConfig {
     pub rotate: bool,
     /// Largest rotation, degrees each side (180: any orientation).
     pub max_angle_deg: f64,
+    /// Random speed of training scenes: each is stretched about its centroid by a factor drawn
+    /// log-uniformly in [min, max], which multiplies every velocity and distance (sgm-data's
+    /// `augment`). Default [1, 1]: off. Not in the paper.
+    pub speed_scale: [f64; 2],
     /// Seed of initialisation, shuffling, augmentation and permutation noise.
     pub seed: u64,
     /// Loss weights λ_ADE, λ_FDE, λ_prob, λ_comm.
@@ -372,6 +376,7 @@ impl Default for TrainConfig {
             clip_norm: 0.75,
             rotate: true,
             max_angle_deg: 180.0,
+            speed_scale: [1.0, 1.0],
             seed: 42,
             lambda_ade: 1.0,
             lambda_fde: 1.0,
@@ -438,6 +443,10 @@ impl TrainConfig {
                 "train.prob_temperature must be a positive number, found {}",
                 self.prob_temperature
             );
+        }
+        let [lo, hi] = self.speed_scale;
+        if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+            bail!("train.speed_scale must be [min, max] with 0 < min ≤ max, found [{lo}, {hi}]");
         }
         if self.betas.iter().any(|b| !(0.0..1.0).contains(b)) {
             bail!("train.betas must be in [0, 1), found {:?}", self.betas);
@@ -521,6 +530,20 @@ mod tests {
         assert!(format!("{e:#}").contains("d_modle"), "{e:#}");
         let e = TrainFile::parse(&format!("{BASE}[train]\nlr = -1.0\n"), "x.toml").unwrap_err();
         assert!(format!("{e:#}").contains("train.lr"), "{e:#}");
+        for bad in ["[0.0, 2.0]", "[2.0, 1.0]", "[1.0, inf]"] {
+            let e = TrainFile::parse(&format!("{BASE}[train]\nspeed_scale = {bad}\n"), "x.toml")
+                .unwrap_err();
+            assert!(
+                format!("{e:#}").contains("train.speed_scale"),
+                "{bad}: {e:#}"
+            );
+        }
+        let f = TrainFile::parse(
+            &format!("{BASE}[train]\nspeed_scale = [0.8, 3.0]\n"),
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(f.train.speed_scale, [0.8, 3.0]);
         let e = TrainFile::parse(&format!("{BASE}[train]\nbatch_size = \"big\"\n"), "x.toml")
             .unwrap_err();
         assert!(format!("{e:#}").contains("batch_size"), "{e:#}");

@@ -3,7 +3,7 @@
 //! ```text
 //! fresh run: init (seed) → fit the decoder's anchors on the training windows (motion prior)
 //! for epoch: shuffle (seed, epoch) [→ the first `epoch_windows`] → batches of `batch_size`
-//!   scenes → rotate (seed, epoch, i) → forward (permutation noise seeded by (seed, step))
+//!   scenes → rotate, stretch (seed, epoch, i) → forward (permutation noise seeded by (seed, step))
 //!   → L = L_reg + λ_prob L_prob + λ_comm L_comm → finite? → backward → global-norm clip
 //!   → AdamW step at lr(step)
 //! then validate (minADE/minFDE and the most probable mode's ADE/FDE, K modes) → metrics.csv
@@ -30,7 +30,7 @@ use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
-use sgm_data::{DatasetConfig, RandomRotation, Split, Window};
+use sgm_data::{DatasetConfig, RandomRotation, RandomSpeed, Split, Window};
 use sgm_eval::{Metrics, ModelForecaster, evaluate};
 use sgm_model::checkpoint::write_atomic;
 use sgm_model::load_model;
@@ -352,6 +352,11 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         seed: tc.seed,
         max_angle: (tc.max_angle_deg as f32).to_radians(),
     };
+    let speed = RandomSpeed {
+        seed: tc.seed,
+        min: tc.speed_scale[0] as f32,
+        max: tc.speed_scale[1] as f32,
+    };
     let loss_cfg = tc.loss();
     let mut last_val = None;
 
@@ -376,10 +381,16 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
             let windows: Vec<Window> = chunk
                 .iter()
                 .map(|&i| {
-                    if tc.rotate {
-                        rotation.apply(&train_windows[i], epoch as u64, i as u64)
+                    let (e, index) = (epoch as u64, i as u64);
+                    let w = if tc.rotate {
+                        rotation.apply(&train_windows[i], e, index)
                     } else {
                         train_windows[i].clone()
+                    };
+                    if speed.is_identity() {
+                        w
+                    } else {
+                        speed.apply(&w, e, index)
                     }
                 })
                 .collect();
