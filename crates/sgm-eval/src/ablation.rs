@@ -421,9 +421,11 @@ impl AblationTables {
         };
         format!(
             "{}{}\n{}{}\n{}{}",
-            title("Module ablation (test split; ADE/FDE over the best of K modes)"),
+            title(
+                "Module ablation (test split; minADE/minFDE over the best of K modes, ADE/FDE of the most probable mode)"
+            ),
             table(&self.modules),
-            title("Number of modes (all modules on)"),
+            title("Number of modes (all modules on; ADE/FDE: the most probable mode)"),
             table(&self.modes),
             title("Accuracy ablation (DECISIONS 13; ADE/FDE: the most probable mode)"),
             table(&self.accuracy)
