@@ -261,7 +261,7 @@ fn padded(input: &SgmInput, padding: usize) -> SgmInput {
 mod tests {
     use super::*;
     use crate::mamba::scan::tests::device;
-    use crate::model::tests::{tiny, trained, walkers};
+    use crate::model::tests::{all_real, tiny, trained, walkers};
 
     #[test]
     fn padding_carries_nothing_and_neighbours_reach_the_decoder() {
@@ -272,10 +272,7 @@ mod tests {
         // one CI run).
         let model = trained(tiny().with_perm_noise(0.0).init(&ad), 10, &ad).valid();
         let device = device();
-        let input = SgmInput::new(
-            walkers(1, 5, 4, 11, &device),
-            Tensor::<2, Bool>::full([1, 5], true, &device),
-        );
+        let input = SgmInput::new(walkers(1, 5, 4, 11, &device), all_real(1, 5, &device));
         let mut sums = FlowSums::default();
         sums.add_scene(&model, &input, 2, 0.05);
         assert_eq!(sums.scenes, 1);
@@ -308,10 +305,7 @@ mod tests {
         ad.seed(96);
         let model = trained(tiny().minimal().init(&ad), 2, &ad).valid();
         let device = device();
-        let input = SgmInput::new(
-            walkers(1, 5, 4, 12, &device),
-            Tensor::<2, Bool>::full([1, 5], true, &device),
-        );
+        let input = SgmInput::new(walkers(1, 5, 4, 12, &device), all_real(1, 5, &device));
         let mut sums = FlowSums::default();
         sums.add_scene(&model, &input, 1, 0.05);
         assert!(sums.pairs[PairKind::Neighbour.index()] > 0);

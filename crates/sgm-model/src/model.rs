@@ -394,7 +394,7 @@ pub(crate) mod tests {
         start + vel * steps + jitter
     }
 
-    fn all_real(b: usize, n: usize, device: &Device) -> Tensor<2, Bool> {
+    pub(crate) fn all_real(b: usize, n: usize, device: &Device) -> Tensor<2, Bool> {
         Tensor::<2>::ones([b, n], device).equal_elem(1.0)
     }
 
