@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The ablation tables on the simulated crowd: the paper's module ablation (full, w/o global
 # scan, w/o community, w/o triplet, minimal) and number of modes (K = 1, 5, 20) (Sec. IV-A);
-# and the accuracy ablation of DECISIONS 13 (each default switched off alone, and the paper's
+# and the accuracy ablation of design §13 (each default switched off alone, and the paper's
 # literal reading), on the simulated crowd and on the held-out ETH/UCY scene hotel.
 #
 #   scripts/ablation.sh                  # train the seven configs/ablation/*.toml, then print

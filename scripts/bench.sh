@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue 6's performance table: forward latency against the number of agents (paper preset, cpu
+# The performance table: forward latency against the number of agents (paper preset, cpu
 # preset, paper preset with attention over the agents), analytic mixer FLOPs and the rate they
 # imply, a matmul rate measured in the same run, and training throughput of configs/quick/eth.toml;
 # then, where the ETH/UCY data is found (SGM_DATA_DIR, else datasets/), one real training epoch of

@@ -10,7 +10,7 @@ fit), this script stops with an error too.
 
 It shares no code with the Rust loader; `crates/sgm-data/tests/shared_data.rs` compares the two.
 
-    python3 scripts/sgan_window_counts.py ../shared/datasets > counts.json
+    python3 scripts/sgan_window_counts.py datasets > counts.json
 """
 
 import json

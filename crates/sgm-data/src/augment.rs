@@ -1,4 +1,4 @@
-//! Training-scene augmentation: random rotation (DECISIONS 9) and random speed (ours, off by
+//! Training-scene augmentation: random rotation (design §9) and random speed (ours, off by
 //! default), for training scenes only.
 //!
 //! A scene is rotated as a whole about the origin, p ↦ R(φ)·p, which keeps every pairwise

@@ -43,7 +43,7 @@ pub struct EthUcyConfig {
     #[serde(default = "defaults::frame_step")]
     pub frame_step: i64,
     /// Cut windows on the regular frame grid so that none spans an annotation gap. Default
-    /// false: published numbers include windows across gaps (DECISIONS 10).
+    /// false: published numbers include windows across gaps (design §10).
     #[serde(default)]
     pub respect_gaps: bool,
     /// Round coordinates to this many decimals, as Social-GAN does. Default 4; `-1` keeps the

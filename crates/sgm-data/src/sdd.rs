@@ -2,7 +2,7 @@
 //!
 //! Rows `frame,track_id,x,y,scene` come in blocks of T = 20 rows, one block per (scene, track),
 //! frames f0, f0 + 12, …, f0 + 228 (0.4 s steps of a 30 FPS video). Agents whose blocks cover the
-//! same frames in the same scene form one window (DECISIONS 10). PECNet and Y-net score every
+//! same frames in the same scene form one window (design §10). PECNet and Y-net score every
 //! trajectory, so `min_agents` defaults to 1 here.
 //!
 //! There is no validation split: `val_fraction` of each training scene's windows, the latest by

@@ -1,4 +1,4 @@
-//! Simulated crowds written by `sgm-sim generate` (paper Sec. IV-A, DECISIONS 11).
+//! Simulated crowds written by `sgm-sim generate` (paper Sec. IV-A, design §11).
 //!
 //! ```text
 //! <data_dir>/<dir>/meta.json                       generator, seed, parameters (provenance)
@@ -8,7 +8,7 @@
 //! ```
 //!
 //! Frames are consecutive integers at 10 FPS (0.1 s per step); a window is T_obs = 10 observed
-//! and T_pred = 20 predicted steps. Each window carries the robot flag (the ego of DECISIONS 1)
+//! and T_pred = 20 predicted steps. Each window carries the robot flag (the ego of design §1)
 //! and every agent's ground-truth group, which community discovery is scored against. Agents
 //! walking alone have a group of their own.
 

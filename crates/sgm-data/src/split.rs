@@ -8,7 +8,7 @@
 //! sdd/{train,test}.csv, sdd/meters_per_pixel.csv
 //! ```
 //!
-//! Leave-one-out (DECISIONS 10): for held-out scene S, `S/test/` holds S's full recording(s),
+//! Leave-one-out (design §10): for held-out scene S, `S/test/` holds S's full recording(s),
 //! `S/train/` and `S/val/` the `_train` and `_val` pieces of every other recording. Resolution
 //! checks that no training or validation file comes from a held-out recording.
 

@@ -5,7 +5,7 @@
 //! (meters for ETH/UCY and simulated data, pixels for SDD), with the metadata a source may carry
 //! (robot flag, ground-truth group).
 //!
-//! Coordinates enter the model as `native × coord_scale` (DECISIONS 1) so that the interaction
+//! Coordinates enter the model as `native × coord_scale` (design §1) so that the interaction
 //! graph's physics constants, which assume meters, make sense; [`CoordScale`] is that map and its
 //! inverse, used to bring predictions back to the native unit before any metric is computed.
 
@@ -63,7 +63,7 @@ impl CoordScale {
 pub struct AgentInfo {
     /// The agent's id in its source file (only meaningful within that file).
     pub id: i64,
-    /// Whether this agent is the robot (simulated data; the ego of DECISIONS 1).
+    /// Whether this agent is the robot (simulated data; the ego of design §1).
     pub is_robot: bool,
     /// Ground-truth group id where the source has one; agents walking alone have their own id or
     /// `None` when the source carries no group information.

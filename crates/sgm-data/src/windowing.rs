@@ -1,6 +1,6 @@
 //! Cutting a recording's rows into scene windows, the way the Social-GAN loader does.
 //!
-//! DECISIONS 10, the protocol of every published ETH/UCY table: take the recording's unique frame
+//! design §10, the protocol of every published ETH/UCY table: take the recording's unique frame
 //! ids in order; a window is T = T_obs + T_pred consecutive unique frame ids, starting at every
 //! `skip`-th index; an agent belongs to the window only if it has a row in each of the T frames;
 //! the window is kept if it has at least `min_agents` such agents (default 2, which is Social-GAN's

@@ -1,4 +1,4 @@
-//! Fuzzed loaders (issue 15): every file parser of the data crate on arbitrary text, arbitrary
+//! Fuzzed loaders: every file parser of the data crate on arbitrary text, arbitrary
 //! bytes and well-formed files with noise appended, seeded and bounded (`CASES` cases per
 //! property, a fixed RNG seed, no failure files written).
 //!

@@ -8,7 +8,7 @@
 //! transcription of the Social-GAN loader:
 //!
 //! ```text
-//! python3 scripts/sgan_window_counts.py ../shared/datasets > crates/sgm-data/tests/fixtures/sgan_counts.json
+//! python3 scripts/sgan_window_counts.py datasets > crates/sgm-data/tests/fixtures/sgan_counts.json
 //! ```
 
 use std::path::{Path, PathBuf};

@@ -1,11 +1,11 @@
-//! Diagnostic: what the group-affinity graph allows (issue 14). For each window of a simulated
+//! Diagnostic: what the group-affinity graph allows. For each window of a simulated
 //! split it builds the affinity graph on the host, then scores against the true groups:
 //! modularity Q of the true partition, a greedy modularity optimum (Louvain's first level),
 //! thresholded connected components, and the distance-and-heading baseline.
 //!
 //! These bound what a clustering objective on that graph can reach, independent of training:
 //! the issue-14 finding that the modularity optimum of the unfloored graph merges groups comes
-//! from here (README "Community recovery").
+//! from here (docs/results/communities.md).
 //!
 //! `cargo run --release -p sgm-eval --example group_graph -- <data-dir> [train|val|test]`
 //! (the data directory holds `sim/` from `sgm-sim generate`; default `datasets`).

@@ -1,4 +1,4 @@
-//! The streaming path's latency (issue 16): a `Predictor` fed a 10 Hz stream of N walkers,
+//! The streaming path's latency: a `Predictor` fed a 10 Hz stream of N walkers,
 //! timed per frame (update with its history bookkeeping + forecast; the bookkeeping, update and
 //! the resampled history, also alone, though forecast() builds the history once more), for the cpu and paper
 //! presets at the ETH/UCY sizes (T_obs 8, T' 12, dt 0.4 s, K 20; untrained weights: the time

@@ -9,7 +9,7 @@
 //!   mode's ADE / FDE beside the best of K; with community recovery (ARI / NMI of
 //!   argmax S against the true groups) where the data has groups and the model has S.
 //! - "Number of modes": the runs with all four modules on, one row per K, ascending.
-//! - "Accuracy ablation" (DECISIONS 13): the runs with the paper's three modules on (the
+//! - "Accuracy ablation" (design §13): the runs with the paper's three modules on (the
 //!   neighbourhood either way: the paper's reading switches it off) and the largest K,
 //!   one row per run with the switches of the frames, the decoder's motion prior, the edge
 //!   token and the probability target, full first, then by how many are off
@@ -47,7 +47,7 @@ pub struct AblationRun {
 }
 
 impl AblationRun {
-    /// The DECISIONS 13 switches: ego heading, own-motion features, agent-frame decoding,
+    /// The design §13 switches: ego heading, own-motion features, agent-frame decoding,
     /// motion prior, edge-weight feature, scaled positions, soft probability target.
     fn accuracy_switches(&self) -> [bool; 7] {
         let c = &self.config;
@@ -182,7 +182,7 @@ pub struct AblationTables {
     pub modules: (Vec<String>, Vec<Vec<String>>),
     /// Number of modes.
     pub modes: (Vec<String>, Vec<Vec<String>>),
-    /// Accuracy ablation (DECISIONS 13).
+    /// Accuracy ablation (design §13).
     pub accuracy: (Vec<String>, Vec<Vec<String>>),
 }
 
@@ -427,7 +427,7 @@ impl AblationTables {
             table(&self.modules),
             title("Number of modes (all modules on; ADE/FDE: the most probable mode)"),
             table(&self.modes),
-            title("Accuracy ablation (DECISIONS 13; ADE/FDE: the most probable mode)"),
+            title("Accuracy ablation (design §13; ADE/FDE: the most probable mode)"),
             table(&self.accuracy)
         )
     }

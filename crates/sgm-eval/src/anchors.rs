@@ -1,5 +1,5 @@
 //! Anchors fitted on a split's windows, and the "CV + anchors" baseline: the model at its
-//! initialisation (DECISIONS 13, crate `sgm_model::anchors`).
+//! initialisation (design §13, crate `sgm_model::anchors`).
 //!
 //! ```text
 //! train windows → batches (model units) → r = local(Y) − CV per agent → k-means (K, seed)

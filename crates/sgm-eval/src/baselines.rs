@@ -1,4 +1,4 @@
-//! Sanity baselines (DECISIONS 10): constant velocity, and its sampled variant.
+//! Sanity baselines (design §10): constant velocity, and its sampled variant.
 //!
 //! - `cvm`: the last observed displacement repeated over T' steps; one mode.
 //! - `cvm-s`: K modes, each the constant-velocity future with its heading rotated by an angle

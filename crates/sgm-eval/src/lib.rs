@@ -1,6 +1,6 @@
 //! # sgm-eval
 //!
-//! Benchmark tables for Social Graph Mamba, scored the way published tables are (DECISIONS 10):
+//! Benchmark tables for Social Graph Mamba, scored the way published tables are (design §10):
 //! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
 //! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
 //! every prediction ([`export`]), PNG figures ([`plot`]), run-directory loading ([`run`]), and

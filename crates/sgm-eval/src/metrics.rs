@@ -1,4 +1,4 @@
-//! Trajectory metrics as pure functions on plain arrays (DECISIONS 10).
+//! Trajectory metrics as pure functions on plain arrays (design §10).
 //!
 //! Per agent, with K predicted trajectories of T' points and the ground truth:
 //!

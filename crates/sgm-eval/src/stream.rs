@@ -1,4 +1,4 @@
-//! `sgm-predict`'s stream (issue 16): observation rows in, one forecast record per frame out,
+//! `sgm-predict`'s stream: observation rows in, one forecast record per frame out,
 //! through [`sgm_model::Predictor`].
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! Group-affinity graph for community discovery (issue 14; DECISIONS 13, "Communities"): a
+//! Group-affinity graph for community discovery (design §13, "Communities"): a
 //! reading of the paper's unnamed "adjacency matrix A" of Sec. III-F as a graph of who walks
 //! *together*, where the interaction graph ([`crate::graph`], Eqs. 3-4) says who *affects*
 //! whom. Per observed step t and pair (i, j):
@@ -15,7 +15,7 @@
 //! the same direction: there are many of them, and summed they outweigh a group's few strong
 //! edges, so that the modularity optimum merges groups (on the simulated test split, a greedy
 //! modularity optimum of the graph with θ = 0 has ARI 0.53 against the true groups, 3.7
-//! communities per window for 6.9 true; with θ = 0.2, 0.70 and 6.4; README "Community recovery",
+//! communities per window for 6.9 true; with θ = 0.2, 0.70 and 6.4; docs/results/communities.md,
 //! `cargo run --release -p sgm-eval --example group_graph`).
 //!
 //! Unlike the interaction graph there is no time-to-collision term (two strangers walking at

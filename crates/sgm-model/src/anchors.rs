@@ -1,5 +1,5 @@
 //! Mode anchors: K data-fitted offsets from constant velocity, in each agent's own frame
-//! (DECISIONS 13, "Decoder"; in the spirit of MultiPath's anchors and MTR's intention points).
+//! (design §13, "Decoder"; in the spirit of MultiPath's anchors and MTR's intention points).
 //!
 //! ```text
 //! r_i = local_i(Y_i) − CV_i                        [T'·2] per real training agent

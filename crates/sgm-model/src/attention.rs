@@ -1,4 +1,4 @@
-//! Attention baseline for the global interaction (not the paper's method; issue 6): at every
+//! Attention baseline for the global interaction (not the paper's method): at every
 //! observed step, multi-head self-attention over the agents replaces the global interaction scan
 //! (Sec. III-G-2), so that the scan's O(N) and attention's O(N²) in the number of agents are
 //! measured in one binary, with everything else equal.

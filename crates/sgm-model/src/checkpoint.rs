@@ -252,7 +252,7 @@ fn overlay(defaults: &mut serde_json::Value, file: serde_json::Value) {
 
 /// Reads the config of a model directory. Keys added to [`SgmConfig`] after the checkpoint was
 /// written take their documented defaults (so older checkpoints keep loading), except the
-/// switches of DECISIONS 13 (frames, motion prior, edge token), which take the paper's reading
+/// switches of design §13 (frames, motion prior, edge token), which take the paper's reading
 /// that every checkpoint written before them was trained with.
 pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> {
     let path = dir.as_ref().join(CONFIG_FILE);

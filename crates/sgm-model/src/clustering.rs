@@ -1,4 +1,4 @@
-//! Community assignments by differentiable soft k-means (issue 14; not the paper's, whose S is
+//! Community assignments by differentiable soft k-means (design §13; not the paper's, whose S is
 //! a per-agent MLP softmax, Alg. 2 line 3): ClusterNet's k-means layer on graph-smoothed
 //! embeddings (Wilder et al., NeurIPS 2019), with DP-means' rule for the number of clusters
 //! (Kulis & Jordan, ICML 2012), so that each scene gets as many communities as it has groups

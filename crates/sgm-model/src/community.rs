@@ -1,4 +1,4 @@
-//! Community-aware encoding (paper Sec. III-F, Alg. 2, Eqs. 11-13; DECISIONS 7).
+//! Community-aware encoding (paper Sec. III-F, Alg. 2, Eqs. 11-13; design §7).
 //!
 //! ```text
 //! d_i = Σ_j A_ij,  S = softmax(MLP([Z_last ; d]))     [B, N, C]  slots ≥ n masked to −∞,
@@ -12,7 +12,7 @@
 //! L_comm = mean over scenes of L_cut + 0.5·L_conf (+ w_o·L_orth, off by default)
 //! L_orth = ‖SᵀS / ‖SᵀS‖_F − I_C' / √C'‖_F             (Bianchi et al. 2020; not the paper's)
 //! L_mod = −(1/2m)[Tr(SᵀAS) − ‖Sᵀd‖²/2m]                 (DMoN, Tsitsulin et al. 2023; not
-//! L_coll = √C'/n ‖Σ_i S_i‖ − 1                           the paper's: issue 14)
+//! L_coll = √C'/n ‖Σ_i S_i‖ − 1                           the paper's: design §13)
 //! ```
 //!
 //! n is the scene's real agent count, A the symmetrised adjacency of the last observed step.
@@ -23,11 +23,11 @@
 //! The paper's L_comm has no balance term ("without balance constraints"), and L_cut is −1,
 //! its minimum, when every agent is in one community, which L_conf (lowest for one-hot rows)
 //! does not oppose: trained on the simulated crowd, argmax S puts every agent in one community
-//! (README, "Community recovery"). `orthogonality` > 0 adds MinCutPool's orthogonality loss,
+//! (docs/results/communities.md). `orthogonality` > 0 adds MinCutPool's orthogonality loss,
 //! which is smallest for hard, equally sized communities over the C' = min(C, n) usable slots;
 //! 0, the default, is the paper.
 //!
-//! Issue 14's reading (DECISIONS 13, "Communities"; the [`crate::SgmConfig`] defaults, the
+//! The default reading (design §13, "Communities"; the [`crate::SgmConfig`] defaults, the
 //! paper's behind `paper_reading`): the group-affinity graph ([`crate::affinity`]) in place of
 //! the interaction graph, log(1 + d) and one message-passing step in the MLP's input, DMoN's
 //! loss, and S from soft k-means ([`crate::clustering`]) on the agents' graph-smoothed geometry
@@ -58,7 +58,7 @@ pub enum CommunityLoss {
     Dmon,
 }
 
-/// The graph S is computed on and its loss cuts (DECISIONS 13, "Communities").
+/// The graph S is computed on and its loss cuts (design §13, "Communities").
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum CommunityGraph {
     /// The symmetrised interaction graph of the last observed step (the paper's reading).
@@ -73,7 +73,7 @@ pub enum CommunityAssignment {
     /// S = softmax(MLP(...) / τ), one logit per slot (the paper's).
     Mlp,
     /// Soft k-means on graph-smoothed geometry and the MLP's embedding, as many slots open as
-    /// the scene has groups ([`crate::clustering`]; issue 14).
+    /// the scene has groups ([`crate::clustering`]; design §13).
     KMeans,
 }
 

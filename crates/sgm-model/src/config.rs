@@ -26,7 +26,7 @@ use crate::neighbourhood::{NeighbourMixer, NeighbourhoodEncoderConfig};
 use crate::prioritize::NodePrioritizerConfig;
 use crate::triplet::{EdgeToken, SocialTripletConfig};
 
-/// Which agent the model's frame is centred on (DECISIONS 1).
+/// Which agent the model's frame is centred on (design §1).
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
 pub enum EgoMode {
     /// The caller's ego index (the robot) where given (≥ 0), else the most central agent.
@@ -92,7 +92,7 @@ pub struct SgmConfig {
     #[config(default = 0.0)]
     pub community_orthogonality: f64,
     /// The clustering objective L_comm (the paper's, or DMoN's modularity with its collapse
-    /// regulariser; issue 14).
+    /// regulariser; design §13).
     #[config(default = "CommunityLoss::Dmon")]
     pub community_loss: CommunityLoss,
     /// Weight of DMoN's collapse regulariser (with `community_loss = Dmon`).
@@ -118,7 +118,7 @@ pub struct SgmConfig {
     #[config(default = 1.0)]
     pub community_temperature: f64,
     /// How S is computed: per-slot logits (the paper's) or soft k-means on graph-smoothed
-    /// geometry ([`crate::clustering`]; issue 14).
+    /// geometry ([`crate::clustering`]; design §13).
     #[config(default = "CommunityAssignment::KMeans")]
     pub community_assignment: CommunityAssignment,
     /// The soft k-means layer's settings.
@@ -189,7 +189,7 @@ pub struct SgmConfig {
     /// The anchors are fitted on the training agents whose future stays within this speed
     /// (model units per second, averaged from the last observation to each step) of their
     /// constant-velocity line, leaving tracking glitches out (crate::anchors); 0 fits on every
-    /// agent, as DECISIONS 13 first did. No ETH/UCY or simulated training agent exceeds 3.
+    /// agent, as design §13 first did. No ETH/UCY or simulated training agent exceeds 3.
     #[config(default = 3.0)]
     pub anchor_max_speed: f64,
     /// How w_ej enters the ego and goal tokens (`Scaled` is the paper's w_ej·z).
@@ -215,10 +215,10 @@ impl SgmConfig {
             .with_decoder_hidden(64)
     }
 
-    /// The literal reading of the paper's frames, decoder and communities (DECISIONS 1, 6, 7,
-    /// 8): raw meters in world axes, `[p̄, v]` only, cumsum of deltas, the scaled edge token,
+    /// The literal reading of the paper's frames, decoder and communities (design §1, §6, §7,
+    /// §8): raw meters in world axes, `[p̄, v]` only, cumsum of deltas, the scaled edge token,
     /// S = softmax(MLP([Z; d])) on the interaction graph with L_cut + 0.5·L_conf. Every switch
-    /// of DECISIONS 13 off; the rest of the config is kept.
+    /// of design §13 off; the rest of the config is kept.
     pub fn paper_reading(self) -> Self {
         self.with_position_scale(1.0)
             .with_ego_heading(false)

@@ -1,4 +1,4 @@
-//! Multimodal trajectory decoder (paper Sec. III-H-1, Eqs. 17-20; DECISIONS 7-8, 13).
+//! Multimodal trajectory decoder (paper Sec. III-H-1, Eqs. 17-20; design §7-8, §13).
 //!
 //! ```text
 //! m_i = MLP_motion(own motion of i in its frame)            [B, N, d]   (shallow skip, optional)

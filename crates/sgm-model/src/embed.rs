@@ -6,7 +6,7 @@
 //!        | [p̄_i(t)/s, v̄_i(t), R_i(p_i(t) − p_i^T)/s, R_i v_i(t)]    + own motion (d_input 8)
 //! ```
 //!
-//! p̄, v̄ are in the robot-centric frame (DECISIONS 1 and 13: origin the ego's last observed
+//! p̄, v̄ are in the robot-centric frame (design §1 and §13: origin the ego's last observed
 //! position, axes the world's or the ego's heading), s the model's `position_scale` (so that
 //! inputs are O(1)), velocities in m/s; R_i is agent i's own heading frame (crate::frame).
 //! The projection is applied before node prioritization: the order of agents does not change a

@@ -1,5 +1,5 @@
 //! Coordinate frames: the robot-centric frame of the interaction modules (paper Sec. III-A) and
-//! each agent's own heading frame (DECISIONS 13, "Frames").
+//! each agent's own heading frame (design §13, "Frames").
 //!
 //! ```text
 //! heading u_i = unit(p_i^T − p_i^{T−1})         the last observed displacement (what CVM uses)

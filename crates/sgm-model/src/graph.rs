@@ -1,4 +1,4 @@
-//! Dynamic interaction graph (paper Sec. III-C, Eqs. 3-4; DECISIONS 2).
+//! Dynamic interaction graph (paper Sec. III-C, Eqs. 3-4; design §2).
 //!
 //! Per observed step t and ordered pair (i, j), with Δp = p_j − p_i and Δv = v_j − v_i:
 //!
@@ -121,7 +121,7 @@ impl GraphOutput {
         self.weights.clone().narrow(1, t - 1, 1).reshape([b, n, n])
     }
 
-    /// The symmetrised adjacency A = (W + Wᵀ)/2 of the last step `[B, N, N]` (DECISIONS 2).
+    /// The symmetrised adjacency A = (W + Wᵀ)/2 of the last step `[B, N, N]` (design §2).
     pub fn last_adjacency(&self) -> Tensor<3> {
         let w = self.last_weights();
         (w.clone() + w.swap_dims(1, 2)) * 0.5
@@ -150,7 +150,7 @@ pub(crate) fn real_pairs(mask: Tensor<2, Bool>) -> Tensor<3, Bool> {
         .bool_and(off_diagonal)
 }
 
-/// Finite-difference velocities (DECISIONS 1): `v_t = (p_t − p_{t−1}) / dt`, and `v_1 = v_2`.
+/// Finite-difference velocities (design §1): `v_t = (p_t − p_{t−1}) / dt`, and `v_1 = v_2`.
 ///
 /// # Shapes
 /// - `positions`: `[B, N, T, 2]`

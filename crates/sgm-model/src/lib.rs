@@ -13,13 +13,14 @@
 //!       agent's heading frame, or the paper's cumsum; π conditioned on S)
 //! ```
 //!
-//! Frames (crate::frame, DECISIONS 13): the interaction modules read the robot-centric input
+//! Frames (crate::frame, design §13): the interaction modules read the robot-centric input
 //! of Sec. III-A (origin the ego's last position, axes along its heading, positions scaled to
 //! O(1)) plus each agent's own motion in its own heading frame; the decoder predicts in each
 //! agent's frame and maps back exactly. `SgmConfig::paper_reading` switches all of it off.
 //!
-//! How ambiguous parts of the paper are read is fixed in the project's `DECISIONS` (mirrored
-//! in this crate's README); every module's doc cites the section and equation it implements.
+//! How ambiguous parts of the paper are read is fixed in the repository's design record,
+//! `docs/design.md`, whose sections the docs cite as "design §N"; every module's doc also
+//! cites the paper's section and equation it implements.
 //!
 //! Dimension legend used throughout: B scenes, N agents (padded, with a mask), T = T_obs,
 //! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,

@@ -1,4 +1,4 @@
-//! Training objective (paper Sec. III-H-2, Eqs. 21-24; DECISIONS 8), pure tensor functions.
+//! Training objective (paper Sec. III-H-2, Eqs. 21-24; design §8), pure tensor functions.
 //!
 //! ```text
 //! ADE_k = mean_t |Ŷ_t^(k) − Y_t|,  FDE_k = |Ŷ_T'^(k) − Y_T'|      per agent
@@ -13,7 +13,7 @@
 //! The hard target flips between near-tied modes and tells the classifier nothing about the
 //! runner-up; the soft target spreads the probability over every mode by how close it came
 //! (τ in the score's unit, model units ≈ m), so π is trained as a calibrated distribution and
-//! its arg-max (the mode a robot takes) is the mode most often close (DECISIONS 13).
+//! its arg-max (the mode a robot takes) is the mode most often close (design §13).
 //!
 //! L_top is not in the paper (λ_top 0 is its reading). Best-of-K trains only the winner, so the
 //! mode the classifier ranks first is trained as a point forecast only when it happens to win;

@@ -1,4 +1,4 @@
-//! [`Sgm`]: the whole Social Graph Mamba model (paper Sec. III, Fig. 2; DECISIONS 1 and 3).
+//! [`Sgm`]: the whole Social Graph Mamba model (paper Sec. III, Fig. 2; design §1 and §3).
 //!
 //! ```text
 //! positions [B,N,T,2] (world × coord_scale), mask [B,N], ego? [B], dt? [B]
@@ -17,7 +17,7 @@
 //! ```
 //!
 //! The model owns its frames: outputs are in the caller's frame. It is translation invariant by
-//! construction, and with the default frames (DECISIONS 13) rotation-equivariant too: the graph
+//! construction, and with the default frames (design §13) rotation-equivariant too: the graph
 //! reads distances and angles only, and every other input and output goes through a heading
 //! frame (agents that did not move at all fall back to the world's axes, crate::frame). Padded agents get no edges, sort after every real agent in the global
 //! scan, and are zeroed in the outputs; a scene's outputs do not depend on what it is batched
@@ -196,7 +196,7 @@ impl Sgm {
         let ego = self.resolve_ego(ego, graph.last_degree(), mask.clone());
         let last_weights = graph.last_weights(); // [b, n, n]
 
-        // DECISIONS 1 and 13: the robot-centric frame (origin the ego's last observed position,
+        // design §1 and §13: the robot-centric frame (origin the ego's last observed position,
         // axes the world's or the ego's heading) for the interaction modules, each agent's own
         // heading frame for its own motion and its forecast.
         let frames = AgentFrames::new(positions.clone(), self.heading_min_step);
@@ -343,7 +343,7 @@ impl Sgm {
     }
 }
 
-/// w_ej at the last step for every j, with w_ee := 1 and 0 for padded agents (DECISIONS 2).
+/// w_ej at the last step for every j, with w_ee := 1 and 0 for padded agents (design §2).
 ///
 /// # Shapes
 /// - `weights`: `[B, N, N]`, `ego`: `[B]`, `mask`: `[B, N]` → `[B, N]`
@@ -790,7 +790,7 @@ pub(crate) mod tests {
 
     #[test]
     fn a_rotated_and_translated_scene_gets_the_rotated_and_translated_forecast() {
-        // The default frames make the model rotation-equivariant (DECISIONS 13); a model moved
+        // The default frames make the model rotation-equivariant (design §13); a model moved
         // off its initialisation, so that every part of it contributes.
         let ad = device().autodiff();
         ad.seed(78);

@@ -1,4 +1,4 @@
-//! A streaming predictor for robots and live trackers (issue 16): push observations frame by
+//! A streaming predictor for robots and live trackers: push observations frame by
 //! frame, get every tracked person's K futures with their probabilities.
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! Topology-guided node prioritization (paper Sec. III-D; DECISIONS 4) and community
+//! Topology-guided node prioritization (paper Sec. III-D; design §4) and community
 //! information chunking (Sec. III-F-3).
 //!
 //! ```text

@@ -1,4 +1,4 @@
-//! Graph-aware social triplet factorization (paper Sec. III-E, Alg. 1; DECISIONS 6).
+//! Graph-aware social triplet factorization (paper Sec. III-E, Alg. 1; design §6).
 //!
 //! ```text
 //! temporal:    Z^T = CycleMamba^(L)(Z⁽¹⁾ as [B·N, T, d])
@@ -8,12 +8,12 @@
 //!              Z^G_j  = CycleMamba^(L)([w_ej·z_goal ; Z_j])[1..]
 //! ```
 //!
-//! With `edge_token = Feature` (the default, DECISIONS 13) the token is
+//! With `edge_token = Feature` (the default, design §13) the token is
 //! `w_ej·z + φ(log(1 + w_ej))`, φ a learned affine map 1 → d: the first layer's RMSNorm removes
 //! any positive scale of `w_ej·z`, so with the paper's `w_ej·z` (`Scaled`) only whether w_ej is
 //! zero reaches the scan; the added term carries the weight itself.
 //!
-//! e is the ego agent, w_ej its last-step edge weight to j with w_ee := 1 (DECISIONS 2). With
+//! e is the ego agent, w_ej its last-step edge weight to j with w_ee := 1 (design §2). With
 //! fewer than g observed steps the ego's first step is repeated in front. Each branch runs per
 //! agent, so the agent order does not matter here.
 //!

@@ -100,7 +100,7 @@ fn a_config_written_before_a_key_existed_loads_with_its_default() {
 
 #[test]
 fn a_checkpoint_written_before_the_new_frames_loads_as_the_papers_reading() {
-    // Checkpoints trained before DECISIONS 13 lack its keys: they must come back as the model
+    // Checkpoints trained before design §13 lack its keys: they must come back as the model
     // they were (raw meters, cumsum decoder, scaled edge token), and their weights must load.
     let device = device();
     device.seed(93);

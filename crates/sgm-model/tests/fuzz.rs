@@ -1,4 +1,4 @@
-//! Fuzzed checkpoint loading (issue 15): a model directory whose `model_config.json` was edited
+//! Fuzzed checkpoint loading: a model directory whose `model_config.json` was edited
 //! at random (values of every type, keys removed, text truncated or with bytes flipped), whose
 //! `SHA256SUMS` is arbitrary text, or whose `model.bpk` has bytes changed, seeded and bounded
 //! (`CASES` cases per property, a fixed RNG seed, no failure files written).

@@ -1,4 +1,4 @@
-//! The robot's social-force controller (paper Sec. IV-D "Physical experiment"; DECISIONS 12):
+//! The robot's social-force controller (paper Sec. IV-D "Physical experiment"; design §12):
 //! a goal force plus repulsion from pedestrians, either from where they are now (the baseline)
 //! or also from where a forecaster says they will be (the predictive variants).
 //!

@@ -1,6 +1,6 @@
 //! Group forces of Moussaïd, Perozo, Garnier, Helbing & Theraulaz (2010), "The walking
 //! behaviour of pedestrian social groups and its impact on crowd dynamics", PLoS ONE 5(4);
-//! DECISIONS 11.
+//! design §11.
 //!
 //! ```text
 //! f_i^group = −β₁ α_i v_i                      gaze: turn less, slow down when the group's

@@ -1,6 +1,6 @@
 //! # sgm-sim
 //!
-//! The simulated crowd of Social Graph Mamba (paper Sec. IV-A; DECISIONS 11): a Social Force
+//! The simulated crowd of Social Graph Mamba (paper Sec. IV-A; design §11): a Social Force
 //! Model ([`sfm`]) with Moussaïd group forces ([`groups`]) and a robot, scenarios of one robot
 //! and 15-29 pedestrians in 3-5 groups ([`scenario`]), and the dataset writer behind
 //! `sgm-sim generate` ([`dataset`]), whose files sgm-data reads with robot flags and

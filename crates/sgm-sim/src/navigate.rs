@@ -1,4 +1,4 @@
-//! The robot navigation experiment (paper Table "Physical experiment"; DECISIONS 12): a robot
+//! The robot navigation experiment (paper Table "Physical experiment"; design §12): a robot
 //! driven by [`ControllerParams`] crosses a simulated crowd to its goal, in three variants that
 //! differ only in what the controller is told about the pedestrians.
 //!

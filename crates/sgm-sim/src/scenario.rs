@@ -1,4 +1,4 @@
-//! Scenarios of the simulated crowd dataset (paper Sec. IV-A, DECISIONS 11): one robot and
+//! Scenarios of the simulated crowd dataset (paper Sec. IV-A, design §11): one robot and
 //! 15-29 pedestrians, 3-5 groups of 2-4 walking together, in varied crossing layouts, recorded
 //! at 10 FPS.
 //!
@@ -50,7 +50,7 @@ impl Layout {
     ];
 }
 
-/// What a scenario may contain; defaults are the paper's (or DECISIONS 11's) where they say.
+/// What a scenario may contain; defaults are the paper's (or design §11's) where they say.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ScenarioConfig {
@@ -60,14 +60,14 @@ pub struct ScenarioConfig {
     pub groups: [usize; 2],
     /// Members of a group, inclusive range (paper: 2-4).
     pub group_size: [usize; 2],
-    /// Preferred speed ~ N(mean, std), m/s (DECISIONS 11: N(1.34, 0.26)), clipped to
+    /// Preferred speed ~ N(mean, std), m/s (design §11: N(1.34, 0.26)), clipped to
     /// [`ScenarioConfig::speed_clip`].
     pub speed_mean: f64,
     #[allow(missing_docs)]
     pub speed_std: f64,
     /// Bounds on a sampled speed, m/s (ours).
     pub speed_clip: [f64; 2],
-    /// Body radius, m (DECISIONS 11: about 0.3).
+    /// Body radius, m (design §11: about 0.3).
     pub radius: f64,
     /// Side of the square arena, m (ours).
     pub arena: f64,

@@ -1,5 +1,5 @@
 //! The Social Force Model (Helbing & Molnár 1995, with the body force of Helbing, Farkas &
-//! Vicsek 2000) that moves every agent of a simulated crowd; DECISIONS 11.
+//! Vicsek 2000) that moves every agent of a simulated crowd; design §11.
 //!
 //! ```text
 //! dv_i/dt = (v0_i e_i − v_i) / τ                                   goal force
@@ -24,7 +24,7 @@ use crate::groups::{GroupParams, group_force};
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SfmParams {
-    /// Relaxation time τ of the goal force, s (DECISIONS 11; Helbing & Molnár 1995: 0.5 s).
+    /// Relaxation time τ of the goal force, s (design §11; Helbing & Molnár 1995: 0.5 s).
     pub tau: f64,
     /// V0, strength of the repulsive potential, m²/s² (Helbing & Molnár 1995: 2.1).
     pub v0: f64,
@@ -44,7 +44,7 @@ pub struct SfmParams {
     pub cutoff: f64,
     /// Largest speed as a multiple of the preferred speed (Helbing, Farkas & Vicsek 2000: 1.3).
     pub max_speed_factor: f64,
-    /// Integration step, s (DECISIONS 11: at most 0.1 s; ours 0.02 s keeps the body force,
+    /// Integration step, s (design §11: at most 0.1 s; ours 0.02 s keeps the body force,
     /// k dt² = 0.6, stable).
     pub dt: f64,
     /// An agent within this distance of its goal has arrived and leaves the scene, m (ours).

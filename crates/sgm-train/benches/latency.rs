@@ -1,4 +1,4 @@
-//! Forward latency against the number of agents (issue 6's table): the paper preset, the CPU
+//! Forward latency against the number of agents: the paper preset, the CPU
 //! preset, and the paper preset with attention over the agents in place of the global scan.
 //!
 //! ```text

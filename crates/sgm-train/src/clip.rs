@@ -1,4 +1,4 @@
-//! Gradient clipping by the global L2 norm over all parameters (DECISIONS 9), as PyTorch's
+//! Gradient clipping by the global L2 norm over all parameters (design §9), as PyTorch's
 //! `clip_grad_norm_`: if ‖g‖ = sqrt(Σ_p ‖g_p‖²) exceeds `max_norm`, every gradient is scaled by
 //! `max_norm / (‖g‖ + 1e-6)`. Burn's `GradientClippingConfig::Norm` clips each tensor on its own,
 //! which is a different thing.

@@ -79,7 +79,7 @@ pub struct ModelSection {
     pub community_sigma_v: Option<f64>,
     /// θ, the edge floor of the group-affinity graph (edges below it dropped).
     pub community_affinity_floor: Option<f64>,
-    /// `mlp` (per-slot logits, the paper's) or `kmeans` (soft k-means; issue 14).
+    /// `mlp` (per-slot logits, the paper's) or `kmeans` (soft k-means; design §13).
     pub community_assignment: Option<String>,
     /// r (m): soft k-means opens a community only this far from every other's seed.
     pub community_kmeans_radius: Option<f64>,
@@ -111,7 +111,7 @@ pub struct ModelSection {
     pub attention_heads: Option<usize>,
     /// Ablation "minimal": graph + embedding + decoder only.
     pub minimal: Option<bool>,
-    /// Every switch of DECISIONS 13 off (`SgmConfig::paper_reading`), before the keys below.
+    /// Every switch of design §13 off (`SgmConfig::paper_reading`), before the keys below.
     pub paper_reading: Option<bool>,
     pub position_scale: Option<f64>,
     pub ego_heading: Option<bool>,
@@ -479,7 +479,7 @@ impl TrainConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ProbTargetName {
-    /// softmax(−error/τ) (DECISIONS 13).
+    /// softmax(−error/τ) (design §13).
     #[default]
     Soft,
     /// One-hot on the best mode (the paper).

@@ -1,6 +1,6 @@
 //! # sgm-train
 //!
-//! The trainer behind `sgm-train --config configs/eth.toml` (paper Sec. III-H-3, DECISIONS 8-9):
+//! The trainer behind `sgm-train --config configs/eth.toml` (paper Sec. III-H-3, design §8-9):
 //! a TOML config ([`config`]), AdamW with per-step linear warmup then cosine to a floor
 //! ([`schedule`]), gradient clipping by the global norm ([`clip`]), the best-of-K loss, seeded
 //! rotation augmentation, per-epoch validation, and a self-describing, resumable run directory

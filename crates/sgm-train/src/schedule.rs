@@ -1,4 +1,4 @@
-//! Learning-rate schedule per optimiser step (DECISIONS 9): linear warmup over the first
+//! Learning-rate schedule per optimiser step (design §9): linear warmup over the first
 //! `warmup` steps, then cosine from `lr` to `min_lr` at the last step, clamped there.
 //!
 //! ```text

@@ -175,7 +175,7 @@ pub fn shard_seed(seed: u64, s: usize) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The training loss of `model` on `batch` (DECISIONS 8); `noise_seed` seeds the permutation
+/// The training loss of `model` on `batch` (design §8); `noise_seed` seeds the permutation
 /// noise (`None`: the device's generator).
 pub fn batch_loss(
     model: &Sgm,

@@ -1,4 +1,4 @@
-//! The training loop (paper Sec. III-H-3; DECISIONS 8-9).
+//! The training loop (paper Sec. III-H-3; design §8-9).
 //!
 //! ```text
 //! fresh run: init (seed) → fit the decoder's anchors on the training windows (motion prior)

@@ -48,7 +48,7 @@ fn every_shipped_config_parses_and_resolves() {
         sgm_model::CommunityAssignment::Mlp
     );
     assert_eq!(orth.community_graph, sgm_model::CommunityGraph::Interaction);
-    // The presets take issue 14's community module (DECISIONS 13); paper_reading the paper's.
+    // The presets take the community module of design §13 (design §13); paper_reading the paper's.
     let cpu = sgm_model::SgmConfig::cpu();
     assert_eq!(cpu.community_loss, sgm_model::CommunityLoss::Dmon);
     assert_eq!(cpu.community_graph, sgm_model::CommunityGraph::Affinity);

@@ -1,4 +1,4 @@
-//! Fuzzed training configs (issue 15): every shipped `configs/**/*.toml` with keys set to values
+//! Fuzzed training configs: every shipped `configs/**/*.toml` with keys set to values
 //! of every type, keys removed, unknown keys added, lines of noise inserted or the text cut
 //! short, seeded and bounded (`CASES` cases per property, a fixed RNG seed, no failure files).
 //!

@@ -1,4 +1,4 @@
-//! `sgm-predict`: forecasts from a live stream of observations (issue 16).
+//! `sgm-predict`: forecasts from a live stream of observations.
 //!
 //! ```text
 //! sgm-predict --checkpoint models/zara1 < tracks.csv > forecasts.jsonl

@@ -1,4 +1,4 @@
-//! The Mamba-1 mixer (Gu & Dao 2023; paper Sec. II-C, Eqs. 1-2; DECISIONS 5) and its pre-norm
+//! The Mamba-1 mixer (Gu & Dao 2023; paper Sec. II-C, Eqs. 1-2; design §5) and its pre-norm
 //! residual layer.
 //!
 //! ```text
@@ -431,7 +431,7 @@ impl MambaBlock {
     }
 }
 
-/// Pre-norm residual Mamba layer: `x + Mixer(RMSNorm(x))` (DECISIONS 5).
+/// Pre-norm residual Mamba layer: `x + Mixer(RMSNorm(x))` (design §5).
 #[derive(Module, Debug)]
 pub struct MambaLayer {
     /// RMSNorm before the mixer.

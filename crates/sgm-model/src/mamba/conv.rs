@@ -1,5 +1,5 @@
 //! The Mamba mixer's causal depthwise conv and its SiLU as one Burn backend-extension op with a
-//! hand-written backward (DECISIONS 5; `mamba_simple.py`'s `act(conv1d(x)[..., :l])`).
+//! hand-written backward (design §5; `mamba_simple.py`'s `act(conv1d(x)[..., :l])`).
 //!
 //! ```text
 //! x̃ = [history ; x]                            [b, k−1+l, i]   (history: zeros, or a carried state)

@@ -1,4 +1,4 @@
-//! Cycle Mamba (paper Sec. III-E, Eq. 10; DECISIONS 5).
+//! Cycle Mamba (paper Sec. III-E, Eq. 10; design §5).
 //!
 //! One unidirectional scan over `x_cycle = [flip(x), x]` (length 2L): the forward half starts
 //! from the state the backward half accumulated.
