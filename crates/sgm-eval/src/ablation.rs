@@ -158,6 +158,7 @@ pub fn score_runs(
                 device,
                 config.modes,
                 batch_size,
+                false,
             )
             .with_context(|| format!("scoring {}", dir.display()))?;
             Ok(AblationRun {

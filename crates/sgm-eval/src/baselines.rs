@@ -11,6 +11,13 @@ use sgm_data::Window;
 
 use crate::forecast::{Forecaster, WindowForecast};
 
+/// The standard deviation of CVM-S's heading noise, degrees.
+pub const CVM_S_HEADING_STD_DEG: f32 = 25.0;
+
+/// The seed of CVM-S when none is given (`sgm-eval --seed`'s default), so that every table of
+/// the same windows prints the same CVM-S row.
+pub const CVM_S_SEED: u64 = 0;
+
 /// Constant-velocity forecaster.
 #[derive(Debug)]
 pub struct ConstantVelocity {
@@ -29,7 +36,13 @@ impl ConstantVelocity {
         }
     }
 
-    /// `cvm-s`: `k` modes with headings rotated by N(0, `heading_std_deg`).
+    /// `cvm-s` as every table prints it: `k` modes with headings rotated by
+    /// N(0, [`CVM_S_HEADING_STD_DEG`]).
+    pub fn cvm_s(k: usize, seed: u64) -> Self {
+        Self::sampled(k, CVM_S_HEADING_STD_DEG, seed)
+    }
+
+    /// `k` modes with headings rotated by N(0, `heading_std_deg`).
     pub fn sampled(k: usize, heading_std_deg: f32, seed: u64) -> Self {
         Self {
             samples: k.max(1),

@@ -98,7 +98,7 @@ struct Args {
     #[arg(long, default_value_t = 64)]
     batch_size: usize,
     /// Seed of CVM-S.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = sgm_eval::baselines::CVM_S_SEED)]
     seed: u64,
     /// Write the JSON report here.
     #[arg(long)]
@@ -227,7 +227,7 @@ fn baseline(
 ) -> Result<Box<dyn Forecaster>> {
     Ok(match b {
         Baseline::Cvm => Box::new(ConstantVelocity::new()),
-        Baseline::CvmS => Box::new(ConstantVelocity::sampled(args.k, 25.0, args.seed)),
+        Baseline::CvmS => Box::new(ConstantVelocity::cvm_s(args.k, args.seed)),
         Baseline::CvAnchors => {
             let train = load_windows(dataset, data, Split::Train)?;
             Box::new(sgm_eval::anchors::cv_anchors(

@@ -18,6 +18,7 @@ use serde::Deserialize;
 use sgm_data::{DatasetConfig, Split, Window};
 use sgm_model::{Sgm, SgmConfig, load_model};
 
+use crate::baselines::{CVM_S_SEED, ConstantVelocity};
 use crate::forecast::{Forecaster, ModelForecaster, WindowForecast, evaluate};
 use crate::report::{Report, SceneResult};
 
@@ -134,7 +135,8 @@ impl RunDir {
 }
 
 /// Scores the best checkpoint of the run in `dir` on `split` of the data it was trained on,
-/// with its `k` most probable modes: the table `sgm-eval --checkpoint dir` prints.
+/// with its `k` most probable modes. With `compare`, CVM and CVM-S (K = `k`) are scored on the
+/// same windows and printed beside it: the table `sgm-eval --checkpoint dir` prints.
 pub fn score_run(
     dir: &Path,
     data_dir: &Path,
@@ -142,6 +144,7 @@ pub fn score_run(
     device: &Device,
     k: usize,
     batch_size: usize,
+    compare: bool,
 ) -> Result<Report> {
     let run = RunDir::open(dir)?;
     let dataset = run.dataset()?.with_context(|| {
@@ -174,13 +177,39 @@ pub fn score_run(
         k_used = fc.probs.first().map_or(k_used, Vec::len);
         Ok(())
     })?;
+    let unit = dataset.unit().suffix().to_string();
+    let scene = dataset.scene_label();
+    let mut baselines = Vec::new();
+    if compare {
+        let cvm = ConstantVelocity::new();
+        let cvm_s = ConstantVelocity::cvm_s(k, CVM_S_SEED);
+        for mut b in [cvm, cvm_s] {
+            let mut modes = k;
+            let eval = evaluate(&mut b, &windows, batch_size, |_, _, fc, _| {
+                modes = fc.probs.first().map_or(modes, Vec::len);
+                Ok(())
+            })?;
+            baselines.push(Report {
+                method: b.name(),
+                unit: unit.clone(),
+                k: modes,
+                baselines: Vec::new(),
+                scenes: vec![SceneResult {
+                    scene: scene.clone(),
+                    metrics: eval.metrics,
+                    ms_per_window: eval.ms_per_window,
+                    community: None,
+                }],
+            });
+        }
+    }
     Ok(Report {
         method: f.name(),
-        unit: dataset.unit().suffix().to_string(),
+        unit,
         k: k_used,
-        baselines: Vec::new(),
+        baselines,
         scenes: vec![SceneResult {
-            scene: dataset.scene_label(),
+            scene,
             metrics: eval.metrics,
             ms_per_window: eval.ms_per_window,
             community: eval.community,

@@ -223,8 +223,16 @@ evaluate_test = true
     assert_eq!(std::fs::read(&meta).unwrap(), first);
     #[allow(deprecated)]
     let device = burn::prelude::Device::ndarray();
-    let report = sgm_eval::score_run(&out, data.path(), Split::Test, &device, 20, 16).unwrap();
+    let report =
+        sgm_eval::score_run(&out, data.path(), Split::Test, &device, 20, 16, true).unwrap();
     let scene = &report.scenes[0];
+    // The bar it must clear is printed beside it, scored on the same windows.
+    let names: Vec<&str> = report.baselines.iter().map(|b| b.method.as_str()).collect();
+    assert_eq!(names, ["CVM", "CVM-S (K=20)"]);
+    for b in &report.baselines {
+        assert_eq!(b.scenes[0].metrics.windows, scene.metrics.windows);
+        assert!(report.text().contains(&b.method), "{}", report.text());
+    }
     assert_eq!(scene.scene, "sim");
     assert_eq!(report.k, 3, "the model's 3 modes");
     assert!(scene.metrics.windows > 0 && scene.metrics.min_ade.is_finite());
