@@ -13,13 +13,13 @@
 use std::path::PathBuf;
 
 use burn::prelude::*;
+use sgm_core::community::{
+    GroupingBaseline, adjusted_rand_index, normalized_mutual_information, on_scored, true_groups,
+};
 use sgm_data::SceneBatch;
 use sgm_data::dataset::DatasetConfig;
 use sgm_data::split::Split;
 use sgm_data::window::Window;
-use sgm_eval::community::{
-    GroupingBaseline, adjusted_rand_index, normalized_mutual_information, on_scored, true_groups,
-};
 use sgm_model::GroupAffinityConfig;
 use sgm_model::graph::velocities;
 

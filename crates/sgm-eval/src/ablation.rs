@@ -18,13 +18,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use burn::module::Module;
 use burn::prelude::*;
 use sgm_data::Split;
 use sgm_model::SgmConfig;
 
-use crate::report::{Report, table};
-use crate::run::{RunDir, score_run};
+use sgm_core::report::{Report, table};
+use sgm_core::score::{ScoredRun, score_run};
 
 /// One scored run.
 #[derive(Debug, Clone)]
@@ -75,7 +74,7 @@ impl AblationRun {
 
 /// Sum of the `seconds` column of a run's metrics.csv, if it has one.
 fn train_seconds(dir: &Path) -> Result<Option<f64>> {
-    let path = crate::run::RunPaths::new(dir).metrics();
+    let path = sgm_core::run::RunPaths::new(dir).metrics();
     if !path.exists() {
         return Ok(None);
     }
@@ -104,7 +103,7 @@ fn train_seconds(dir: &Path) -> Result<Option<f64>> {
 
 /// `train.prob_target` of a run's config.toml.
 fn prob_target(dir: &Path) -> Result<String> {
-    let path = crate::run::RunPaths::new(dir).config();
+    let path = sgm_core::run::RunPaths::new(dir).config();
     if !path.exists() {
         return Ok("hard".into());
     }
@@ -132,7 +131,7 @@ pub fn score_runs(
     let mut dirs: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| {
-            crate::run::RunPaths::new(p.as_path())
+            sgm_core::run::RunPaths::new(p.as_path())
                 .best()
                 .join(sgm_model::checkpoint::CONFIG_FILE)
                 .exists()
@@ -148,19 +147,14 @@ pub fn score_runs(
     }
     dirs.into_iter()
         .map(|dir| {
-            let run = RunDir::open(&dir)?;
-            let (config, model) = run.load(device)?;
-            let params = model.num_params();
-            let report = score_run(
-                &dir,
-                data_dir,
-                Split::Test,
-                device,
-                config.modes,
-                batch_size,
-                false,
-            )
-            .with_context(|| format!("scoring {}", dir.display()))?;
+            // Every mode of each run's model: K is what the modes table compares.
+            let scored = score_run(&dir, data_dir, Split::Test, device, None, batch_size, false)
+                .with_context(|| format!("scoring {}", dir.display()))?;
+            let ScoredRun {
+                config,
+                params,
+                report,
+            } = scored;
             Ok(AblationRun {
                 name: dir
                     .file_name()
@@ -437,8 +431,8 @@ impl AblationTables {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::metrics::Metrics;
-    use crate::report::SceneResult;
+    use sgm_core::metrics::Metrics;
+    use sgm_core::report::SceneResult;
 
     fn run(name: &str, cfg: SgmConfig, ade: f64) -> AblationRun {
         AblationRun {

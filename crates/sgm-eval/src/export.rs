@@ -7,7 +7,7 @@ use std::io::Write;
 use anyhow::Result;
 use sgm_data::Window;
 
-use crate::forecast::{WindowForecast, future};
+use sgm_core::forecast::{WindowForecast, future};
 
 /// Header of the export CSV.
 pub const HEADER: [&str; 10] = [

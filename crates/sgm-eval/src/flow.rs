@@ -14,8 +14,8 @@ use burn::prelude::*;
 use sgm_data::{SceneBatch, Split};
 use sgm_model::{FlowSums, PairKind, Sgm};
 
-use crate::forecast::model_input;
-use crate::run::RunDir;
+use sgm_core::forecast::model_input;
+use sgm_core::run::RunDir;
 
 /// One row of the flow table.
 #[derive(Debug, Clone)]
@@ -107,5 +107,5 @@ pub fn render(rows: &[FlowRow], markdown: bool) -> String {
             row
         })
         .collect();
-    crate::report::table(&header, &body, markdown)
+    sgm_core::report::table(&header, &body, markdown)
 }

@@ -1,31 +1,12 @@
 //! # sgm-eval
 //!
-//! Benchmark tables for Social Graph Mamba, scored the way published tables are (design §10):
-//! pure metric functions ([`metrics`]), one evaluation loop for the model and the baselines
-//! ([`forecast`], [`baselines`]), tables with the paper's rows ([`report`]), a CSV export of
-//! every prediction ([`export`]), PNG figures ([`plot`]), run-directory loading ([`run`]), and
-//! community-recovery scores against true groups ([`community`]), the ablation tables
-//! ([`ablation`]), and the anchors of the motion prior with their CV + anchors baseline
-//! ([`anchors`]).
+//! The benchmark tools of Social Graph Mamba, on top of [`sgm_core`]'s evaluation loop,
+//! metrics, baselines and tables (scored the way published tables are, design §10): the module
+//! and accuracy ablation tables ([`ablation`]), the flow diagnostic of how far one agent's
+//! forecast moves with another's track ([`flow`]), PNG figures of scored windows ([`plot`]),
+//! and a CSV export of every prediction ([`export`]). The `sgm-eval` command runs them.
 
 pub mod ablation;
-pub mod anchors;
-pub mod baselines;
-pub mod community;
-pub mod device;
 pub mod export;
-pub mod figure;
 pub mod flow;
-pub mod forecast;
-pub mod metrics;
 pub mod plot;
-pub mod report;
-pub mod run;
-pub mod stream;
-
-pub use baselines::ConstantVelocity;
-pub use device::{DEVICE_NAMES, device};
-pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
-pub use metrics::{AgentErrors, MetricSums, Metrics};
-pub use report::{Report, SceneResult};
-pub use run::{RunDir, RunPaths, TopK, score_run};

@@ -17,12 +17,11 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
+use sgm_core::{
+    ConstantVelocity, Forecaster, ModelForecaster, ReportBuilder, RunDir, TopK, device,
+};
 use sgm_data::{
     DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split, Window, data_dir,
-};
-use sgm_eval::{
-    ConstantVelocity, Forecaster, ModelForecaster, Report, RunDir, SceneResult, TopK, device,
-    evaluate,
 };
 use sgm_model::SgmConfig;
 
@@ -98,7 +97,7 @@ struct Args {
     #[arg(long, default_value_t = 64)]
     batch_size: usize,
     /// Seed of CVM-S.
-    #[arg(long, default_value_t = sgm_eval::baselines::CVM_S_SEED)]
+    #[arg(long, default_value_t = sgm_core::baselines::CVM_S_SEED)]
     seed: u64,
     /// Write the JSON report here.
     #[arg(long)]
@@ -230,10 +229,10 @@ fn baseline(
         Baseline::CvmS => Box::new(ConstantVelocity::cvm_s(args.k, args.seed)),
         Baseline::CvAnchors => {
             let train = load_windows(dataset, data, Split::Train)?;
-            Box::new(sgm_eval::anchors::cv_anchors(
+            Box::new(sgm_core::anchors::cv_anchors(
                 &train,
                 args.k,
-                sgm_eval::anchors::SEED,
+                sgm_core::anchors::SEED,
                 &device(&args.device)?,
             )?)
         }
@@ -304,29 +303,20 @@ fn run() -> Result<()> {
         }
         None => None,
     };
-    let mut results = Vec::new();
     // A model's table gets the baselines beside it, scored on the same windows.
     let compare: &[Baseline] = if args.no_compare || args.baseline.is_some() {
         &[]
     } else {
         &args.compare
     };
-    let mut baselines: Vec<Report> = Vec::new();
-    // Each scene's forecaster label: with `--scene all` and no --checkpoint every scene scores
-    // its own run or shipped checkpoint, and the table names them all.
-    let mut methods: Vec<String> = Vec::new();
-    let mut unit = "m".to_string();
-    let mut k_used = args.k;
+    let mut table = ReportBuilder::new(args.k, "m");
     for scene in scenes(&args)? {
         let (mut f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
         let method = f.name();
-        if !methods.contains(&method) {
-            methods.push(method.clone());
-        }
-        unit = dataset.unit().suffix().to_string();
+        table.set_unit(dataset.unit().suffix());
         let windows = load_windows(&dataset, &data, split)?;
         if let Some(cfg) = &model_cfg {
-            sgm_eval::run::check_windowing(
+            sgm_core::run::check_windowing(
                 cfg,
                 &method,
                 &windows,
@@ -334,17 +324,27 @@ fn run() -> Result<()> {
             )?;
         }
         let scene = scene.unwrap_or_else(|| dataset.scene_label());
+        let mut baselines = compare
+            .iter()
+            .map(|&b| baseline(b, &args, &dataset, &data))
+            .collect::<Result<Vec<_>>>()?;
         let mut kept = std::collections::BTreeMap::new();
-        let eval = evaluate(f.as_mut(), &windows, args.batch_size, |i, w, fc, _| {
-            if let Some(out) = export.as_mut() {
-                sgm_eval::export::write_window(out, i, w, fc)?;
-            }
-            if args.plot.is_some() {
-                kept.insert(i, fc.clone());
-            }
-            k_used = fc.probs.first().map_or(k_used, Vec::len);
-            Ok(())
-        })?;
+        let eval = table.scene(
+            &scene,
+            f.as_mut(),
+            &mut baselines,
+            &windows,
+            args.batch_size,
+            |i, w, fc, _| {
+                if let Some(out) = export.as_mut() {
+                    sgm_eval::export::write_window(out, i, w, fc)?;
+                }
+                if args.plot.is_some() {
+                    kept.insert(i, fc.clone());
+                }
+                Ok(())
+            },
+        )?;
         if let Some(dir) = &args.plot {
             let chosen = sgm_eval::plot::choose(&eval.windows, args.plot_count, args.seed);
             let caption = sgm_eval::plot::Caption {
@@ -356,50 +356,11 @@ fn run() -> Result<()> {
                 sgm_eval::plot::draw_chosen(dir, caption, &chosen, &windows, &kept, &eval.windows)?;
             eprintln!("{scene}: {} figures in {}", files.len(), dir.display());
         }
-        results.push(SceneResult {
-            scene: scene.clone(),
-            metrics: eval.metrics,
-            ms_per_window: eval.ms_per_window,
-            community: eval.community,
-        });
-        for (j, &b) in compare.iter().enumerate() {
-            let mut f = baseline(b, &args, &dataset, &data)?;
-            let mut k = args.k;
-            let eval = evaluate(f.as_mut(), &windows, args.batch_size, |_, _, fc, _| {
-                k = fc.probs.first().map_or(k, Vec::len);
-                Ok(())
-            })?;
-            if baselines.len() == j {
-                baselines.push(Report {
-                    method: f.name(),
-                    unit: unit.clone(),
-                    k,
-                    scenes: Vec::new(),
-                    baselines: Vec::new(),
-                });
-            }
-            baselines[j].scenes.push(SceneResult {
-                scene: scene.clone(),
-                metrics: eval.metrics,
-                ms_per_window: eval.ms_per_window,
-                community: None,
-            });
-        }
     }
     if let Some(mut out) = export {
         out.flush()?;
     }
-    let method = match methods.as_slice() {
-        [one] => one.clone(),
-        many => format!("SGM, one checkpoint per scene ({})", many.join(", ")),
-    };
-    let report = Report {
-        method,
-        unit,
-        k: k_used,
-        scenes: results,
-        baselines,
-    };
+    let report = table.finish();
     if args.markdown {
         print!("{}", report.markdown());
     } else {

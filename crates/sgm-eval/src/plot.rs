@@ -13,9 +13,9 @@
 //! community (argmax S), people alone (or in a community of one) in grey, and S itself as a
 //! heatmap (one row per agent, top to bottom in agent order; one column per community slot;
 //! white 0, dark blue 1), with the window's ARI and NMI in the title (on its scored agents,
-//! [`crate::community::true_groups`], as the community table scores every window). Matching colours across
+//! [`sgm_core::community::true_groups`], as the community table scores every window). Matching colours across
 //! the first two panels are not meaningful, only which agents share one. Text, axes and legend:
-//! [`crate::figure`].
+//! [`sgm_core::figure`].
 
 use std::path::{Path, PathBuf};
 
@@ -25,9 +25,9 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use sgm_data::Window;
 
-use crate::community::{Recovery, argmax_labels, on_scored, true_groups};
-use crate::figure::{self, Entry, Key, TextStyle, drawing};
-use crate::forecast::{WindowForecast, WindowScore};
+use sgm_core::community::{Recovery, argmax_labels, on_scored, true_groups};
+use sgm_core::figure::{self, Entry, Key, TextStyle, drawing};
+use sgm_core::forecast::{WindowForecast, WindowScore};
 
 /// Which windows to draw: `count` best, `count` worst and `count` random ones (distinct).
 pub fn choose(scores: &[WindowScore], count: usize, seed: u64) -> Vec<(&'static str, usize)> {

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use sgm_eval::RunDir;
+use sgm_core::RunDir;
 use sgm_model::{ScanKind, SgmInput};
 
 fn shipped() -> Vec<PathBuf> {

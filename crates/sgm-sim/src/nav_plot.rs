@@ -4,7 +4,7 @@
 //! (thick black) with its start (square) and goal (cross), and, at the frame where the robot came
 //! closest to a pedestrian, everyone's position (dots) and the forecasts the controller was given
 //! then (red, opacity by probability). The axes are the arena's, in metres; a legend column on
-//! the right says what is what (text and axes: `sgm_eval::figure`).
+//! the right says what is what (text and axes: `sgm_core::figure`).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -12,7 +12,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use glam::DVec2;
 use plotters::prelude::*;
-use sgm_eval::figure::{self, Entry, Key, drawing};
+use sgm_core::figure::{self, Entry, Key, drawing};
 
 use crate::navigate::{Traced, TrialResult, TrialTrace};
 

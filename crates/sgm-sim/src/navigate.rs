@@ -510,9 +510,9 @@ pub fn header() -> Vec<String> {
 pub fn table(rows: &[Summary], markdown: bool) -> String {
     let cells: Vec<Vec<String>> = rows.iter().map(Summary::cells).collect();
     if markdown {
-        sgm_eval::report::markdown_table(&header(), &cells)
+        sgm_core::report::markdown_table(&header(), &cells)
     } else {
-        sgm_eval::report::text_table(&header(), &cells)
+        sgm_core::report::text_table(&header(), &cells)
     }
 }
 

@@ -189,7 +189,7 @@ fn matmul_rate(device: &Device) -> Result<f64> {
 
 fn main() -> Result<()> {
     let args = Args::parse();
-    let device = sgm_eval::device(&args.device)?;
+    let device = sgm_core::device(&args.device)?;
     device.seed(0);
     println!(
         "device {}, batch 1, K 20, T_obs 8, {} timed calls per N; matmul [400x256]x[256x1024]: {:.1} GFLOP/s",

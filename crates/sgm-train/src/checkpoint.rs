@@ -1,13 +1,4 @@
-//! The run directory (`runs/<scene>/` or `--out`) and its checkpoints.
-//!
-//! ```text
-//! config.toml          the resolved training config ([data], [model], [train])
-//! metrics.csv          one row per finished epoch
-//! best/                model_config.json, model.bpk, model.safetensors, SHA256SUMS
-//!                      (the lowest val selection score)
-//! last/                the same, plus optim.bpk (AdamW moments) and state.json (epoch, step,
-//!                      best so far, and a stopped epoch's progress): everything --resume needs
-//! ```
+//! Writing the run directory's checkpoints (the layout is `sgm_core::run`'s).
 //!
 //! Every file is written to a temporary name, flushed and renamed, and a checkpoint directory
 //! is assembled beside its target (`.last.staging`) then swapped in, with `SHA256SUMS` over
@@ -25,7 +16,7 @@ use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 
 use crate::fault;
-pub use sgm_eval::run::RunPaths;
+pub use sgm_core::run::RunPaths;
 use sgm_model::checkpoint::{
     CONFIG_FILE, WEIGHTS_FILE, swap_sibling, verify_manifest, write_atomic, write_manifest,
 };

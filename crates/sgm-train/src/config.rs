@@ -470,7 +470,7 @@ impl TrainConfig {
     }
 
     /// The checkpoint-selection score of val metrics (lower is better).
-    pub fn selection_score(&self, val: &sgm_eval::Metrics) -> f64 {
+    pub fn selection_score(&self, val: &sgm_core::Metrics) -> f64 {
         (val.min_ade + val.min_fde) / 2.0 + self.select_top1_weight * (val.ade + val.fde) / 2.0
     }
 }

@@ -106,16 +106,17 @@ fn run() -> Result<()> {
         ),
     }
     if evaluate_test && summary.best.is_some() {
-        let device = sgm_eval::device(&device_name)?;
-        let report = sgm_eval::score_run(
+        let device = sgm_core::device(&device_name)?;
+        let report = sgm_core::score_run(
             &summary.run_dir,
             &data_dir,
             Split::Test,
             &device,
-            20,
+            Some(20),
             64,
             true,
-        )?;
+        )?
+        .report;
         println!("\nbest/ on the test split (train.evaluate_test):");
         print!("{}", report.text());
     }

@@ -20,8 +20,8 @@ use burn::optim::{GradientsAccumulator, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::{DType, FloatDType};
 use serde::{Deserialize, Serialize};
+pub use sgm_core::forecast::model_input;
 use sgm_data::{SceneBatch, Window};
-pub use sgm_eval::forecast::model_input;
 use sgm_model::precision::half_mixers;
 use sgm_model::{LossConfig, LossTerms, Sgm, SgmInput, total_loss};
 

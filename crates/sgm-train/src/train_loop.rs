@@ -30,8 +30,8 @@ use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::prelude::*;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
+use sgm_core::{Metrics, ModelForecaster, evaluate};
 use sgm_data::{DatasetConfig, RandomRotation, RandomSpeed, Split, Window};
-use sgm_eval::{Metrics, ModelForecaster, evaluate};
 use sgm_model::checkpoint::write_atomic;
 use sgm_model::load_model;
 
@@ -234,7 +234,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     let file = &opts.config;
     let tc = &file.train;
     tc.validate()?;
-    let device = sgm_eval::device(&tc.device)?;
+    let device = sgm_core::device(&tc.device)?;
     tc.precision.check(&device, &tc.device)?;
     let paths = RunPaths::new(&opts.out);
     let mut resume = opts.resume;
@@ -309,10 +309,10 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         ad.seed(tc.seed);
         let mut model = model_cfg.init(&ad);
         if model_cfg.motion_prior {
-            let (anchors, dropped) = sgm_eval::anchors::fit_on_windows(
+            let (anchors, dropped) = sgm_core::anchors::fit_on_windows(
                 &model_cfg,
                 &train_windows,
-                sgm_eval::anchors::SEED,
+                sgm_core::anchors::SEED,
                 &device,
             )
             .context("fitting the decoder's anchors on the training split")?;

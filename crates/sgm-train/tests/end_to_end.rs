@@ -2,8 +2,8 @@
 //! through sgm-eval, as `sgm-train` and `sgm-eval --scene hotel` do. Needs the shared data
 //! (SGM_DATA_DIR); says SKIPPED without it.
 
+use sgm_core::{ConstantVelocity, RunDir, evaluate};
 use sgm_data::{DATA_DIR_ENV, Split};
-use sgm_eval::{ConstantVelocity, RunDir, evaluate};
 use sgm_train::{TrainFile, TrainOptions, train};
 
 #[test]
@@ -55,7 +55,7 @@ max_val_windows = 32
     let device = burn::prelude::Device::ndarray();
     let (_, model) = run.load(&device).unwrap();
     let test = dataset.load(&data, Split::Test).unwrap().windows;
-    let mut forecaster = sgm_eval::ModelForecaster {
+    let mut forecaster = sgm_core::ModelForecaster {
         model,
         device,
         label: "e2e".into(),

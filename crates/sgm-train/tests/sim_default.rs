@@ -1,7 +1,8 @@
 //! The offline default: a `[data]` section with `dataset = "sim"` and `generate = {..}` makes
 //! the trainer generate the simulated dataset when it is missing (and only then), train on it
-//! and score the run on its test split, community recovery included. The same run then feeds
-//! the ablation tables and drives the robot of the navigation experiment for a short trial.
+//! and score the run on its test split, community recovery included and the baselines beside
+//! it. The same run then drives the robot of the navigation experiment for a short trial (the
+//! ablation tables over a directory of runs are sgm-eval's tests).
 //! `configs/sim.toml`, every `configs/ablation/*.toml` and the CPU recipe's `configs/curves/*.toml`
 //! parse, each a one-key change of its set's full model.
 
@@ -223,8 +224,9 @@ evaluate_test = true
     assert_eq!(std::fs::read(&meta).unwrap(), first);
     #[allow(deprecated)]
     let device = burn::prelude::Device::ndarray();
-    let report =
-        sgm_eval::score_run(&out, data.path(), Split::Test, &device, 20, 16, true).unwrap();
+    let report = sgm_core::score_run(&out, data.path(), Split::Test, &device, Some(20), 16, true)
+        .unwrap()
+        .report;
     let scene = &report.scenes[0];
     // The bar it must clear is printed beside it, scored on the same windows.
     let names: Vec<&str> = report.baselines.iter().map(|b| b.method.as_str()).collect();
@@ -244,15 +246,8 @@ evaluate_test = true
     assert!((-1.0..=1.0).contains(&recovery.ari) && (0.0..=1.0).contains(&recovery.nmi));
     assert!(report.text().contains("community recovery"));
 
-    // The ablation tables read the directory of runs.
-    let ablation = sgm_eval::ablation::score_runs(runs.path(), data.path(), &device, 16).unwrap();
-    assert_eq!(ablation.len(), 1);
-    let md = sgm_eval::ablation::AblationTables::new(&ablation).render(true);
-    assert!(md.contains("| tiny | 1 | ✓ | ✓ | ✓ |"), "{md}");
-    assert!(md.contains("| tiny | 1 | 3 |"), "{md}");
-
     // The trained model drives the robot: one short trial, predicting every frame.
-    let (model_cfg, model) = sgm_eval::RunDir::open(&out).unwrap().load(&device).unwrap();
+    let (model_cfg, model) = sgm_core::RunDir::open(&out).unwrap().load(&device).unwrap();
     let nav = sgm_sim::navigate::NavConfig {
         time_limit: 2.0,
         ..Default::default()

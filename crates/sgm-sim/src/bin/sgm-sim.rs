@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, ensure};
 use clap::{Parser, Subcommand};
-use sgm_eval::RunDir;
+use sgm_core::RunDir;
 use sgm_model::{Predictor, PredictorSettings};
 use sgm_sim::nav_plot::Panel;
 use sgm_sim::navigate::{
@@ -97,7 +97,7 @@ fn navigate(a: NavigateArgs) -> Result<()> {
     // one).
     let (t_pred, sgm): (usize, Option<Box<dyn OnlineForecaster>>) = match &a.checkpoint {
         Some(dir) => {
-            let device = sgm_eval::device(&a.device)?;
+            let device = sgm_core::device(&a.device)?;
             let (model_cfg, model) = RunDir::open(dir)?.load(&device)?;
             ensure!(
                 (model_cfg.dt - frame_dt).abs() < 1e-6,

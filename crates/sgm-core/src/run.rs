@@ -1,26 +1,28 @@
-//! A run directory as `sgm-train` writes it, read back for evaluation.
+//! The run directory: its layout, defined here once for `sgm-train`, which writes it, and for
+//! every tool that reads it.
 //!
 //! ```text
-//! runs/<scene>/config.toml        the resolved training config ([data], [model], [train])
-//!              best/               model_config.json, model.bpk, model.safetensors
-//!              last/               the same, plus optim.bpk and state.json (for --resume)
-//!              metrics.csv
+//! runs/<scene>/config.toml   the resolved training config ([data], [model], [train])
+//!              metrics.csv   one row per finished epoch
+//!              best/         model_config.json, model.bpk, model.safetensors, SHA256SUMS
+//!                            (the epoch with the lowest val selection score)
+//!              last/         the same, plus optim.bpk (AdamW moments) and state.json (epoch,
+//!                            step, best so far, a stopped epoch's progress): what --resume needs
 //! ```
 //!
-//! `--checkpoint` may also point straight at a model directory (`best/`, `last/`, or any
-//! directory with `model_config.json` and `model.bpk`).
+//! [`RunPaths`] names every path; [`RunDir`] opens a run (or a bare model directory: `best/`,
+//! `last/`, `models/<scene>`, any directory with `model_config.json` and `model.bpk`) and
+//! loads its model. How the trainer writes these files atomically is `sgm_train::checkpoint`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use burn::prelude::*;
 use serde::Deserialize;
-use sgm_data::{DatasetConfig, Split, Window};
+use sgm_data::{DatasetConfig, Window};
 use sgm_model::{Sgm, SgmConfig, load_model};
 
-use crate::baselines::{CVM_S_SEED, ConstantVelocity};
-use crate::forecast::{Forecaster, ModelForecaster, WindowForecast, evaluate};
-use crate::report::{Report, SceneResult};
+use crate::forecast::{Forecaster, WindowForecast};
 
 /// Where a run keeps its files: the one definition of the run-directory layout, used by the
 /// trainer to write it and by [`RunDir`] to read it.
@@ -132,89 +134,6 @@ impl RunDir {
         let (cfg, model) = load_model(&self.model_dir, device)?;
         Ok((cfg, model.valid()))
     }
-}
-
-/// Scores the best checkpoint of the run in `dir` on `split` of the data it was trained on,
-/// with its `k` most probable modes. With `compare`, CVM and CVM-S (K = `k`) are scored on the
-/// same windows and printed beside it: the table `sgm-eval --checkpoint dir` prints.
-pub fn score_run(
-    dir: &Path,
-    data_dir: &Path,
-    split: Split,
-    device: &Device,
-    k: usize,
-    batch_size: usize,
-    compare: bool,
-) -> Result<Report> {
-    let run = RunDir::open(dir)?;
-    let dataset = run.dataset()?.with_context(|| {
-        format!(
-            "{}: no config.toml, so the dataset is unknown",
-            dir.display()
-        )
-    })?;
-    let windows = dataset
-        .load(data_dir, split)
-        .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?
-        .windows;
-    let (cfg, model) = run.load(device)?;
-    check_windowing(
-        &cfg,
-        &run.model_dir.display().to_string(),
-        &windows,
-        &format!("{} {}", dataset.scene_label(), split.name()),
-    )?;
-    let mut f = TopK {
-        inner: ModelForecaster {
-            model,
-            device: device.clone(),
-            label: format!("SGM ({})", dir.display()),
-        },
-        k,
-    };
-    let mut k_used = k;
-    let eval = evaluate(&mut f, &windows, batch_size, |_, _, fc, _| {
-        k_used = fc.probs.first().map_or(k_used, Vec::len);
-        Ok(())
-    })?;
-    let unit = dataset.unit().suffix().to_string();
-    let scene = dataset.scene_label();
-    let mut baselines = Vec::new();
-    if compare {
-        let cvm = ConstantVelocity::new();
-        let cvm_s = ConstantVelocity::cvm_s(k, CVM_S_SEED);
-        for mut b in [cvm, cvm_s] {
-            let mut modes = k;
-            let eval = evaluate(&mut b, &windows, batch_size, |_, _, fc, _| {
-                modes = fc.probs.first().map_or(modes, Vec::len);
-                Ok(())
-            })?;
-            baselines.push(Report {
-                method: b.name(),
-                unit: unit.clone(),
-                k: modes,
-                baselines: Vec::new(),
-                scenes: vec![SceneResult {
-                    scene: scene.clone(),
-                    metrics: eval.metrics,
-                    ms_per_window: eval.ms_per_window,
-                    community: None,
-                }],
-            });
-        }
-    }
-    Ok(Report {
-        method: f.name(),
-        unit,
-        k: k_used,
-        baselines,
-        scenes: vec![SceneResult {
-            scene,
-            metrics: eval.metrics,
-            ms_per_window: eval.ms_per_window,
-            community: eval.community,
-        }],
-    })
 }
 
 /// Errors, naming both, when `windows` were cut with another T_obs, T_pred or dt than the

@@ -4,12 +4,12 @@
 //! presets at the ETH/UCY sizes (T_obs 8, T' 12, dt 0.4 s, K 20; untrained weights: the time
 //! does not depend on them). Prints a markdown table.
 //!
-//! `cargo run --release -p sgm-eval --example stream_latency [-- FRAMES]` (default 100 timed
+//! `cargo run --release -p sgm-predict --example stream_latency [-- FRAMES]` (default 100 timed
 //! frames, 20 for the paper preset at 200 people).
 
 use burn::prelude::*;
-use sgm_eval::stream::StreamStats;
 use sgm_model::{Observation, Predictor, PredictorSettings, SgmConfig};
+use sgm_predict::StreamStats;
 
 fn main() -> anyhow::Result<()> {
     let frames: usize = std::env::args()

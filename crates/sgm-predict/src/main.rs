@@ -9,16 +9,16 @@
 //! Reads `time,id,x,y` CSV (or `frame,agent,x,y` with `--fps`, or JSON lines with those keys)
 //! from a file or stdin, writes one JSON line per frame (or CSV rows) with every tracked
 //! person's modes, and prints its per-frame latency percentiles to stderr at the end
-//! (`sgm_eval::stream`).
+//! (`sgm_predict`).
 
 use std::io::{BufReader, BufWriter, Write};
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use sgm_eval::device;
-use sgm_eval::stream::{OutputFormat, StreamOptions, choose_checkpoint, run};
+use sgm_core::device;
 use sgm_model::{Predictor, PredictorSettings};
+use sgm_predict::{OutputFormat, StreamOptions, choose_checkpoint, run};
 
 /// Forecast every tracked person's K futures, frame by frame, from a stream of observations.
 #[derive(Debug, Parser)]

@@ -1,0 +1,35 @@
+//! # sgm-core
+//!
+//! What scores and runs a Social Graph Mamba model, shared by `sgm-train`, `sgm-eval`,
+//! `sgm-sim` and `sgm-predict`, and beneath all of them:
+//!
+//! - the run directory ([`run`]): its layout, defined once for the trainer that writes it and
+//!   the tools that read it;
+//! - the one scoring path from forecasters to a table, baselines beside the model
+//!   ([`score`]), and a run's best checkpoint scored ([`score_run`]);
+//! - one evaluation loop for the model and the baselines ([`forecast`]), the protocol's pure
+//!   metric functions ([`metrics`], design §10), constant velocity and CVM-S ([`baselines`]),
+//!   and community recovery against true groups ([`community`]);
+//! - the anchors of the motion prior and their CV + anchors baseline ([`anchors`]);
+//! - backend selection by name ([`device`]);
+//! - tables with the paper's rows ([`report`]) and the figures' drawing primitives
+//!   ([`figure`]).
+
+pub mod anchors;
+pub mod baselines;
+pub mod community;
+pub mod device;
+pub mod figure;
+pub mod forecast;
+pub mod metrics;
+pub mod report;
+pub mod run;
+pub mod score;
+
+pub use baselines::ConstantVelocity;
+pub use device::{DEVICE_NAMES, device};
+pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
+pub use metrics::{AgentErrors, MetricSums, Metrics};
+pub use report::{Report, SceneResult};
+pub use run::{RunDir, RunPaths, TopK};
+pub use score::{ReportBuilder, ScoredRun, score_run, standard_baselines};
