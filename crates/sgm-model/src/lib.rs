@@ -26,29 +26,52 @@
 //! T' = T_pred, d hidden size, d_e embedding size, K modes, C max communities,
 //! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
 
-pub mod affinity;
-pub mod anchors;
-pub mod attention;
-pub mod checkpoint;
-pub mod clustering;
-pub mod community;
 pub mod config;
-pub mod decoder;
-pub mod embed;
-pub mod flow;
-pub mod frame;
-pub mod gate;
-pub mod global_scan;
-pub mod graph;
-pub mod loss;
-pub mod mamba;
-pub mod mlp;
 pub mod model;
-pub mod neighbourhood;
-pub mod precision;
-pub mod predictor;
-pub mod prioritize;
-pub mod triplet;
+
+/// The paper's modules (Sec. II-C, III): Mamba and Cycle Mamba, the interaction graph, the
+/// embedding, node prioritisation, community-aware encoding, the social triplet and gate, the
+/// global interaction scan, the multimodal decoder and the losses.
+pub mod paper {
+    pub mod community;
+    pub mod decoder;
+    pub mod embed;
+    pub mod gate;
+    pub mod global_scan;
+    pub mod graph;
+    pub mod loss;
+    pub mod mamba;
+    pub mod mlp;
+    pub mod prioritize;
+    pub mod triplet;
+}
+
+/// This project's additions to the paper (design §13-§14): agent frames, the motion prior's
+/// anchors, the group-affinity graph and soft k-means communities, each agent's neighbourhood,
+/// the flow diagnostic, and the attention baseline of the latency table.
+pub mod additions {
+    pub mod affinity;
+    pub mod anchors;
+    pub mod attention;
+    pub mod clustering;
+    pub mod flow;
+    pub mod frame;
+    pub mod neighbourhood;
+}
+
+/// Running a trained model: checkpoints, the streaming predictor, mixed precision.
+pub mod runtime {
+    pub mod checkpoint;
+    pub mod precision;
+    pub mod predictor;
+}
+
+// Every module keeps its path at the crate root (`sgm_model::graph`, `crate::checkpoint`).
+pub use additions::{affinity, anchors, attention, clustering, flow, frame, neighbourhood};
+pub use paper::{
+    community, decoder, embed, gate, global_scan, graph, loss, mamba, mlp, prioritize, triplet,
+};
+pub use runtime::{checkpoint, precision, predictor};
 
 pub use affinity::{GroupAffinity, GroupAffinityConfig};
 pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans, plausible_residuals};

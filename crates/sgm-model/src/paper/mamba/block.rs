@@ -661,7 +661,8 @@ mod tests {
             y: Array,
         }
         let golden: Golden =
-            serde_json::from_str(include_str!("../../tests/fixtures/mamba_golden.json")).unwrap();
+            serde_json::from_str(include_str!("../../../tests/fixtures/mamba_golden.json"))
+                .unwrap();
         let device = device();
         let tensor = |a: &Array| {
             let data: Vec<f32> = a.data.iter().map(|&v| v as f32).collect();
