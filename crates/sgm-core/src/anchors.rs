@@ -96,7 +96,7 @@ mod tests {
     use super::*;
     use crate::baselines::constant_velocity;
     use crate::forecast::Forecaster;
-    use sgm_data::{AgentInfo, CoordScale, Unit};
+    use sgm_data::AgentInfo;
 
     /// `n` agents walking straight lines at different velocities.
     fn straight_window(n: usize, t_obs: usize, t_pred: usize) -> Window {
@@ -111,18 +111,8 @@ mod tests {
                 })
             })
             .collect();
-        Window {
-            scene: "toy".into(),
-            source: "toy".into(),
-            frames: (0..t as i64).collect(),
-            t_obs,
-            t_pred,
-            dt: 0.4,
-            unit: Unit::Meters,
-            coord_scale: CoordScale::IDENTITY,
-            agents: (0..n as i64).map(AgentInfo::pedestrian).collect(),
-            positions,
-        }
+        let agents = (0..n as i64).map(AgentInfo::pedestrian).collect();
+        Window::synthetic("toy", t_obs, t_pred, 0.4, agents, positions)
     }
 
     #[test]

@@ -340,7 +340,7 @@ impl CommunitySums {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use sgm_data::{AgentInfo, CoordScale, Unit};
+    use sgm_data::AgentInfo;
 
     #[test]
     fn ari_and_nmi_are_one_for_a_renamed_partition_and_match_hand_values() {
@@ -384,18 +384,8 @@ mod tests {
                 positions.push([s[0] + v[0] * dt * t as f32, s[1] + v[1] * dt * t as f32]);
             }
         }
-        let w = Window {
-            scene: "toy".into(),
-            source: "toy".into(),
-            frames: (0..4).collect(),
-            t_obs,
-            t_pred,
-            dt,
-            unit: Unit::Meters,
-            coord_scale: CoordScale::IDENTITY,
-            agents: (0..4).map(AgentInfo::pedestrian).collect(),
-            positions,
-        };
+        let agents = (0..4).map(AgentInfo::pedestrian).collect();
+        let w = Window::synthetic("toy", t_obs, t_pred, dt, agents, positions);
         let g = distance_heading_groups(&w, 2.0, 30.0, 0.5);
         assert_eq!(g, vec![0, 0, 2, 3]);
     }
@@ -421,18 +411,7 @@ mod tests {
                 ..AgentInfo::pedestrian(i as i64)
             })
             .collect();
-        Window {
-            scene: "toy".into(),
-            source: "toy".into(),
-            frames: (0..4).collect(),
-            t_obs,
-            t_pred,
-            dt,
-            unit: Unit::Meters,
-            coord_scale: CoordScale::IDENTITY,
-            agents,
-            positions,
-        }
+        Window::synthetic("toy", t_obs, t_pred, dt, agents, positions)
     }
 
     #[test]

@@ -233,6 +233,25 @@ impl Metrics {
 }
 
 #[cfg(test)]
+impl Metrics {
+    /// Every error `v`, over `windows` windows and `agents` agents (for tests).
+    pub(crate) fn filled(v: f64, windows: usize, agents: usize) -> Self {
+        Self {
+            min_ade: v,
+            min_fde: v,
+            ade: v,
+            fde: v,
+            medoid_ade: v,
+            medoid_fde: v,
+            joint_min_ade: v,
+            joint_min_fde: v,
+            windows,
+            agents,
+        }
+    }
+}
+
+#[cfg(test)]
 mod tests {
     use super::*;
 
@@ -305,18 +324,7 @@ mod tests {
 
     #[test]
     fn average_is_unweighted() {
-        let m = |v: f64, agents: usize| Metrics {
-            min_ade: v,
-            min_fde: v,
-            ade: v,
-            fde: v,
-            medoid_ade: v,
-            medoid_fde: v,
-            joint_min_ade: v,
-            joint_min_fde: v,
-            windows: 1,
-            agents,
-        };
+        let m = |v: f64, agents: usize| Metrics::filled(v, 1, agents);
         let avg = Metrics::average(&[m(1.0, 10), m(3.0, 1000)]);
         assert_eq!(avg.min_ade, 2.0);
         assert_eq!(avg.agents, 1010);

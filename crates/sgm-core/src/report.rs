@@ -370,16 +370,8 @@ mod tests {
 
     fn report() -> Report {
         let m = |v: f64| Metrics {
-            min_ade: v,
             min_fde: 2.0 * v,
-            ade: v,
-            fde: v,
-            medoid_ade: v,
-            medoid_fde: v,
-            joint_min_ade: v,
-            joint_min_fde: v,
-            windows: 3,
-            agents: 7,
+            ..Metrics::filled(v, 3, 7)
         };
         Report {
             method: "CVM".into(),

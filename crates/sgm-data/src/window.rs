@@ -107,6 +107,39 @@ pub struct Window {
 }
 
 impl Window {
+    /// A synthetic window in metres at scale 1 (simulated or hand-made scenes, tests): frames
+    /// 0..T' + T, scene and source `name`, `positions` agent-major (`T_obs + T_pred` per agent).
+    ///
+    /// # Panics
+    /// When `positions` does not hold `T_obs + T_pred` points per agent.
+    pub fn synthetic(
+        name: &str,
+        t_obs: usize,
+        t_pred: usize,
+        dt: f32,
+        agents: Vec<AgentInfo>,
+        positions: Vec<[f32; 2]>,
+    ) -> Self {
+        let t = t_obs + t_pred;
+        assert_eq!(
+            positions.len(),
+            agents.len() * t,
+            "T_obs + T_pred points per agent"
+        );
+        Self {
+            scene: name.into(),
+            source: name.into(),
+            frames: (0..t as i64).collect(),
+            t_obs,
+            t_pred,
+            dt,
+            unit: Unit::Meters,
+            coord_scale: CoordScale::IDENTITY,
+            agents,
+            positions,
+        }
+    }
+
     /// Number of agents N.
     pub fn num_agents(&self) -> usize {
         self.agents.len()
