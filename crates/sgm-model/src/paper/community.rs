@@ -170,9 +170,9 @@ pub struct CommunityOutput {
     pub prototype_context: Tensor<3>,
     /// Community centrality H^comm `[B, N]` (Eq. 11; zero for padded agents).
     pub centrality: Tensor<2>,
-    /// L_cut per scene `[B]`.
+    /// L_cut per scene `[B]` (zeros with DMoN's loss).
     pub cut_loss: Tensor<1>,
-    /// L_conf per scene `[B]`.
+    /// L_conf per scene `[B]` (zeros with DMoN's loss).
     pub confidence_loss: Tensor<1>,
     /// w_o·L_orth per scene `[B]` (zeros when the weight is 0).
     pub orthogonality_loss: Tensor<1>,
@@ -505,14 +505,22 @@ impl CommunityEncoder {
         let centrality =
             (size_term + entropy.clone() / slots * 0.5) * mask_f.clone().reshape([b, n]);
 
-        let cut_loss = mincut_loss(s.clone(), adjacency.clone(), self.eps);
-        let confidence_loss = mean_entropy(entropy, n_real);
+        // The paper's terms only where they are the objective, DMoN's likewise (zeros otherwise,
+        // as L_orth's): the default, DMoN, computes no L_cut or L_conf it would not use.
+        let (cut_loss, confidence_loss) = if self.dmon {
+            let zeros = Tensor::<1>::zeros([b], &s.device());
+            (zeros.clone(), zeros)
+        } else {
+            (
+                mincut_loss(s.clone(), adjacency.clone(), self.eps),
+                mean_entropy(entropy, n_real),
+            )
+        };
         let orthogonality_loss = if self.orthogonality > 0.0 {
             orthogonality_loss(s.clone(), mask.clone()) * self.orthogonality
         } else {
             Tensor::zeros([b], &s.device())
         };
-        // DMoN's terms only where they are the objective (zeros otherwise, as L_orth's).
         let (modularity_loss, collapse_loss) = if self.dmon {
             (
                 modularity_loss(s.clone(), adjacency),
