@@ -22,7 +22,7 @@ use serde::Deserialize;
 use sgm_data::{DatasetConfig, Window};
 use sgm_model::{Sgm, SgmConfig, load_model};
 
-use crate::forecast::{Forecaster, WindowForecast};
+use crate::forecast::{Forecaster, ModelForecaster, WindowForecast};
 
 /// Where a run keeps its files: the one definition of the run-directory layout, used by the
 /// trainer to write it and by [`RunDir`] to read it.
@@ -133,6 +133,23 @@ impl RunDir {
     pub fn load(&self, device: &Device) -> Result<(SgmConfig, Sgm)> {
         let (cfg, model) = load_model(&self.model_dir, device)?;
         Ok((cfg, model.valid()))
+    }
+
+    /// Loads the model as a forecaster of its `k` most probable modes (`None`: all it has),
+    /// named `SGM (<dir>)`: what every table scores a run with.
+    pub fn forecaster(
+        &self,
+        device: &Device,
+        k: Option<usize>,
+    ) -> Result<(SgmConfig, TopK<ModelForecaster>)> {
+        let (cfg, model) = self.load(device)?;
+        let k = k.unwrap_or(cfg.modes);
+        let inner = ModelForecaster {
+            model,
+            device: device.clone(),
+            label: format!("SGM ({})", self.root.display()),
+        };
+        Ok((cfg, TopK { inner, k }))
     }
 }
 

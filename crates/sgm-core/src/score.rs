@@ -19,10 +19,10 @@ use sgm_data::{Split, Window};
 use sgm_model::SgmConfig;
 
 use crate::baselines::{CVM_S_SEED, ConstantVelocity};
-use crate::forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
+use crate::forecast::{Evaluation, Forecaster, WindowForecast, evaluate};
 use crate::metrics::AgentErrors;
 use crate::report::{Report, SceneResult};
-use crate::run::{RunDir, TopK, check_windowing};
+use crate::run::{RunDir, check_windowing};
 
 /// A table built scene by scene: the forecaster's row for each scene and, on the same windows,
 /// one row per baseline.
@@ -36,11 +36,11 @@ pub struct ReportBuilder {
 }
 
 impl ReportBuilder {
-    /// An empty table for forecasts of (at most) `k` modes, in `unit` (`m` or `px`).
-    pub fn new(k: usize, unit: &str) -> Self {
+    /// An empty table for forecasts of (at most) `k` modes.
+    pub fn new(k: usize) -> Self {
         Self {
             methods: Vec::new(),
-            unit: unit.to_string(),
+            unit: "m".to_string(),
             k,
             scenes: Vec::new(),
             baselines: Vec::new(),
@@ -48,8 +48,8 @@ impl ReportBuilder {
     }
 
     /// Scores `forecaster` on `scene`'s `windows`, then each of `baselines` on the same
-    /// windows. `visit` sees every window of the forecaster's pass (for export and figures).
-    /// Returns the forecaster's evaluation.
+    /// windows, whose unit (`m` or `px`) the table takes. `visit` sees every window of the
+    /// forecaster's pass (for export and figures). Returns the forecaster's evaluation.
     pub fn scene(
         &mut self,
         scene: &str,
@@ -59,6 +59,9 @@ impl ReportBuilder {
         batch_size: usize,
         visit: impl FnMut(usize, &Window, &WindowForecast, &[AgentErrors]) -> Result<()>,
     ) -> Result<Evaluation> {
+        if let Some(w) = windows.first() {
+            self.unit = w.unit.suffix().to_string();
+        }
         let method = forecaster.name();
         if !self.methods.contains(&method) {
             self.methods.push(method);
@@ -72,7 +75,8 @@ impl ReportBuilder {
             if self.baselines.len() == j {
                 self.baselines.push(Report {
                     method: b.name(),
-                    unit: self.unit.clone(),
+                    // Set by finish(), with the model's.
+                    unit: String::new(),
                     k,
                     scenes: Vec::new(),
                     baselines: Vec::new(),
@@ -86,17 +90,12 @@ impl ReportBuilder {
         Ok(eval)
     }
 
-    /// Sets the unit (the last scene's dataset decides it).
-    pub fn set_unit(&mut self, unit: &str) {
-        self.unit = unit.to_string();
-        for b in &mut self.baselines {
-            b.unit = unit.to_string();
-        }
-    }
-
     /// The table. Its method is the forecaster's name, or, when scenes were scored by several
     /// checkpoints (`--scene all`), all of their names.
-    pub fn finish(self) -> Report {
+    pub fn finish(mut self) -> Report {
+        for b in &mut self.baselines {
+            b.unit = self.unit.clone();
+        }
         let method = match self.methods.as_slice() {
             [one] => one.clone(),
             many => format!("SGM, one checkpoint per scene ({})", many.join(", ")),
@@ -180,29 +179,20 @@ pub fn score_run(
         .load(data_dir, split)
         .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?
         .windows;
-    let (config, model) = run.load(device)?;
+    let (config, mut f) = run.forecaster(device, k)?;
     check_windowing(
         &config,
         &run.model_dir.display().to_string(),
         &windows,
         &format!("{} {}", dataset.scene_label(), split.name()),
     )?;
-    let params = model.num_params();
-    let k = k.unwrap_or(config.modes);
-    let mut f = TopK {
-        inner: ModelForecaster {
-            model,
-            device: device.clone(),
-            label: format!("SGM ({})", dir.display()),
-        },
-        k,
-    };
+    let params = f.inner.model.num_params();
     let mut baselines = if compare {
-        standard_baselines(k)
+        standard_baselines(f.k)
     } else {
         Vec::new()
     };
-    let mut table = ReportBuilder::new(k, dataset.unit().suffix());
+    let mut table = ReportBuilder::new(f.k);
     table.scene(
         &dataset.scene_label(),
         &mut f,

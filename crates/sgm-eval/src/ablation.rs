@@ -148,13 +148,12 @@ pub fn score_runs(
     dirs.into_iter()
         .map(|dir| {
             // Every mode of each run's model: K is what the modes table compares.
-            let scored = score_run(&dir, data_dir, Split::Test, device, None, batch_size, false)
-                .with_context(|| format!("scoring {}", dir.display()))?;
             let ScoredRun {
                 config,
                 params,
                 report,
-            } = scored;
+            } = score_run(&dir, data_dir, Split::Test, device, None, batch_size, false)
+                .with_context(|| format!("scoring {}", dir.display()))?;
             Ok(AblationRun {
                 name: dir
                     .file_name()

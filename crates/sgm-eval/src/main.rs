@@ -17,9 +17,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
-use sgm_core::{
-    ConstantVelocity, Forecaster, ModelForecaster, ReportBuilder, RunDir, TopK, device,
-};
+use sgm_core::{ConstantVelocity, Forecaster, ReportBuilder, RunDir, device};
 use sgm_data::{
     DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split, Window, data_dir,
 };
@@ -200,21 +198,14 @@ fn forecaster(
             ),
         },
     };
-    let device = device(&args.device)?;
-    let (cfg, model) = run.load(&device)?;
-    let label = format!("SGM ({})", dir.display());
-    let inner = ModelForecaster {
-        model,
-        device,
-        label,
-    };
+    let (cfg, f) = run.forecaster(&device(&args.device)?, Some(args.k))?;
     if args.k > cfg.modes {
         eprintln!(
             "note: the model predicts K = {} modes; scoring all of them (asked for {})",
             cfg.modes, args.k
         );
     }
-    Ok((Box::new(TopK { inner, k: args.k }), dataset, Some(cfg)))
+    Ok((Box::new(f), dataset, Some(cfg)))
 }
 
 /// The forecaster of a baseline on `dataset` (`cv-anchors` fits on its train split).
@@ -309,11 +300,10 @@ fn run() -> Result<()> {
     } else {
         &args.compare
     };
-    let mut table = ReportBuilder::new(args.k, "m");
+    let mut table = ReportBuilder::new(args.k);
     for scene in scenes(&args)? {
         let (mut f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
         let method = f.name();
-        table.set_unit(dataset.unit().suffix());
         let windows = load_windows(&dataset, &data, split)?;
         if let Some(cfg) = &model_cfg {
             sgm_core::run::check_windowing(
