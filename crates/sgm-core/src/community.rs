@@ -19,24 +19,26 @@
 //! [`GroupingBaseline`]'s thresholds. The robot is left out (it belongs to no group). Scores are
 //! means over windows.
 
-use std::collections::HashMap;
+use std::collections::BTreeMap;
 
 use serde::Serialize;
 use sgm_data::Window;
 
-/// Contingency table of two labelings: cell counts n_ij and the row and column sums.
+/// Contingency table of two labelings: cell counts n_ij and the row and column sums. Ordered
+/// maps, so ARI and NMI sum their terms in the same order in every process and come out the
+/// same to the last bit (a hashed map's order changes from run to run).
 struct Contingency {
-    cells: HashMap<(i64, i64), f64>,
-    rows: HashMap<i64, f64>,
-    cols: HashMap<i64, f64>,
+    cells: BTreeMap<(i64, i64), f64>,
+    rows: BTreeMap<i64, f64>,
+    cols: BTreeMap<i64, f64>,
 }
 
 fn contingency(a: &[i64], b: &[i64]) -> Contingency {
     assert_eq!(a.len(), b.len(), "two labelings of the same agents");
     let mut t = Contingency {
-        cells: HashMap::new(),
-        rows: HashMap::new(),
-        cols: HashMap::new(),
+        cells: BTreeMap::new(),
+        rows: BTreeMap::new(),
+        cols: BTreeMap::new(),
     };
     for (&x, &y) in a.iter().zip(b) {
         *t.cells.entry((x, y)).or_default() += 1.0;
