@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The performance table: forward latency against the number of agents (paper preset, cpu
-# preset, paper preset with attention over the agents), analytic mixer FLOPs and the rate they
+# The performance table: forward latency against the number of agents (the paper, sgm and cpu
+# presets, sgm with attention over the agents), analytic mixer FLOPs and the rate they
 # imply, a matmul rate measured in the same run, and training throughput of configs/quick/eth.toml;
 # then, where the ETH/UCY data is found (SGM_DATA_DIR, else datasets/), one real training epoch of
 # configs/quick/eth.toml timed with /usr/bin/time: wall seconds, CPU seconds, the cores it kept

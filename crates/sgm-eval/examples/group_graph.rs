@@ -4,10 +4,10 @@
 //! thresholded connected components, and the distance-and-heading baseline.
 //!
 //! These bound what a clustering objective on that graph can reach, independent of training:
-//! the issue-14 finding that the modularity optimum of the unfloored graph merges groups comes
-//! from here (docs/results/communities.md).
+//! the finding that the modularity optimum of the unfloored graph merges groups comes from here
+//! (docs/results/communities.md).
 //!
-//! `cargo run --release -p sgm-eval --example group_graph -- <data-dir> [train|val|test]`
+//! `cargo run --release -p sgm-eval --features experiments --example group_graph -- <data-dir> [train|val|test]`
 //! (the data directory holds `sim/` from `sgm-sim generate`; default `datasets`).
 
 use std::path::PathBuf;

@@ -44,6 +44,7 @@ fn main() {
     println!("|{}|", ["---"; 8].join("|"));
     for (name, cfg) in [
         ("paper (d 256)", SgmConfig::paper()),
+        ("sgm (d 256)", SgmConfig::new()),
         ("cpu (d 64)", SgmConfig::cpu()),
         ("paper, minimal", SgmConfig::paper().minimal()),
         ("paper, w/o triplet", SgmConfig::paper().with_triplet(false)),

@@ -1,23 +1,24 @@
 //! Wall time of one training step (forward + backward) and one eval forward, per component.
 //!
 //! ```text
-//! cargo run --release -p sgm-model --example step_time -- [B] [N] [preset: cpu|paper]
+//! cargo run --release -p sgm-model --example step_time -- [B] [N] [preset: cpu|sgm|paper]
 //! ```
 
 use std::time::Instant;
 
 use burn::prelude::*;
 use burn::tensor::Distribution;
-use sgm_model::{LossConfig, SgmConfig, SgmInput, total_loss};
+use sgm_model::{LossConfig, SgmInput, total_loss};
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let b: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(32);
     let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(11);
-    let cfg = match args.get(3).map(String::as_str) {
-        Some("paper") => SgmConfig::paper(),
-        _ => SgmConfig::cpu(),
-    };
+    let preset: sgm_model::Preset = args
+        .get(3)
+        .map_or(Ok(sgm_model::Preset::Cpu), |s| s.parse())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let cfg = preset.config();
     #[allow(deprecated)]
     let device = Device::ndarray();
     for (label, cfg) in [

@@ -1,15 +1,24 @@
-//! [`SgmConfig`]: every size and switch of the model, its presets and its validation.
+//! [`SgmConfig`]: every size and switch of the model, its presets, the keys a config file lays
+//! over a preset, and its validation.
 //!
-//! Presets: [`SgmConfig::paper`] is Sec. IV-B's base configuration (d 256, d_state 16,
-//! d_conv 4, expand 2, 2 Cycle Mamba layers per branch, K 20); [`SgmConfig::cpu`] is small
-//! enough to train on two CPU cores. Switches reproduce the paper's module ablation
-//! (Table "Module ablation"): `global_scan`, `community`, `triplet`, and [`SgmConfig::minimal`]
-//! (graph + embedding + decoder only).
+//! Presets ([`Preset`]): [`SgmConfig::paper`] is the paper as written, Sec. IV-B's base
+//! configuration (d 256, d_state 16, d_conv 4, expand 2, 2 Cycle Mamba layers per branch, K 20)
+//! with the literal reading of every ambiguous part; [`SgmConfig::new`] (`"sgm"`) is this
+//! project's model at those sizes, with the departures of design §13 and the neighbourhood;
+//! [`SgmConfig::cpu`] is that model small enough to train on two CPU cores. Switches reproduce
+//! the paper's module ablation (Table "Module ablation"): `global_scan`, `community`,
+//! `triplet`, and [`SgmConfig::minimal`] (graph + embedding + decoder only).
+//!
+//! [`SgmConfig::with_keys`] lays a table of keys over a config, nested where the config nests
+//! (`community_kmeans = { radius = 2.0 }`): a training config's `[model]` table and a
+//! checkpoint's `model_config.json` are both read through it.
 
 use burn::nn::LinearConfig;
 use burn::prelude::*;
+use serde::{Deserialize, Serialize};
 
 use crate::affinity::GroupAffinityConfig;
+#[cfg(feature = "experiments")]
 use crate::attention::AgentAttentionConfig;
 use crate::clustering::SoftKMeansConfig;
 use crate::community::{
@@ -27,7 +36,7 @@ use crate::prioritize::NodePrioritizerConfig;
 use crate::triplet::{EdgeToken, SocialTripletConfig};
 
 /// Which agent the model's frame is centred on (design §1).
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EgoMode {
     /// The caller's ego index (the robot) where given (≥ 0), else the most central agent.
     Robot,
@@ -35,15 +44,19 @@ pub enum EgoMode {
     MostCentral,
 }
 
+crate::config_enum!(EgoMode { Robot => "robot", MostCentral => "most_central" });
+
 /// What mixes information across agents at every step (the `global_scan` switch turns it off).
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum GlobalInteraction {
     /// The paper's global interaction scan: a Mamba layer along the prioritized agents, O(N).
     Scan,
     /// Multi-head self-attention over the agents, O(N²): the baseline of the latency table
-    /// (not the paper's method; [`crate::attention`]).
+    /// (not the paper's method; `crate::attention`, built with the `experiments` feature).
     Attention,
 }
+
+crate::config_enum!(GlobalInteraction { Scan => "scan", Attention => "attention" });
 
 /// Configuration of the whole [`Sgm`] model.
 #[derive(Config, Debug)]
@@ -130,7 +143,8 @@ pub struct SgmConfig {
     /// Training noise on centrality scores (fraction of their std).
     #[config(default = 0.1)]
     pub perm_noise: f64,
-    /// Noisy orderings averaged at evaluation (1: the noiseless order only).
+    /// Noisy orderings averaged at evaluation (1: the noiseless order only; more needs the
+    /// `experiments` feature).
     #[config(default = 1)]
     pub eval_orderings: usize,
     /// Global interaction scan on.
@@ -201,12 +215,14 @@ pub struct SgmConfig {
 }
 
 impl SgmConfig {
-    /// The paper's base configuration (Sec. IV-B).
+    /// The paper as written: Sec. IV-B's base configuration with the literal reading of its
+    /// frames, decoder and communities ([`paper_reading`](Self::paper_reading)), no
+    /// neighbourhood. [`SgmConfig::new`] is this project's model at the same sizes.
     pub fn paper() -> Self {
-        Self::new()
+        Self::new().paper_reading()
     }
 
-    /// A CPU-sized model: d 64, one Cycle Mamba layer per branch, smaller heads.
+    /// This project's model at CPU size: d 64, one Cycle Mamba layer per branch, smaller heads.
     pub fn cpu() -> Self {
         Self::new()
             .with_d_model(64)
@@ -337,6 +353,22 @@ impl SgmConfig {
                 self.attention_heads, self.d_model
             ));
         }
+        // The experiment-only settings, where the crate is built without them.
+        #[cfg(not(feature = "experiments"))]
+        {
+            if self.mixes_agents_by(GlobalInteraction::Attention) {
+                return Err("model.global_interaction = \"attention\" is the latency \
+                            baseline, built with sgm-model's `experiments` feature only"
+                    .into());
+            }
+            if self.eval_orderings > 1 {
+                return Err(format!(
+                    "model.eval_orderings = {}: averaging orderings at evaluation is built \
+                     with sgm-model's `experiments` feature only",
+                    self.eval_orderings
+                ));
+            }
+        }
         if self.triplet && self.triplet_layers == 0 {
             return Err("model.triplet_layers must be at least 1 when the triplet is on".into());
         }
@@ -458,6 +490,7 @@ impl SgmConfig {
             global_scan: self
                 .mixes_agents_by(GlobalInteraction::Scan)
                 .then(|| GlobalInteractionScanConfig::new(mamba.clone()).init(device)),
+            #[cfg(feature = "experiments")]
             global_attention: self.mixes_agents_by(GlobalInteraction::Attention).then(|| {
                 AgentAttentionConfig::new(d)
                     .with_heads(self.attention_heads)
@@ -486,6 +519,138 @@ impl SgmConfig {
             eval_orderings: self.eval_orderings,
         }
     }
+}
+
+/// A named starting point of [`SgmConfig`] (`preset = "..."` in a training config's
+/// `[model]` table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Preset {
+    /// The paper as written ([`SgmConfig::paper`]).
+    Paper,
+    /// This project's model at the paper's sizes ([`SgmConfig::new`]); the default.
+    #[default]
+    Sgm,
+    /// This project's model at CPU size ([`SgmConfig::cpu`]).
+    Cpu,
+}
+
+impl Preset {
+    /// Every preset, in the order the docs list them.
+    pub const ALL: [Preset; 3] = [Preset::Paper, Preset::Sgm, Preset::Cpu];
+
+    /// The name a config file gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Paper => "paper",
+            Preset::Sgm => "sgm",
+            Preset::Cpu => "cpu",
+        }
+    }
+
+    /// Its configuration (T_obs, T_pred and dt at their defaults: the data sets them).
+    pub fn config(self) -> SgmConfig {
+        match self {
+            Preset::Paper => SgmConfig::paper(),
+            Preset::Sgm => SgmConfig::new(),
+            Preset::Cpu => SgmConfig::cpu(),
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown preset {s:?}: expected \"paper\", \"sgm\" or \"cpu\""))
+    }
+}
+
+/// A key laid over an [`SgmConfig`] that it does not have, or a value the key cannot take.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct KeyError {
+    /// The key's path, dotted where the config nests (`community_kmeans.radius`).
+    pub path: String,
+    /// What is wrong with it.
+    pub message: String,
+}
+
+impl std::fmt::Display for KeyError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "model.{}: {}", self.path, self.message)
+    }
+}
+
+impl std::error::Error for KeyError {}
+
+/// Key tables: a TOML or JSON object of field names to values.
+pub type Keys = serde_json::Map<String, serde_json::Value>;
+
+impl SgmConfig {
+    /// This config with `keys` laid over it, one field per key and a nested table for a nested
+    /// config (`community_kmeans = { radius = 2.0 }` sets one field of it and keeps the rest).
+    /// A key the config does not have is an error naming it and the nearest key it has; a
+    /// value of the wrong type is an error naming its path. The result is not validated
+    /// ([`validate`](Self::validate) is).
+    pub fn with_keys(&self, keys: &Keys) -> Result<Self, KeyError> {
+        let mut merged = serde_json::to_value(self).expect("an SgmConfig serialises to JSON");
+        let serde_json::Value::Object(base) = &mut merged else {
+            unreachable!("an SgmConfig serialises to a JSON object")
+        };
+        overlay(base, keys, "")?;
+        serde_path_to_error::deserialize(merged).map_err(|e| KeyError {
+            path: e.path().to_string(),
+            message: e.inner().to_string(),
+        })
+    }
+
+    /// The config as a key table (what [`with_keys`](Self::with_keys) reads).
+    pub fn to_keys(&self) -> Keys {
+        match serde_json::to_value(self).expect("an SgmConfig serialises to JSON") {
+            serde_json::Value::Object(map) => map,
+            _ => unreachable!("an SgmConfig serialises to a JSON object"),
+        }
+    }
+}
+
+/// Lays `keys` over `base` key by key, recursing into nested tables; `prefix` is the path of
+/// `base` (empty at the top).
+fn overlay(base: &mut Keys, keys: &Keys, prefix: &str) -> Result<(), KeyError> {
+    for (key, value) in keys {
+        let path = if prefix.is_empty() {
+            key.clone()
+        } else {
+            format!("{prefix}.{key}")
+        };
+        let Some(slot) = base.get_mut(key) else {
+            let nearest = base
+                .keys()
+                .map(|k| (strsim::jaro_winkler(k, key), k))
+                .max_by(|a, b| a.0.total_cmp(&b.0))
+                .filter(|(score, _)| *score > 0.8);
+            let message = match nearest {
+                Some((_, k)) => format!("unknown key (did you mean `{k}`?)"),
+                None => "unknown key".to_string(),
+            };
+            return Err(KeyError { path, message });
+        };
+        match (slot, value) {
+            (serde_json::Value::Object(inner), serde_json::Value::Object(value)) => {
+                overlay(inner, value, &path)?
+            }
+            (serde_json::Value::Object(_), _) => {
+                return Err(KeyError {
+                    path,
+                    message: "expected a table of its keys".into(),
+                });
+            }
+            (slot, value) => *slot = value.clone(),
+        }
+    }
+    Ok(())
 }
 
 /// `v` is a positive number that stays positive and finite in the f32 the tensors use (1e-300
@@ -536,7 +701,7 @@ mod tests {
 
     #[test]
     fn mixer_flops_count_every_mixer_call() {
-        let cfg = SgmConfig::paper();
+        let cfg = SgmConfig::new();
         let m = cfg.mamba();
         let (n, t) = (50, cfg.t_obs);
         // Two layers × (temporal over 2T + two branches over 2(T + 1)) + the global scan + the

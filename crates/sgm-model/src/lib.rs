@@ -28,6 +28,7 @@
 
 pub mod config;
 pub mod model;
+pub mod names;
 
 /// The paper's modules (Sec. II-C, III): Mamba and Cycle Mamba, the interaction graph, the
 /// embedding, node prioritisation, community-aware encoding, the social triplet and gate, the
@@ -52,6 +53,7 @@ pub mod paper {
 pub mod additions {
     pub mod affinity;
     pub mod anchors;
+    #[cfg(feature = "experiments")]
     pub mod attention;
     pub mod clustering;
     pub mod flow;
@@ -67,7 +69,9 @@ pub mod runtime {
 }
 
 // Every module keeps its path at the crate root (`sgm_model::graph`, `crate::checkpoint`).
-pub use additions::{affinity, anchors, attention, clustering, flow, frame, neighbourhood};
+#[cfg(feature = "experiments")]
+pub use additions::attention;
+pub use additions::{affinity, anchors, clustering, flow, frame, neighbourhood};
 pub use paper::{
     community, decoder, embed, gate, global_scan, graph, loss, mamba, mlp, prioritize, triplet,
 };
@@ -75,6 +79,7 @@ pub use runtime::{checkpoint, precision, predictor};
 
 pub use affinity::{GroupAffinity, GroupAffinityConfig};
 pub use anchors::{Anchors, fit_anchors, future_residuals, kmeans, plausible_residuals};
+#[cfg(feature = "experiments")]
 pub use attention::{AgentAttention, AgentAttentionConfig};
 pub use checkpoint::{CheckpointError, load_model, save_model};
 pub use clustering::{SoftKMeans, SoftKMeansConfig};
@@ -82,7 +87,7 @@ pub use community::{
     CommunityAssignment, CommunityEncoder, CommunityEncoderConfig, CommunityGraph, CommunityLoss,
     CommunityOutput,
 };
-pub use config::{EgoMode, GlobalInteraction, SgmConfig};
+pub use config::{EgoMode, GlobalInteraction, KeyError, Keys, Preset, SgmConfig};
 pub use decoder::{DecoderBase, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
 pub use embed::{Embedding, EmbeddingConfig};
 pub use flow::{FlowSums, PairKind};

@@ -31,6 +31,7 @@ use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
 use crate::anchors::local_constant_velocity;
+#[cfg(feature = "experiments")]
 use crate::attention::AgentAttention;
 use crate::community::{CommunityEncoder, CommunityOutput};
 use crate::config::EgoMode;
@@ -65,7 +66,9 @@ pub struct Sgm {
     pub social_in: Option<Linear>,
     /// Global interaction scan (switch `global_scan`).
     pub global_scan: Option<GlobalInteractionScan>,
-    /// The attention baseline in its place (`global_interaction = Attention`).
+    /// The attention baseline in its place (`global_interaction = Attention`; the
+    /// `experiments` feature).
+    #[cfg(feature = "experiments")]
     pub global_attention: Option<AgentAttention>,
     /// Multimodal decoder.
     pub decoder: MultimodalDecoder,
@@ -74,7 +77,7 @@ pub struct Sgm {
     /// Ego choice.
     #[module(skip)]
     pub ego_mode: EgoMode,
-    /// Noisy orderings averaged at evaluation.
+    /// Noisy orderings averaged at evaluation (more than one: the `experiments` feature).
     pub eval_orderings: usize,
     /// Positions are divided by this before the embedding.
     pub position_scale: f64,
@@ -154,6 +157,53 @@ impl SgmOutput {
 }
 
 impl Sgm {
+    /// The agents' features where the global scan is off: as they are.
+    #[cfg(not(feature = "experiments"))]
+    fn without_global_scan(&self, fused: Tensor<4>, _mask: Tensor<2, Bool>) -> Tensor<4> {
+        fused
+    }
+
+    /// The agents' features where the global scan is off: as they are, or mixed by the
+    /// attention baseline where the config asks for it.
+    #[cfg(feature = "experiments")]
+    fn without_global_scan(&self, fused: Tensor<4>, mask: Tensor<2, Bool>) -> Tensor<4> {
+        match &self.global_attention {
+            Some(attention) => attention.forward(fused, mask),
+            None => fused,
+        }
+    }
+
+    /// The global scan along the agents' ordering.
+    #[cfg(not(feature = "experiments"))]
+    fn scan_agents(
+        &self,
+        scan_in_order: impl Fn(Option<u64>, bool) -> Tensor<4>,
+        noise_seed: Option<u64>,
+        _device: &Device,
+    ) -> Tensor<4> {
+        scan_in_order(noise_seed, false)
+    }
+
+    /// The global scan along the agents' ordering, or at eval with `eval_orderings` > 1 the
+    /// mean over that many noisy orderings.
+    #[cfg(feature = "experiments")]
+    fn scan_agents(
+        &self,
+        scan_in_order: impl Fn(Option<u64>, bool) -> Tensor<4>,
+        noise_seed: Option<u64>,
+        device: &Device,
+    ) -> Tensor<4> {
+        let runs = self.eval_orderings;
+        if runs <= 1 || self.prioritizer.is_training(device) {
+            return scan_in_order(noise_seed, false);
+        }
+        (0..runs)
+            .map(|run| scan_in_order(noise_seed.map(|s| s.wrapping_add(run as u64)), true))
+            .reduce(|acc, y| acc + y)
+            .expect("at least two orderings")
+            / runs as f64
+    }
+
     /// Installs anchors fitted on the training split (see [`crate::anchors`] and
     /// [`SgmConfig::future_residuals`](crate::SgmConfig::future_residuals)); `false` when the
     /// model has no motion prior.
@@ -255,27 +305,20 @@ impl Sgm {
             _ => (z, None),
         };
 
-        let z_global = match (&self.global_scan, &self.global_attention) {
-            (None, Some(attention)) => attention.forward(fused, mask.clone()),
-            (None, None) => fused,
-            (Some(scan), _) => {
+        let z_global = match &self.global_scan {
+            None => self.without_global_scan(fused, mask.clone()),
+            Some(scan) => {
                 let assignments = community.as_ref().map(|c| c.assignments.clone());
-                let averaged = !self.prioritizer.is_training(&device) && self.eval_orderings > 1;
-                let runs = if averaged { self.eval_orderings } else { 1 };
-                let mut total: Option<Tensor<4>> = None;
-                for run in 0..runs {
-                    let seed = noise_seed.map(|s| s.wrapping_add(run as u64));
+                // The scan along one ordering of the agents: the noiseless one at eval, a noisy
+                // one in training, or (`noisy`) a noisy one at eval.
+                let scan_in_order = |seed: Option<u64>, noisy: bool| {
                     let s = self
                         .prioritizer
-                        .perturb(scores.clone(), mask.clone(), averaged, seed);
+                        .perturb(scores.clone(), mask.clone(), noisy, seed);
                     let ordering = self.prioritizer.order(s, mask.clone(), assignments.clone());
-                    let y = scan.forward(fused.clone(), &ordering);
-                    total = Some(match total {
-                        None => y,
-                        Some(acc) => acc + y,
-                    });
-                }
-                total.expect("at least one ordering") / runs as f64
+                    scan.forward(fused.clone(), &ordering)
+                };
+                self.scan_agents(scan_in_order, noise_seed, &device)
             }
         };
 
@@ -444,6 +487,7 @@ pub(crate) mod tests {
         }
     }
 
+    #[cfg(feature = "experiments")]
     #[test]
     fn the_attention_baseline_replaces_the_scan_and_ignores_agent_order() {
         use crate::config::GlobalInteraction;
@@ -602,6 +646,7 @@ pub(crate) mod tests {
             tiny().with_global_scan(false),
             tiny().with_community(false),
             tiny().with_triplet(false),
+            #[cfg(feature = "experiments")]
             tiny().with_eval_orderings(3),
         ] {
             device.seed(75);

@@ -240,3 +240,90 @@ fn a_directory_parked_by_an_interrupted_swap_is_put_back() {
     assert_eq!(back.modes, cfg.modes);
     assert!(best.is_dir() && !root.path().join(".best.old").exists());
 }
+
+/// Every distinct `model_config.json` the shipped models have had (tests/fixtures/model_configs,
+/// one per format change, named by date and model) still loads: its keys keep their values
+/// (enum names in either spelling), keys it lacks take the paper's reading, and the config
+/// round-trips through a fresh save.
+#[test]
+fn every_model_config_written_so_far_still_loads() {
+    let fixtures =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/model_configs");
+    let mut files: Vec<_> = std::fs::read_dir(&fixtures)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    assert!(files.len() >= 6, "{} fixtures", files.len());
+    let paper = SgmConfig::paper().to_keys();
+    for file in files {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::copy(&file, dir.path().join("model_config.json")).unwrap();
+        let config = sgm_model::checkpoint::load_config(dir.path())
+            .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
+        let written: sgm_model::Keys =
+            serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
+        let loaded = config.to_keys();
+        let spelled = |v: &serde_json::Value| match v {
+            serde_json::Value::String(s) => {
+                serde_json::Value::String(s.to_lowercase().replace('_', ""))
+            }
+            other => other.clone(),
+        };
+        for (key, value) in &written {
+            if let serde_json::Value::Object(inner) = value {
+                for (k, v) in inner {
+                    assert_eq!(
+                        spelled(&loaded[key][k]),
+                        spelled(v),
+                        "{}: {key}.{k}",
+                        file.display()
+                    );
+                }
+            } else {
+                assert_eq!(
+                    spelled(&loaded[key]),
+                    spelled(value),
+                    "{}: {key}",
+                    file.display()
+                );
+            }
+        }
+        for (key, value) in &paper {
+            if !written.contains_key(key) {
+                assert_eq!(
+                    &loaded[key],
+                    value,
+                    "{}: {key} takes the paper's",
+                    file.display()
+                );
+            }
+        }
+        let again = tempfile::tempdir().unwrap();
+        std::fs::write(
+            again.path().join("model_config.json"),
+            serde_json::to_string(&config).unwrap(),
+        )
+        .unwrap();
+        let back = sgm_model::checkpoint::load_config(again.path()).unwrap();
+        assert_eq!(back.to_keys(), loaded, "{}", file.display());
+    }
+}
+
+/// A key this version does not know is refused, naming it, rather than dropped.
+#[test]
+fn an_unknown_model_config_key_is_an_error_naming_it() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("model_config.json"),
+        r#"{"d_model": 64, "flux_capacitor": true}"#,
+    )
+    .unwrap();
+    let e = sgm_model::checkpoint::load_config(dir.path())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("model_config.json") && e.contains("model.flux_capacitor: unknown key"),
+        "{e}"
+    );
+}

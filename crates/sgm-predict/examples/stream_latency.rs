@@ -1,11 +1,11 @@
 //! The streaming path's latency: a `Predictor` fed a 10 Hz stream of N walkers,
 //! timed per frame (update with its history bookkeeping + forecast; the bookkeeping, update and
-//! the resampled history, also alone, though forecast() builds the history once more), for the cpu and paper
+//! the resampled history, also alone, though forecast() builds the history once more), for the cpu and sgm
 //! presets at the ETH/UCY sizes (T_obs 8, T' 12, dt 0.4 s, K 20; untrained weights: the time
 //! does not depend on them). Prints a markdown table.
 //!
 //! `cargo run --release -p sgm-predict --example stream_latency [-- FRAMES]` (default 100 timed
-//! frames, 20 for the paper preset at 200 people).
+//! frames, 20 for the sgm preset at 200 people).
 
 use burn::prelude::*;
 use sgm_model::{Observation, Predictor, PredictorSettings, SgmConfig};
@@ -23,10 +23,10 @@ fn main() -> anyhow::Result<()> {
         "| preset | people | frames timed | median ms | p99 ms | max ms | of which bookkeeping, median ms |"
     );
     println!("|---|---|---|---|---|---|---|");
-    for (name, base) in [("cpu", SgmConfig::cpu()), ("paper", SgmConfig::paper())] {
+    for (name, base) in [("cpu", SgmConfig::cpu()), ("sgm", SgmConfig::new())] {
         let config = base.with_t_obs(8).with_t_pred(12).with_dt(0.4);
         for n in [10usize, 50, 200] {
-            let timed = if name == "paper" && n == 200 {
+            let timed = if name == "sgm" && n == 200 {
                 frames.min(20)
             } else {
                 frames

@@ -1,5 +1,6 @@
-//! Forward latency against the number of agents: the paper preset, the CPU
-//! preset, and the paper preset with attention over the agents in place of the global scan.
+//! Forward latency against the number of agents: the `paper` preset (the paper as written),
+//! the `sgm` preset (this project's model at the paper's sizes), the `cpu` preset, and `sgm`
+//! with attention over the agents in place of the global scan.
 //!
 //! ```text
 //! cargo bench -p sgm-train --bench latency                          # ndarray, all N
@@ -43,8 +44,8 @@ struct Args {
     /// Timed calls per (preset, N).
     #[arg(long, default_value_t = 5)]
     repeats: usize,
-    /// Presets: paper, cpu, attention (the paper preset with attention over the agents).
-    #[arg(long, value_delimiter = ',', default_value = "paper,cpu,attention")]
+    /// Presets: paper, sgm, cpu, attention (the sgm preset with attention over the agents).
+    #[arg(long, value_delimiter = ',', default_value = "paper,sgm,cpu,attention")]
     presets: Vec<String>,
     /// Agents per synthetic training scene (ETH/UCY training windows hold about 8).
     #[arg(long, default_value_t = 8)]
@@ -61,12 +62,13 @@ struct Args {
 }
 
 fn preset(name: &str) -> Result<SgmConfig> {
-    Ok(match name {
-        "paper" => SgmConfig::paper(),
-        "cpu" => SgmConfig::cpu(),
-        "attention" => SgmConfig::paper().with_global_interaction(GlobalInteraction::Attention),
-        other => anyhow::bail!("--presets: unknown preset {other:?} (paper, cpu, attention)"),
-    })
+    if name == "attention" {
+        return Ok(SgmConfig::new().with_global_interaction(GlobalInteraction::Attention));
+    }
+    let preset: sgm_model::Preset = name
+        .parse()
+        .map_err(|e| anyhow::anyhow!("--presets: {e}, or \"attention\""))?;
+    Ok(preset.config())
 }
 
 fn walkers(n: usize, t: usize, device: &Device) -> Tensor<4> {

@@ -1,6 +1,6 @@
-//! The training config file: `[data]` (sgm-data's [`DatasetConfig`]), `[model]` (a preset plus
-//! overrides of any [`SgmConfig`] size or switch) and `[train]` (optimisation). Unknown keys and
-//! bad values are errors that name the key (`configs/README.md` lists every key).
+//! The training config file: `[data]` (sgm-data's [`DatasetConfig`]), `[model]` (a preset with
+//! any [`SgmConfig`] key laid over it) and `[train]` (optimisation). Unknown keys and bad values
+//! are errors that name the file, the line and the key (`configs/README.md` lists every key).
 //!
 //! ```toml
 //! [data]
@@ -8,8 +8,9 @@
 //! scene = "hotel"
 //!
 //! [model]
-//! preset = "paper"        # or "cpu"
-//! # d_model = 128 ...     any override
+//! preset = "cpu"          # "paper", "sgm" (the default) or "cpu"
+//! modes = 5               # any SgmConfig field
+//! community_kmeans = { radius = 2.0 }   # nested where SgmConfig nests
 //!
 //! [train]
 //! epochs = 100
@@ -20,10 +21,7 @@ use std::path::Path;
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use sgm_data::DatasetConfig;
-use sgm_model::{
-    CommunityAssignment, CommunityGraph, CommunityLoss, EdgeToken, EgoMode, GlobalInteraction,
-    LossConfig, NeighbourMixer, ProbTarget, ScanKind, SgmConfig,
-};
+use sgm_model::{KeyError, Keys, LossConfig, Preset, ProbTarget, SgmConfig};
 
 /// A whole config file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -31,7 +29,7 @@ use sgm_model::{
 pub struct TrainFile {
     /// Data source.
     pub data: DatasetConfig,
-    /// Model preset and overrides.
+    /// Model preset and the keys laid over it.
     #[serde(default)]
     pub model: ModelSection,
     /// Optimisation.
@@ -39,251 +37,79 @@ pub struct TrainFile {
     pub train: TrainConfig,
 }
 
-/// Named model presets.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Preset {
-    /// `SgmConfig::paper()`: d 256, 2 Cycle Mamba layers per branch, K 20.
-    #[default]
-    Paper,
-    /// `SgmConfig::cpu()`: d 64, 1 layer per branch.
-    Cpu,
-}
-
-/// `[model]`: a preset and optional overrides (each an [`SgmConfig`] field).
+/// `[model]`: a [`Preset`] and any [`SgmConfig`] field laid over it
+/// ([`SgmConfig::with_keys`]), nested where the config nests.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-#[allow(missing_docs)]
 pub struct ModelSection {
+    /// The starting point (default `"sgm"`, this project's model at the paper's sizes).
     #[serde(default)]
     pub preset: Preset,
-    pub d_model: Option<usize>,
-    pub d_embed: Option<usize>,
-    pub d_state: Option<usize>,
-    pub d_conv: Option<usize>,
-    pub expand: Option<usize>,
-    pub triplet_layers: Option<usize>,
-    pub goal_steps: Option<usize>,
-    pub modes: Option<usize>,
-    pub decoder_hidden: Option<usize>,
-    pub max_communities: Option<usize>,
-    pub community_orthogonality: Option<f64>,
-    /// `paper` (L_cut + 0.5 L_conf) or `dmon` (modularity + collapse regulariser).
-    pub community_loss: Option<String>,
-    pub community_collapse: Option<f64>,
-    /// `interaction` (the paper's reading) or `affinity` (the group-affinity graph).
-    pub community_graph: Option<String>,
-    /// σ_d (m) of the group-affinity graph.
-    pub community_sigma_d: Option<f64>,
-    /// σ_v (m/s) of the group-affinity graph.
-    pub community_sigma_v: Option<f64>,
-    /// θ, the edge floor of the group-affinity graph (edges below it dropped).
-    pub community_affinity_floor: Option<f64>,
-    /// `mlp` (per-slot logits, the paper's) or `kmeans` (soft k-means; design §13).
-    pub community_assignment: Option<String>,
-    /// r (m): soft k-means opens a community only this far from every other's seed.
-    pub community_kmeans_radius: Option<f64>,
-    /// σ (m) of the soft k-means assignments.
-    pub community_kmeans_bandwidth: Option<f64>,
-    /// w_v (s): soft k-means' velocity weight.
-    pub community_kmeans_velocity_weight: Option<f64>,
-    pub community_log_degree: Option<bool>,
-    pub community_message_passing: Option<bool>,
-    pub community_init_scale: Option<f64>,
-    pub community_temperature: Option<f64>,
-    /// `robot` or `most_central`.
-    pub ego: Option<String>,
-    pub perm_noise: Option<f64>,
-    pub eval_orderings: Option<usize>,
-    pub global_scan: Option<bool>,
-    pub community: Option<bool>,
-    pub triplet: Option<bool>,
-    /// Each agent's neighbourhood context (off: the paper's channels only).
-    pub neighbourhood: Option<bool>,
-    /// Neighbours each agent reads (default 8).
-    pub neighbourhood_k: Option<usize>,
-    /// `scan` (default: a Mamba pass over the neighbours) or `pool` (mean and max).
-    pub neighbourhood_mixer: Option<String>,
-    /// `fused` (default), `sequential` or `prefix`.
-    pub scan: Option<String>,
-    /// `scan` (the paper) or `attention` (the latency baseline).
-    pub global_interaction: Option<String>,
-    pub attention_heads: Option<usize>,
-    /// Ablation "minimal": graph + embedding + decoder only.
-    pub minimal: Option<bool>,
-    /// Every switch of design §13 off (`SgmConfig::paper_reading`), before the keys below.
-    pub paper_reading: Option<bool>,
-    pub position_scale: Option<f64>,
-    pub ego_heading: Option<bool>,
-    pub agent_features: Option<bool>,
-    pub decoder_heading: Option<bool>,
-    pub motion_prior: Option<bool>,
-    /// m/s: the anchors are fitted on the agents within it of constant velocity (0: all).
-    pub anchor_max_speed: Option<f64>,
-    /// `feature` (default) or `scaled` (the paper's w·z).
-    pub edge_token: Option<String>,
-    pub heading_min_step: Option<f64>,
+    /// Every other key of the table, as written.
+    #[serde(flatten)]
+    pub keys: toml::Table,
 }
 
+/// [`SgmConfig`] fields the data sets, which `[model]` therefore does not take.
+const DATA_KEYS: [&str; 3] = ["t_obs", "t_pred", "dt"];
+
 impl ModelSection {
-    /// The model config for windows of `t_obs` + `t_pred` steps of `dt` seconds.
-    pub fn resolve(&self, t_obs: usize, t_pred: usize, dt: f64) -> Result<SgmConfig> {
-        let mut c = match self.preset {
-            Preset::Paper => SgmConfig::paper(),
-            Preset::Cpu => SgmConfig::cpu(),
+    /// The preset with the keys laid over it, for windows at the preset's T_obs, T_pred and dt
+    /// (not validated).
+    pub fn config(&self) -> Result<SgmConfig, KeyError> {
+        if let Some(key) = DATA_KEYS.iter().find(|k| self.keys.contains_key(**k)) {
+            return Err(KeyError {
+                path: key.to_string(),
+                message: format!("set by the data (`{key}` in [data]), not by [model]"),
+            });
+        }
+        let keys: Keys = match serde_json::to_value(&self.keys) {
+            Ok(serde_json::Value::Object(keys)) => keys,
+            _ => {
+                return Err(KeyError {
+                    path: String::new(),
+                    message: "a value is not JSON-representable (a date?)".into(),
+                });
+            }
         };
+        self.preset.config().with_keys(&keys)
+    }
+
+    /// The model config for windows of `t_obs` + `t_pred` steps of `dt` seconds, validated.
+    pub fn resolve(&self, t_obs: usize, t_pred: usize, dt: f64) -> Result<SgmConfig> {
+        let mut c = self.config()?;
         c.t_obs = t_obs;
         c.t_pred = t_pred;
         c.dt = dt;
-        if self.paper_reading == Some(true) {
-            c = c.paper_reading();
-        }
-        // `set!(key, ...)` for keys named as their field, `set!(key => field.path, ...)` for
-        // keys that set a nested field.
-        macro_rules! set {
-            ($($f:ident),*) => { $( if let Some(v) = self.$f { c.$f = v; } )* };
-            ($($f:ident => $($path:ident).+),*) => {
-                $( if let Some(v) = self.$f { c.$($path).+ = v; } )*
-            };
-        }
-        set!(
-            d_model,
-            d_embed,
-            d_state,
-            d_conv,
-            expand,
-            triplet_layers,
-            goal_steps,
-            modes
-        );
-        set!(
-            decoder_hidden,
-            attention_heads,
-            max_communities,
-            community_orthogonality,
-            community_collapse,
-            community_log_degree,
-            community_message_passing,
-            community_init_scale,
-            community_temperature,
-            perm_noise,
-            eval_orderings,
-            global_scan,
-            community,
-            triplet,
-            neighbourhood,
-            neighbourhood_k,
-            position_scale,
-            ego_heading,
-            agent_features,
-            decoder_heading,
-            motion_prior,
-            anchor_max_speed,
-            heading_min_step
-        );
-        use CommunityGraph::{Affinity, Interaction};
-        use CommunityLoss::{Dmon, Paper};
-        use EdgeToken::{Feature, Scaled};
-        use GlobalInteraction::{Attention, Scan};
-        use ScanKind::{Fused, Prefix, Sequential};
-        let edge_token = [("feature", Feature), ("scaled", Scaled)];
-        choose(
-            &mut c.edge_token,
-            "edge_token",
-            &self.edge_token,
-            &edge_token,
-        )?;
-        let loss = [("paper", Paper), ("dmon", Dmon)];
-        choose(
-            &mut c.community_loss,
-            "community_loss",
-            &self.community_loss,
-            &loss,
-        )?;
-        let graph = [("interaction", Interaction), ("affinity", Affinity)];
-        choose(
-            &mut c.community_graph,
-            "community_graph",
-            &self.community_graph,
-            &graph,
-        )?;
-        set!(
-            community_sigma_d => community_affinity.sigma_d,
-            community_sigma_v => community_affinity.sigma_v,
-            community_affinity_floor => community_affinity.floor,
-            community_kmeans_radius => community_kmeans.radius,
-            community_kmeans_bandwidth => community_kmeans.bandwidth,
-            community_kmeans_velocity_weight => community_kmeans.velocity_weight
-        );
-        let assignment = [
-            ("mlp", CommunityAssignment::Mlp),
-            ("kmeans", CommunityAssignment::KMeans),
-        ];
-        choose(
-            &mut c.community_assignment,
-            "community_assignment",
-            &self.community_assignment,
-            &assignment,
-        )?;
-        let ego = [
-            ("robot", EgoMode::Robot),
-            ("most_central", EgoMode::MostCentral),
-        ];
-        choose(&mut c.ego, "ego", &self.ego, &ego)?;
-        let scan = [
-            ("fused", Fused),
-            ("sequential", Sequential),
-            ("prefix", Prefix),
-        ];
-        choose(&mut c.scan, "scan", &self.scan, &scan)?;
-        let neighbour_mixer = [
-            ("scan", NeighbourMixer::Scan),
-            ("pool", NeighbourMixer::Pool),
-        ];
-        choose(
-            &mut c.neighbourhood_mixer,
-            "neighbourhood_mixer",
-            &self.neighbourhood_mixer,
-            &neighbour_mixer,
-        )?;
-        let mixer = [("scan", Scan), ("attention", Attention)];
-        choose(
-            &mut c.global_interaction,
-            "global_interaction",
-            &self.global_interaction,
-            &mixer,
-        )?;
-        if self.minimal == Some(true) {
-            c = c.minimal();
-        }
         c.validate().map_err(anyhow::Error::msg)?;
         Ok(c)
     }
 }
 
-/// Sets `target` to the option named by `value`, when given, or fails naming `model.<key>` and
-/// the accepted names (`expected "a", "b" or "c", found "x"`).
-fn choose<T: Copy>(
-    target: &mut T,
-    key: &str,
-    value: &Option<String>,
-    options: &[(&str, T)],
-) -> Result<()> {
-    let Some(value) = value else { return Ok(()) };
-    if let Some((_, v)) = options.iter().find(|(name, _)| name == value) {
-        *target = *v;
-        return Ok(());
+/// The line (1-based) of `key` under `[model]` in the TOML `text` (a dotted path for nested
+/// keys), where the text has it.
+fn model_key_line(text: &str, path: &str) -> Option<usize> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let mut table = doc.get_ref();
+    let mut span = None;
+    for key in std::iter::once("model").chain(path.split('.')) {
+        let (k, v) = table.get_key_value(key)?;
+        span = Some(k.span());
+        match v.get_ref() {
+            toml::de::DeValue::Table(t) => table = t,
+            _ => break,
+        }
     }
-    let names: Vec<String> = options
-        .iter()
-        .map(|(name, _)| format!("{name:?}"))
-        .collect();
-    let (last, rest) = names.split_last().expect("at least one option");
-    let expected = match rest {
-        [] => last.clone(),
-        _ => format!("{} or {last}", rest.join(", ")),
-    };
-    bail!("model.{key}: expected {expected}, found {value:?}")
+    Some(text[..span?.start].matches('\n').count() + 1)
+}
+
+/// Where `message` (a validation error such as `model.community_kmeans.radius must be ...`)
+/// names a `[model]` key, that key's path.
+fn named_model_key(message: &str) -> Option<&str> {
+    let key = message.strip_prefix("model.")?;
+    let end = key
+        .find(|c: char| !(c.is_ascii_alphanumeric() || c == '_' || c == '.'))
+        .unwrap_or(key.len());
+    Some(&key[..end])
 }
 
 /// `[train]`; defaults are the paper's (Sec. III-H-3, IV-B).
@@ -326,7 +152,7 @@ pub struct TrainConfig {
     pub lambda_comm: f64,
     /// Target of the mode classifier: `soft` (softmax of −error/τ, default) or `hard` (the
     /// paper's one-hot on the best mode).
-    pub prob_target: ProbTargetName,
+    pub prob_target: ProbTarget,
     /// τ of the soft target, in model units (≈ m) of λ_ADE·ADE + λ_FDE·FDE.
     pub prob_temperature: f64,
     /// λ_top: weight of the most probable mode's own regression (λ_ADE·ADE + λ_FDE·FDE of the
@@ -382,7 +208,7 @@ impl Default for TrainConfig {
             lambda_fde: 1.0,
             lambda_prob: 0.1,
             lambda_comm: 0.05,
-            prob_target: ProbTargetName::Soft,
+            prob_target: ProbTarget::Soft,
             prob_temperature: 0.5,
             lambda_top: 0.0,
             select_top1_weight: 0.5,
@@ -461,10 +287,7 @@ impl TrainConfig {
             .with_lambda_fde(self.lambda_fde)
             .with_lambda_prob(self.lambda_prob)
             .with_lambda_comm(self.lambda_comm)
-            .with_prob_target(match self.prob_target {
-                ProbTargetName::Soft => ProbTarget::Soft,
-                ProbTargetName::Hard => ProbTarget::Hard,
-            })
+            .with_prob_target(self.prob_target)
             .with_prob_temperature(self.prob_temperature)
             .with_lambda_top(self.lambda_top)
     }
@@ -475,22 +298,52 @@ impl TrainConfig {
     }
 }
 
-/// `train.prob_target` as spelled in a config file.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ProbTargetName {
-    /// softmax(−error/τ) (design §13).
-    #[default]
-    Soft,
-    /// One-hot on the best mode (the paper).
-    Hard,
+/// A run's saved `config.toml` as `--resume` reads it. Its `[model]` table is kept as written
+/// and not compared: the checkpoint's `model_config.json` says what the model is (the trainer
+/// compares it with the config's), and a run saved before `[model]` took [`SgmConfig`]'s keys
+/// directly (`minimal = true`; `preset = "paper"` for what is now `"sgm"`) still resumes.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SavedRun {
+    /// `[data]`.
+    pub data: DatasetConfig,
+    /// `[model]`, as written.
+    #[serde(default)]
+    pub model: Option<toml::Value>,
+    /// `[train]`.
+    #[serde(default)]
+    pub train: TrainConfig,
+}
+
+impl SavedRun {
+    /// Reads a run's `config.toml`.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        toml::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    }
 }
 
 impl TrainFile {
     /// Parses TOML; `origin` names the file in errors.
+    /// The `[model]` table is resolved and validated here too (at the preset's T_obs, T_pred
+    /// and dt; the data's are checked when the run starts), so that a bad key fails before any
+    /// data is read, with its line.
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
         let file: TrainFile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
         file.train.validate().with_context(|| origin.to_string())?;
+        let at = |path: &str| match model_key_line(text, path) {
+            Some(line) => format!("{origin}:{line}"),
+            None => origin.to_string(),
+        };
+        let model = file
+            .model
+            .config()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", at(&e.path)))?;
+        model.validate().map_err(|e| {
+            let place = named_model_key(&e).map_or_else(|| origin.to_string(), at);
+            anyhow::anyhow!("{place}: {e}")
+        })?;
         Ok(file)
     }
 
@@ -520,23 +373,93 @@ mod tests {
         assert_eq!(f.train.clip_norm, 0.75);
         let m = f.model.resolve(8, 12, 0.4).unwrap();
         assert_eq!((m.d_model, m.modes, m.triplet_layers), (256, 20, 2));
+        assert!(
+            m.neighbourhood && m.motion_prior,
+            "no preset: this project's model"
+        );
     }
 
     #[test]
-    fn unknown_keys_and_bad_values_name_the_key() {
-        let e = TrainFile::parse(&format!("{BASE}[train]\nepochz = 3\n"), "x.toml").unwrap_err();
-        assert!(format!("{e:#}").contains("epochz"), "{e:#}");
-        let e = TrainFile::parse(&format!("{BASE}[model]\nd_modle = 3\n"), "x.toml").unwrap_err();
-        assert!(format!("{e:#}").contains("d_modle"), "{e:#}");
-        let e = TrainFile::parse(&format!("{BASE}[train]\nlr = -1.0\n"), "x.toml").unwrap_err();
-        assert!(format!("{e:#}").contains("train.lr"), "{e:#}");
-        for bad in ["[0.0, 2.0]", "[2.0, 1.0]", "[1.0, inf]"] {
-            let e = TrainFile::parse(&format!("{BASE}[train]\nspeed_scale = {bad}\n"), "x.toml")
-                .unwrap_err();
-            assert!(
-                format!("{e:#}").contains("train.speed_scale"),
-                "{bad}: {e:#}"
+    fn each_preset_is_its_config() {
+        for preset in Preset::ALL {
+            let text = format!("{BASE}[model]\npreset = \"{}\"\n", preset.name());
+            let f = TrainFile::parse(&text, "x.toml").unwrap();
+            let got = f.model.resolve(8, 12, 0.4).unwrap();
+            assert_eq!(
+                got.to_keys(),
+                preset.config().to_keys(),
+                "{}",
+                preset.name()
             );
+        }
+        let paper = TrainFile::parse(&format!("{BASE}[model]\npreset = \"paper\"\n"), "x.toml")
+            .unwrap()
+            .model
+            .resolve(8, 12, 0.4)
+            .unwrap();
+        assert!(!paper.neighbourhood && !paper.motion_prior && !paper.agent_features);
+        assert_eq!(paper.position_scale, 1.0);
+        assert_eq!(paper.edge_token, sgm_model::EdgeToken::Scaled);
+    }
+
+    /// `text`'s error, with `BASE` above it (so `[model]` is on line 4).
+    fn error(text: &str) -> String {
+        format!(
+            "{:#}",
+            TrainFile::parse(&format!("{BASE}{text}"), "x.toml").unwrap_err()
+        )
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_the_file_line_and_key() {
+        assert!(error("[train]\nepochz = 3\n").contains("epochz"));
+        assert_eq!(
+            error("[model]\nmodes = 5\nd_modle = 3\n"),
+            "x.toml:6: model.d_modle: unknown key (did you mean `d_model`?)"
+        );
+        assert_eq!(
+            error("[model]\ncommunity_kmeans = { radiuss = 2.0 }\n"),
+            "x.toml:5: model.community_kmeans.radiuss: unknown key (did you mean `radius`?)"
+        );
+        assert_eq!(
+            error("[model.community_kmeans]\nbandwidth = 0.5\nradius = \"far\"\n"),
+            "x.toml:6: model.community_kmeans.radius: invalid type: string \"far\", expected f64"
+        );
+        assert_eq!(
+            error("[model]\ncommunity_kmeans = 2.0\n"),
+            "x.toml:5: model.community_kmeans: expected a table of its keys"
+        );
+        assert_eq!(
+            error("[model]\n\nscan = \"fast\"\n"),
+            "x.toml:6: model.scan: unknown variant `fast`, expected one of `prefix`, \
+             `sequential`, `fused`"
+        );
+        assert_eq!(
+            error("[model]\nd_model = -3\n"),
+            "x.toml:5: model.d_model: invalid value: integer `-3`, expected usize"
+        );
+        assert!(error("[model]\npreset = \"papr\"\n").contains("papr"));
+        assert_eq!(
+            error("[model]\nt_obs = 10\n"),
+            "x.toml:5: model.t_obs: set by the data (`t_obs` in [data]), not by [model]"
+        );
+        // Validation: the value's key and line.
+        assert_eq!(
+            error("[model]\nmodes = 0\n"),
+            "x.toml:5: model.modes must be at least 1"
+        );
+        let e = error("[model]\ncommunity_kmeans = { radius = -1.0 }\n");
+        assert!(
+            e.starts_with("x.toml:5: model.community_kmeans.radius"),
+            "{e}"
+        );
+        let e = error("[model]\nanchor_max_speed = -3.0\n");
+        assert!(e.starts_with("x.toml:5: model.anchor_max_speed"), "{e}");
+        // [train]
+        assert!(error("[train]\nlr = -1.0\n").contains("train.lr"));
+        for bad in ["[0.0, 2.0]", "[2.0, 1.0]", "[1.0, inf]"] {
+            let e = error(&format!("[train]\nspeed_scale = {bad}\n"));
+            assert!(e.contains("train.speed_scale"), "{bad}: {e}");
         }
         let f = TrainFile::parse(
             &format!("{BASE}[train]\nspeed_scale = [0.8, 3.0]\n"),
@@ -544,80 +467,49 @@ mod tests {
         )
         .unwrap();
         assert_eq!(f.train.speed_scale, [0.8, 3.0]);
-        let e = TrainFile::parse(&format!("{BASE}[train]\nbatch_size = \"big\"\n"), "x.toml")
-            .unwrap_err();
-        assert!(format!("{e:#}").contains("batch_size"), "{e:#}");
-        let e = TrainFile::parse(&format!("{BASE}[train]\nprecision = \"f8\"\n"), "x.toml")
-            .unwrap_err();
-        assert!(format!("{e:#}").contains("precision"), "{e:#}");
+        assert!(error("[train]\nbatch_size = \"big\"\n").contains("batch_size"));
+        assert!(error("[train]\nprecision = \"f8\"\n").contains("precision"));
+        assert!(error("[train]\nprob_target = \"soft_\"\n").contains("prob_target"));
         let f = TrainFile::parse(
-            &format!("{BASE}[train]\nprecision = \"mixed_f16\"\n"),
+            &format!("{BASE}[train]\nprecision = \"mixed_f16\"\nprob_target = \"hard\"\n"),
             "x.toml",
         )
         .unwrap();
         assert_eq!(f.train.precision, crate::step::Precision::MixedF16);
-        let f = TrainFile::parse(&format!("{BASE}[model]\nmodes = 0\n"), "x.toml").unwrap();
-        let e = f.model.resolve(8, 12, 0.4).unwrap_err();
-        assert!(e.to_string().contains("model.modes"), "{e}");
-        for (key, value) in [
-            ("community_loss", "\"dmoon\""),
-            ("community_graph", "\"groups\""),
-            ("community_sigma_d", "0.0"),
-            ("community_affinity_floor", "1.0"),
-            ("community_assignment", "\"spectral\""),
-            ("community_kmeans_radius", "-1.0"),
-            ("community_init_scale", "-1.0"),
-            ("community_collapse", "-0.1"),
-            ("community_temperature", "0.0"),
-            ("anchor_max_speed", "-3.0"),
-        ] {
-            let f =
-                TrainFile::parse(&format!("{BASE}[model]\n{key} = {value}\n"), "x.toml").unwrap();
-            let e = f.model.resolve(8, 12, 0.4).unwrap_err();
-            let want = key
-                .replace("community_sigma_d", "community_affinity.sigma_d")
-                .replace("community_affinity_floor", "community_affinity.floor")
-                .replace("community_kmeans_radius", "community_kmeans.radius");
-            assert!(e.to_string().contains(&want), "{key}: {e}");
-        }
-        let e = TrainFile::parse(&format!("{BASE}[model]\nscan = \"fast\"\n"), "x.toml")
-            .unwrap()
-            .model
-            .resolve(8, 12, 0.4)
-            .unwrap_err();
-        assert_eq!(
-            e.to_string(),
-            "model.scan: expected \"fused\", \"sequential\" or \"prefix\", found \"fast\""
-        );
-        let e = TrainFile::parse(&format!("{BASE}[model]\nego = \"me\"\n"), "x.toml")
-            .unwrap()
-            .model
-            .resolve(8, 12, 0.4)
-            .unwrap_err();
-        assert_eq!(
-            e.to_string(),
-            "model.ego: expected \"robot\" or \"most_central\", found \"me\""
-        );
+        assert_eq!(f.train.prob_target, ProbTarget::Hard);
     }
 
     #[test]
-    fn overrides_and_round_trip() {
-        let f = TrainFile::parse(
-            &format!("{BASE}[model]\npreset = \"cpu\"\nmodes = 5\nminimal = true\nego = \"most_central\"\n"),
-            "x.toml",
-        )
-        .unwrap();
-        let m = f.model.resolve(8, 12, 0.4).unwrap();
-        assert_eq!((m.d_model, m.modes), (64, 5));
-        assert!(!m.community && !m.triplet && !m.global_scan);
-        assert_eq!(m.anchor_max_speed, 3.0, "the default");
-        let f = TrainFile::parse(
-            &format!("{BASE}[model]\nanchor_max_speed = 0.0\n"),
-            "x.toml",
-        )
-        .unwrap();
-        assert_eq!(f.model.resolve(8, 12, 0.4).unwrap().anchor_max_speed, 0.0);
+    fn keys_set_their_field_nested_ones_keep_their_siblings_and_round_trip() {
+        let text = format!(
+            "{BASE}[model]\npreset = \"cpu\"\nmodes = 5\nposition_scale = 2\n\
+             ego = \"most_central\"\ncommunity_kmeans = {{ radius = 2.5 }}\n\
+             [model.community_affinity]\nfloor = 0.3\n"
+        );
+        let f = TrainFile::parse(&text, "x.toml").unwrap();
+        let m = f.model.resolve(10, 20, 0.1).unwrap();
+        assert_eq!((m.d_model, m.modes, m.position_scale), (64, 5, 2.0));
+        assert_eq!((m.t_obs, m.t_pred, m.dt), (10, 20, 0.1));
+        assert_eq!(m.ego, sgm_model::EgoMode::MostCentral);
+        assert_eq!(m.community_kmeans.radius, 2.5);
+        let kmeans = SgmConfig::cpu().community_kmeans;
+        assert_eq!(
+            m.community_kmeans.bandwidth, kmeans.bandwidth,
+            "a sibling kept"
+        );
+        assert_eq!(m.community_affinity.floor, 0.3);
+        assert_eq!(m.anchor_max_speed, 3.0, "the preset's");
         let back = TrainFile::parse(&f.to_toml().unwrap(), "resolved").unwrap();
         assert_eq!(back, f);
+        assert_eq!(
+            back.model.resolve(10, 20, 0.1).unwrap().to_keys(),
+            m.to_keys()
+        );
+        // The spelling Burn's derive gave the enums (old checkpoints) is read too.
+        let f = TrainFile::parse(&format!("{BASE}[model]\nscan = \"Sequential\"\n"), "x.toml");
+        assert_eq!(
+            f.unwrap().model.resolve(8, 12, 0.4).unwrap().scan,
+            sgm_model::ScanKind::Sequential
+        );
     }
 }

@@ -16,7 +16,8 @@ pub mod schedule;
 pub mod step;
 pub mod train_loop;
 
-pub use config::{ModelSection, Preset, TrainConfig, TrainFile};
+pub use config::{ModelSection, SavedRun, TrainConfig, TrainFile};
 pub use schedule::WarmupCosine;
+pub use sgm_model::Preset;
 pub use step::{LossScale, Precision, StepConfig, StepStats, train_step};
 pub use train_loop::{TrainOptions, TrainSummary, train};

@@ -38,7 +38,7 @@ use sgm_model::load_model;
 use crate::checkpoint::{
     PartialEpoch, RunPaths, TrainState, load_optim, load_state, save_best, save_last,
 };
-use crate::config::TrainFile;
+use crate::config::{SavedRun, TrainFile};
 use crate::fault;
 use crate::progress::Progress;
 use crate::schedule::WarmupCosine;
@@ -166,12 +166,11 @@ fn stop_requested(opts: &TrainOptions) -> bool {
     opts.stop.as_ref().is_some_and(|f| f.load(Ordering::SeqCst))
 }
 
-fn check_resumable(saved: &TrainFile, now: &TrainFile) -> Result<()> {
+/// `--resume`'s check of the run's saved config against this one: `[data]` and `[train]` here,
+/// the model against the checkpoint's `model_config.json` once it is loaded.
+fn check_resumable(saved: &SavedRun, now: &TrainFile) -> Result<()> {
     if saved.data != now.data {
         bail!("--resume: [data] differs from the run's config.toml");
-    }
-    if saved.model != now.model {
-        bail!("--resume: [model] differs from the run's config.toml");
     }
     let mut a = saved.train.clone();
     let mut b = now.train.clone();
@@ -245,7 +244,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         );
         resume = false;
     } else if resume {
-        let saved = TrainFile::load(&paths.config())?;
+        let saved = SavedRun::load(&paths.config())?;
         check_resumable(&saved, file)?;
     } else if paths.state().exists() || paths.metrics().exists() {
         bail!(

@@ -68,3 +68,91 @@ fn every_shipped_config_parses_and_resolves() {
     );
     assert!(!paper.community_log_degree && !paper.community_message_passing);
 }
+
+/// The configs rewritten when `[model]` came to take `SgmConfig`'s keys directly still resolve
+/// to the models they trained with: the scene configs' `preset = "paper"` was this project's
+/// model at the paper's sizes (now `"sgm"`), `minimal = true` the four switches, and
+/// `paper_reading = true` the paper's reading at the cpu preset's sizes.
+#[test]
+fn rewritten_configs_keep_their_models() {
+    use sgm_model::SgmConfig;
+    let root = common::configs_dir();
+    let resolve = |name: &str| {
+        let f = TrainFile::load(&root.join(name)).unwrap();
+        let mut keys = f.model.resolve(8, 12, 0.4).unwrap().to_keys();
+        for k in ["t_obs", "t_pred", "dt"] {
+            keys.remove(k);
+        }
+        keys
+    };
+    let keys = |c: SgmConfig| {
+        let mut keys = c.to_keys();
+        for k in ["t_obs", "t_pred", "dt"] {
+            keys.remove(k);
+        }
+        keys
+    };
+    for scene in ["eth", "hotel", "univ", "zara1", "zara2", "sdd"] {
+        assert_eq!(
+            resolve(&format!("{scene}.toml")),
+            keys(SgmConfig::new()),
+            "{scene}"
+        );
+    }
+    for name in [
+        "ablation/minimal.toml",
+        "probe/minimal.toml",
+        "curves/minimal_4x.toml",
+        "ablation_neighbourhood/minimal.toml",
+    ] {
+        assert_eq!(resolve(name), keys(SgmConfig::cpu().minimal()), "{name}");
+    }
+    for name in [
+        "ablation_accuracy/paper_reading.toml",
+        "ablation_accuracy_hotel/paper_reading.toml",
+    ] {
+        assert_eq!(
+            resolve(name),
+            keys(SgmConfig::cpu().paper_reading()),
+            "{name}"
+        );
+    }
+    let dmon = TrainFile::load(&root.join("sim_dmon.toml")).unwrap();
+    let dmon = dmon.model.resolve(10, 20, 0.1).unwrap();
+    assert_eq!(dmon.community_affinity.floor, 0.0);
+    assert_eq!(dmon.community_affinity.sigma_d, 1.5, "its siblings kept");
+}
+
+/// configs/README.md's `[model]` table names every key of `SgmConfig`, nested ones included.
+#[test]
+fn the_readme_lists_every_model_key() {
+    let text = std::fs::read_to_string(common::configs_dir().join("README.md")).unwrap();
+    let start = text.find("## `[model]`").expect("a [model] section");
+    let end = start
+        + text[start..]
+            .find("## `[train]`")
+            .expect("a [train] section");
+    let section = &text[start..end];
+    fn leaves(keys: &sgm_model::Keys, out: &mut Vec<String>) {
+        for (k, v) in keys {
+            match v {
+                serde_json::Value::Object(inner) => {
+                    out.push(k.clone());
+                    leaves(inner, out)
+                }
+                _ => out.push(k.clone()),
+            }
+        }
+    }
+    let mut all = Vec::new();
+    leaves(&sgm_model::SgmConfig::new().to_keys(), &mut all);
+    let missing: Vec<&String> = all
+        .iter()
+        .filter(|k| !["t_obs", "t_pred", "dt"].contains(&k.as_str()))
+        .filter(|k| !section.contains(&format!("`{k}`")) && !section.contains(&format!("`  {k}`")))
+        .collect();
+    assert!(
+        missing.is_empty(),
+        "configs/README.md does not list {missing:?}"
+    );
+}

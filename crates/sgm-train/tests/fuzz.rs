@@ -68,6 +68,7 @@ fn value() -> impl Strategy<Value = Value> {
             "tracks",
             "cpu",
             "paper",
+            "sgm",
             "soft",
             "hard",
             "robot",

@@ -70,7 +70,7 @@ fn check_accuracy_ablation(dir: &str, reference: &str) {
             m.motion_prior,
             m.edge_token == sgm_model::EdgeToken::Feature,
             m.position_scale != 1.0,
-            f.train.prob_target == sgm_train::config::ProbTargetName::Soft,
+            f.train.prob_target == sgm_model::ProbTarget::Soft,
         ]
     };
     assert_eq!(switches(&full), [true; 7]);

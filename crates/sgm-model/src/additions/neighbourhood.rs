@@ -40,13 +40,15 @@ use crate::mlp::{Mlp, MlpConfig};
 pub const GEOMETRY_FEATURES: usize = 12;
 
 /// How an agent's neighbour tokens become its social context.
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum NeighbourMixer {
     /// A causal Mamba pass over the neighbours in ascending w_ij; the last output.
     Scan,
     /// Masked mean and max over the neighbour tokens (message passing, one step).
     Pool,
 }
+
+crate::config_enum!(NeighbourMixer { Scan => "scan", Pool => "pool" });
 
 /// Configuration of the [`NeighbourhoodEncoder`].
 #[derive(Config, Debug)]

@@ -49,7 +49,7 @@ use crate::clustering::{SoftKMeans, SoftKMeansConfig};
 use crate::mlp::{Mlp, MlpConfig};
 
 /// The clustering objective L_comm.
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommunityLoss {
     /// The paper's L_cut + 0.5·L_conf (Eqs. 12-13; + w_o·L_orth when set), whose optimum is
     /// one community.
@@ -58,8 +58,10 @@ pub enum CommunityLoss {
     Dmon,
 }
 
+crate::config_enum!(CommunityLoss { Paper => "paper", Dmon => "dmon" });
+
 /// The graph S is computed on and its loss cuts (design §13, "Communities").
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommunityGraph {
     /// The symmetrised interaction graph of the last observed step (the paper's reading).
     Interaction,
@@ -67,8 +69,10 @@ pub enum CommunityGraph {
     Affinity,
 }
 
+crate::config_enum!(CommunityGraph { Interaction => "interaction", Affinity => "affinity" });
+
 /// How S is computed from the assignment MLP's output.
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommunityAssignment {
     /// S = softmax(MLP(...) / τ), one logit per slot (the paper's).
     Mlp,
@@ -76,6 +80,8 @@ pub enum CommunityAssignment {
     /// the scene has groups ([`crate::clustering`]; design §13).
     KMeans,
 }
+
+crate::config_enum!(CommunityAssignment { Mlp => "mlp", KMeans => "kmeans" });
 
 /// Configuration of the [`CommunityEncoder`].
 #[derive(Config, Debug)]
@@ -780,7 +786,7 @@ mod tests {
         }
     }
 
-    /// The issue-14 switches together: near-uniform S at initialisation (max_c S ≈ 1/C' on a
+    /// The community switches of design §13 together: near-uniform S at initialisation (max_c S ≈ 1/C' on a
     /// random scene, padded agent zero), the objective is −Q + w_c·collapse, and the assignment
     /// MLP (message-passing input included) gets a gradient from it.
     #[test]

@@ -28,13 +28,15 @@ use burn::prelude::*;
 use burn::tensor::activation::{log_softmax, softmax};
 
 /// The target of the mode classifier.
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ProbTarget {
     /// One-hot on k* (the paper).
     Hard,
     /// softmax(−score/τ) over the K modes.
     Soft,
 }
+
+crate::config_enum!(ProbTarget { Hard => "hard", Soft => "soft" });
 
 /// Loss weights; defaults are the paper's.
 #[derive(Config, Debug)]

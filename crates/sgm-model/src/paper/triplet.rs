@@ -26,13 +26,15 @@ use crate::mamba::{CycleMamba, CycleMambaConfig, MambaConfig};
 use crate::mlp::{Mlp, MlpConfig};
 
 /// How the edge weight w_ej enters the ego and goal tokens of agent j's sequence.
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum EdgeToken {
     /// The paper's `w_ej·z` (the scale is lost in the scan's RMSNorm for w_ej > 0).
     Scaled,
     /// `w_ej·z + φ(log(1 + w_ej))` with a learned φ: the weight survives the norm.
     Feature,
 }
+
+crate::config_enum!(EdgeToken { Scaled => "scaled", Feature => "feature" });
 
 /// Configuration of the [`SocialTriplet`].
 #[derive(Config, Debug)]

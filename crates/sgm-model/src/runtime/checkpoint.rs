@@ -232,45 +232,26 @@ pub fn save_model(
     write_manifest(dir, &[CONFIG_FILE, WEIGHTS_FILE])
 }
 
-/// Lays `file` over `defaults`, key by key, so that keys a config file lacks take their
-/// defaults.
-fn overlay(defaults: &mut serde_json::Value, file: serde_json::Value) {
-    match (defaults, file) {
-        (serde_json::Value::Object(d), serde_json::Value::Object(f)) => {
-            for (k, v) in f {
-                match d.get_mut(&k) {
-                    Some(slot) => overlay(slot, v),
-                    None => {
-                        d.insert(k, v);
-                    }
-                }
-            }
-        }
-        (slot, v) => *slot = v,
-    }
-}
-
-/// Reads the config of a model directory. Keys added to [`SgmConfig`] after the checkpoint was
-/// written take their documented defaults (so older checkpoints keep loading), except the
-/// switches of design §13 (frames, motion prior, edge token), which take the paper's reading
-/// that every checkpoint written before them was trained with.
+/// Reads the config of a model directory, laid over [`SgmConfig::paper`] with
+/// [`SgmConfig::with_keys`]: keys added to [`SgmConfig`] after the checkpoint was written take
+/// the paper's reading, which every checkpoint written before them was trained with (so older
+/// checkpoints keep loading), and a key this version does not know is an error (a newer
+/// version's switch would otherwise be dropped and another model built).
 pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> {
     let path = dir.as_ref().join(CONFIG_FILE);
     let text = std::fs::read_to_string(&path).map_err(|source| CheckpointError::Io {
         path: path.clone(),
         source,
     })?;
-    let bad = |e: serde_json::Error| CheckpointError::Config {
+    let bad = |message: String| CheckpointError::Config {
         path: path.clone(),
-        message: e.to_string(),
+        message,
     };
-    let file: serde_json::Value = serde_json::from_str(&text).map_err(bad)?;
-    let mut merged = serde_json::to_value(SgmConfig::new().paper_reading()).map_err(bad)?;
-    overlay(&mut merged, file);
-    let config: SgmConfig = serde_json::from_value(merged).map_err(bad)?;
-    config
-        .validate()
-        .map_err(|message| CheckpointError::Config { path, message })?;
+    let keys: crate::Keys = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+    let config = SgmConfig::paper()
+        .with_keys(&keys)
+        .map_err(|e| bad(e.to_string()))?;
+    config.validate().map_err(bad)?;
     Ok(config)
 }
 

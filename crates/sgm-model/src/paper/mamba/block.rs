@@ -34,7 +34,7 @@ use super::fused::{
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
 /// How the selective scan is evaluated (same result, different cost).
-#[derive(Config, Debug, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ScanKind {
     /// Parallel prefix over time: ⌈log₂ l⌉ whole-tensor steps (fewer launches; for GPUs).
     Prefix,
@@ -47,6 +47,8 @@ pub enum ScanKind {
     /// elsewhere the same as `Sequential`.
     Fused,
 }
+
+crate::config_enum!(ScanKind { Prefix => "prefix", Sequential => "sequential", Fused => "fused" });
 
 /// Configuration of a [`MambaBlock`]; defaults are `mamba_simple.py`'s.
 #[derive(Config, Debug)]
