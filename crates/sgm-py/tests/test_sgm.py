@@ -1,0 +1,239 @@
+"""The Python package against the Rust code under it: the same forecasts, the same scores,
+inputs of every dtype, every error a Python exception, two predictors in two threads."""
+
+import json
+import os
+import re
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sgm
+from sgm import _sgm
+
+ROOT = Path(__file__).resolve().parents[3]
+STREAM = ROOT / "examples" / "streaming" / "zara1_tracks.csv"
+
+
+def frames():
+    """The sample stream's frames: (time, ids int64 [N], xy float64 [N, 2])."""
+    rows = np.loadtxt(STREAM, delimiter=",", skiprows=1)
+    out = []
+    for t in np.unique(rows[:, 0]):
+        sel = rows[rows[:, 0] == t]
+        out.append((float(t), sel[:, 1].astype(np.int64), sel[:, 2:4].copy()))
+    return out
+
+
+def run(predictor, stream, ids=lambda ids: ids):
+    """Feeds every frame and returns each frame's forecast."""
+    got = []
+    for t, i, xy in stream:
+        predictor.update(t, ids(i), xy)
+        got.append(predictor.forecast())
+    return got
+
+
+def data_dir():
+    for d in [os.environ.get("SGM_DATA_DIR"), ROOT.parent / "shared" / "datasets", ROOT / "datasets"]:
+        if d and (Path(d) / "eth_ucy" / "hotel").is_dir():
+            return str(d)
+    return None
+
+
+def test_the_stream_matches_the_rust_predictor():
+    reference = [json.loads(l) for l in _sgm.reference_stream("zara1", str(STREAM)).splitlines()]
+    got = run(sgm.Predictor("zara1"), frames())
+    assert len(got) == len(reference) == len(frames()) > 30
+    compared = 0
+    for f, r in zip(got, reference):
+        assert f.ids.tolist() == [p["id"] for p in r["people"]]
+        for m, person in enumerate(r["people"]):
+            paths = np.array([mode["path"] for mode in person["modes"]])
+            probs = np.array([mode["probability"] for mode in person["modes"]])
+            np.testing.assert_allclose(f.paths[m], paths, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(f.probs[m], probs, rtol=0, atol=1e-6)
+            np.testing.assert_allclose(f.times, person["times"], rtol=0, atol=1e-9)
+            compared += 1
+    assert compared > 100, compared
+    last = got[-1]
+    dt, t_obs, t_pred, k = sgm.Predictor("zara1").grid
+    assert last.paths.shape == (len(last.ids), k, t_pred, 2)
+    assert last.probs.dtype == np.float32 and last.paths.dtype == np.float64
+    np.testing.assert_allclose(last.probs.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_string_ids_and_every_dtype_give_the_same_forecast():
+    stream = frames()
+    base = run(sgm.Predictor("zara1"), stream)
+    named = run(sgm.Predictor("zara1"), stream, ids=lambda i: [f"person-{v}" for v in i])
+    assert named[-1].ids == [f"person-{v}" for v in base[-1].ids.tolist()]
+    np.testing.assert_array_equal(named[-1].paths, base[-1].paths)
+    uuids = run(sgm.Predictor("zara1"), stream, ids=lambda i: np.array([f"{v:08x}-uuid" for v in i]))
+    np.testing.assert_array_equal(uuids[-1].paths, base[-1].paths)
+    # Conversions that keep every value: the same forecast to the bit.
+    for convert_ids, convert_xy in [
+        (lambda i: i.astype(np.int32), lambda xy: xy.tolist()),
+        (lambda i: i.astype(np.uint16), lambda xy: xy),
+        (lambda i: i.tolist(), lambda xy: [tuple(r) for r in xy]),
+    ]:
+        p = sgm.Predictor("zara1")
+        for t, i, xy in stream:
+            p.update(t, convert_ids(i), convert_xy(xy))
+        f = p.forecast()
+        assert f.ids.dtype == np.int64
+        assert f.ids.tolist() == base[-1].ids.tolist()
+        np.testing.assert_array_equal(f.paths, base[-1].paths)
+    # float32 positions (rounded to 1e-6 m here): the same forecast to the model's precision.
+    p = sgm.Predictor("zara1")
+    for t, i, xy in stream:
+        p.update(np.float32(t), i, xy.astype(np.float32))
+    f = p.forecast()
+    np.testing.assert_allclose(f.probs, base[-1].probs, atol=1e-3)
+    np.testing.assert_allclose(f.paths[:, 0], base[-1].paths[:, 0], atol=1e-3)
+
+
+def test_a_refused_frame_raises_and_leaves_the_predictor_as_it_was():
+    stream = frames()
+    p = sgm.Predictor("zara1")
+    for t, i, xy in stream[:10]:
+        p.update(t, i, xy)
+    before = p.forecast()
+    t, i, xy = stream[10]
+    bad = xy.copy()
+    bad[0, 0] = np.nan
+    cases = [
+        (lambda: p.update(t, i, bad), "not finite"),
+        (lambda: p.update(stream[0][0], i, xy), "not after the last frame"),
+        (lambda: p.update(float("nan"), i, xy), "not a finite number"),
+        (lambda: p.update(t, i, xy[:, :1]), "must have 2 dimensions|must be \\[N, 2\\]"),
+        (lambda: p.update(t, i[:-1], xy), "must be \\[N, 2\\]"),
+        (lambda: p.update(t, np.concatenate([i[:1], i[:1]]), xy[:2]), "more than once|duplicate|twice"),
+        (lambda: p.update(t, i.astype(np.float64), xy), "integers or strings"),
+        (lambda: p.update(t, [2**64] * len(i), xy), "does not fit in int64"),
+        (lambda: p.update(t, [f"s{v}" for v in i], xy), "one predictor takes one kind"),
+        (lambda: p.update(t, i, np.array([["a", "b"]] * len(i))), "must hold numbers"),
+        (lambda: p.update(t, "abc", xy), "not one str"),
+    ]
+    for call, message in cases:
+        with pytest.raises(ValueError, match=message):
+            call()
+        after = p.forecast()
+        assert after.ids.tolist() == before.ids.tolist()
+        np.testing.assert_array_equal(after.paths, before.paths)
+    p.update(t, i, xy)  # the good frame is still taken
+    p.reset()
+    assert p.forecast().ids.tolist() == []
+
+
+def test_constructor_and_batch_errors():
+    with pytest.raises(FileNotFoundError, match="neither a model directory nor a shipped model"):
+        sgm.Predictor("no-such-model")
+    with pytest.raises(FileNotFoundError, match="without model_config.json"):
+        sgm.Predictor(str(ROOT / "configs"))
+    with pytest.raises(ValueError, match="device"):
+        sgm.Predictor("zara1", device="tpu")
+    with pytest.raises(ValueError, match="max_speed"):
+        sgm.Predictor("zara1", max_speed=-1.0)
+    x = np.zeros((2, 3, 8, 2), dtype=np.float32)
+    with pytest.raises(ValueError, match="4 dimensions"):
+        sgm.predict("zara1", x[0])
+    with pytest.raises(ValueError, match="mask"):
+        sgm.predict("zara1", x, np.ones((2, 2), dtype=bool))
+    with pytest.raises(ValueError, match="padded agents must come after"):
+        sgm.predict("zara1", x, np.array([[True, False, True], [True, True, True]]))
+    with pytest.raises(ValueError, match="T_obs"):
+        sgm.predict("zara1", np.zeros((1, 3, 5, 2)))
+    bad = x.copy()
+    bad[1, 2, 3, 1] = np.inf
+    with pytest.raises(ValueError, match=re.escape("positions[1, 2, 3, 1]")):
+        sgm.predict("zara1", bad)
+    with pytest.raises(ValueError, match="split"):
+        sgm.evaluate("hotel", data_dir=str(ROOT), split="dev")
+    with pytest.raises(FileNotFoundError):
+        sgm.evaluate("hotel", data_dir=str(ROOT / "no-such-dir"))
+    with pytest.raises(ValueError, match="scene"):
+        sgm.windows("atlantis", data_dir=str(ROOT))
+
+
+def test_batch_forecasts_are_finite_and_padding_is_zero():
+    steps = np.arange(8)[None, :, None] * 0.4  # four walkers at 1.2 m/s, 8 steps of 0.4 s
+    start = np.array([[0.0, 0.0], [2.0, 1.0], [5.0, -1.0], [1.0, 4.0]])[:, None]
+    heading = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.6, -0.8]])[:, None]
+    obs = (start + 1.2 * steps * heading)[None]  # [1, 4, 8, 2]
+    x = np.concatenate([obs, np.zeros((1, 2, 8, 2))], axis=1)
+    mask = np.array([[True] * obs.shape[1] + [False, False]])
+    paths, probs = sgm.predict("zara1", x, mask)
+    assert paths.shape[:3] == (1, obs.shape[1] + 2, probs.shape[2])
+    assert np.isfinite(paths).all()
+    assert np.abs(paths[0, -2:]).max() == 0
+    alone, _ = sgm.predict("zara1", obs.astype(np.float64))
+    np.testing.assert_allclose(alone[0], paths[0, : obs.shape[1]], atol=1e-5)
+
+
+def test_two_predictors_in_two_threads_match_one_thread():
+    stream = frames()
+    serial = [run(sgm.Predictor(m), stream)[-1] for m in ("zara1", "univ")]
+    results = {}
+
+    def worker(m):
+        results[m] = run(sgm.Predictor(m), stream)[-1]
+
+    threads = [threading.Thread(target=worker, args=(m,)) for m in ("zara1", "univ")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for m, want in zip(("zara1", "univ"), serial):
+        np.testing.assert_array_equal(results[m].paths, want.paths)
+    shared = sgm.Predictor("zara1")
+    errors = []
+
+    def feed():
+        try:
+            for _ in range(20):
+                shared.forecast()
+        except Exception as e:  # pragma: no cover - the failure being tested for
+            errors.append(e)
+
+    for t, i, xy in stream[:8]:
+        shared.update(t, i, xy)
+    threads = [threading.Thread(target=feed) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+
+
+def test_batch_predict_scores_as_sgm_eval_on_hotel():
+    data = data_dir()
+    if data is None:
+        pytest.skip("SKIPPED: no ETH/UCY data (set SGM_DATA_DIR)")
+    positions, mask, scale = sgm.windows("hotel", data_dir=data)
+    assert (scale == 1.0).all()
+    dt, t_obs, t_pred, k = sgm.Predictor("hotel").grid
+    paths, probs = sgm.predict("hotel", positions[:, :, :t_obs], mask)
+    truth = positions[:, :, t_obs:]
+    ade = np.linalg.norm(paths - truth[:, :, None], axis=-1).mean(axis=-1)  # [W, N, K]
+    min_ade = ade.min(axis=-1)[mask].mean()
+    scores = sgm.evaluate("hotel", data_dir=data)
+    want = scores["scenes"]["hotel"]["min_ade"]
+    assert abs(min_ade - want) < 1e-6, (min_ade, want)
+    assert scores["scenes"]["hotel"]["agents"] == int(mask.sum())
+    assert [b["method"] for b in scores["baselines"]] == ["CVM", f"CVM-S (K={k})"]
+    print(f"hotel test: batch predict minADE {min_ade:.9f}, sgm.evaluate {want:.9f}")
+
+
+def test_the_readme_snippet_runs():
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("### From Python"):]
+    snippet = re.search(r"```python\n(.*?)```", section, re.S).group(1)
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        exec(compile(snippet, "README.md", "exec"), {})
+    finally:
+        os.chdir(cwd)
