@@ -5,20 +5,28 @@
 //! input   CSV with a header, `time,id,x,y` (seconds) or `frame,agent,x,y` (the tracks format
 //!         `sgm-data convert` reads; time = frame / fps), or JSON lines with the same keys;
 //!         the format is told by the first character ('{': JSON lines)
-//! frames  consecutive rows with the same time are one frame
+//! frames  consecutive rows with the same time are one frame; a frame ends at the first row of
+//!         a later time, at an end marker, or at the end of the input. End markers, so that a
+//!         frame is answered as soon as it is complete: a blank line (CSV or JSON lines), or a
+//!         whole frame as one JSON line, {"time": t, "people": [{"id", "x", "y"}, ...]}
+//! ids     integers (any that fits in 64 bits) or any other text, a UUID or a name (CSV); a
+//!         number or a string (JSON); each is echoed back as it came
 //! output  per frame: a JSON line {"time", "people": [{"id", "times", "modes": [{"probability",
-//!         "path"}]}]}, or CSV rows time,id,mode,probability,step,t,x,y
+//!         "path"}]}]}, or CSV rows time,id,mode,probability,step,t,x,y; written and flushed
+//!         as soon as the frame is complete
 //! ```
 //!
 //! A row that does not parse is reported with its line number and skipped; a frame the
 //! predictor refuses (out of order, a NaN, a duplicate id, a jump) is reported with the line of
-//! its first row and skipped; `strict` stops at the first of either.
+//! its first row and skipped, leaving the predictor as it was; `strict` stops at the first of
+//! either.
 
 use std::io::{BufRead, Write};
 
 use anyhow::{Context, Result, bail};
 use serde_json::json;
-use sgm_model::{Forecast, Observation, Predictor};
+use sgm_model::{Forecast, Observation, Predictor, PredictorSettings};
+use std::collections::HashMap;
 
 /// How forecasts are written.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -44,6 +52,9 @@ pub struct StreamOptions {
     /// forecasts divided by it on the way out (1 for metres; an SDD scene's metres per pixel
     /// for pixel tracks).
     pub scale: f64,
+    /// The robot's id as the stream writes it (an integer or text): the ego of the
+    /// robot-centric frame. `None`: the predictor's own setting.
+    pub robot: Option<String>,
 }
 
 impl Default for StreamOptions {
@@ -54,7 +65,155 @@ impl Default for StreamOptions {
             format: OutputFormat::Json,
             strict: false,
             scale: 1.0,
+            robot: None,
         }
+    }
+}
+
+/// A tracker's id as the stream wrote it.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum TrackId {
+    /// An integer.
+    Int(i64),
+    /// Any other text (CSV) or a JSON string: a UUID, a name.
+    Text(String),
+}
+
+impl TrackId {
+    /// The id of a CSV field: an integer where the text is one (`42`, `-3`, or `42.0` below
+    /// 2^53, as trackers that write floats do), else the text itself.
+    ///
+    /// # Errors
+    /// An empty field, or an integer that does not fit in 64 bits.
+    pub fn parse(text: &str) -> std::result::Result<Self, String> {
+        let text = text.trim();
+        if text.is_empty() {
+            return Err("expected an id, found an empty field".into());
+        }
+        let digits = text.strip_prefix(['-', '+']).unwrap_or(text);
+        if !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()) {
+            return text.parse::<i64>().map(TrackId::Int).map_err(|_| {
+                format!("the integer id {text} does not fit in 64 bits (−2^63 … 2^63 − 1)")
+            });
+        }
+        match text.parse::<f64>() {
+            Ok(v) if v.is_finite() && v.fract() == 0.0 && v.abs() < 2f64.powi(53) => {
+                Ok(TrackId::Int(v as i64))
+            }
+            Ok(v) if v.is_finite() && v.fract() == 0.0 => Err(format!(
+                "the id {text} is a float beyond 2^53, where it no longer names one integer"
+            )),
+            _ => Ok(TrackId::Text(text.to_string())),
+        }
+    }
+
+    /// The id of a JSON value: an integer number, or a string (kept as text).
+    ///
+    /// # Errors
+    /// A number that is not an integer in 64 bits, or any other JSON type.
+    pub fn from_json(v: &serde_json::Value) -> std::result::Result<Self, String> {
+        match v {
+            serde_json::Value::String(s) if s.is_empty() => {
+                Err("expected an id, found an empty string".into())
+            }
+            serde_json::Value::String(s) => Ok(TrackId::Text(s.clone())),
+            serde_json::Value::Number(n) => match (n.as_i64(), n.as_f64()) {
+                (Some(i), _) => Ok(TrackId::Int(i)),
+                (None, Some(f)) if f.fract() == 0.0 && f.abs() < 2f64.powi(53) => {
+                    Ok(TrackId::Int(f as i64))
+                }
+                _ => Err(format!("the id {n} is not an integer that fits in 64 bits")),
+            },
+            other => Err(format!("expected a number or a string, found {other}")),
+        }
+    }
+
+    /// As the output writes it.
+    fn json(&self) -> serde_json::Value {
+        match self {
+            TrackId::Int(i) => serde_json::Value::from(*i),
+            TrackId::Text(s) => serde_json::Value::from(s.as_str()),
+        }
+    }
+}
+
+impl std::fmt::Display for TrackId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            TrackId::Int(i) => write!(f, "{i}"),
+            TrackId::Text(s) => f.write_str(s),
+        }
+    }
+}
+
+/// The predictor's int64 id of each stream id: an integer id keeps its value where no other id
+/// holds it, and any other id takes the lowest free value from −2^63 up, so two ids never
+/// share one. Ids the predictor has dropped are forgotten.
+#[derive(Debug, Default)]
+struct IdMap {
+    internal: HashMap<TrackId, i64>,
+    external: HashMap<i64, TrackId>,
+    next: i64,
+    /// The robot's id, kept while the stream lasts.
+    pinned: Option<i64>,
+}
+
+impl IdMap {
+    fn new() -> Self {
+        Self {
+            next: i64::MIN,
+            ..Self::default()
+        }
+    }
+
+    /// The internal id of `id`, given one on first sight.
+    fn intern(&mut self, id: &TrackId) -> i64 {
+        if let Some(&v) = self.internal.get(id) {
+            return v;
+        }
+        let own = match id {
+            TrackId::Int(v) if !self.external.contains_key(v) => Some(*v),
+            _ => None,
+        };
+        let v = own.unwrap_or_else(|| {
+            while self.external.contains_key(&self.next) {
+                self.next += 1;
+            }
+            self.next
+        });
+        self.internal.insert(id.clone(), v);
+        self.external.insert(v, id.clone());
+        v
+    }
+
+    /// The stream id of an internal one.
+    fn external(&self, v: i64) -> TrackId {
+        self.external.get(&v).cloned().unwrap_or(TrackId::Int(v))
+    }
+
+    /// `message` (a predictor error, which names its id first: `id 7 at ...`) with the
+    /// stream's id in place of the internal one.
+    fn rename(&self, message: &str) -> String {
+        let Some(rest) = message.strip_prefix("id ") else {
+            return message.to_string();
+        };
+        let end = rest.find(' ').unwrap_or(rest.len());
+        match rest[..end].parse::<i64>() {
+            Ok(v) => format!("id {}{}", self.external(v), &rest[end..]),
+            Err(_) => message.to_string(),
+        }
+    }
+
+    /// Forgets the ids the predictor no longer tracks, once they outnumber the tracked ones.
+    fn prune(&mut self, tracked: &[i64]) {
+        if self.internal.len() <= 2 * tracked.len() + 1024 {
+            return;
+        }
+        let keep: std::collections::HashSet<i64> =
+            tracked.iter().copied().chain(self.pinned).collect();
+        self.external.retain(|v, _| keep.contains(v));
+        self.internal.retain(|_, v| keep.contains(v));
+        self.next = i64::MIN;
     }
 }
 
@@ -103,11 +262,13 @@ impl StreamStats {
 }
 
 /// One observation row and the line it came from.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 struct Row {
     line: usize,
     time: f64,
-    obs: Observation,
+    id: TrackId,
+    x: f64,
+    y: f64,
 }
 
 /// Which columns (CSV) or keys (JSON) hold the time, id and position.
@@ -157,9 +318,11 @@ impl Columns {
 fn parse_row(
     line: usize,
     field: impl Fn(usize) -> Option<String>,
+    id: impl Fn(usize) -> std::result::Result<TrackId, String>,
     cols: &Columns,
     fps: Option<f64>,
 ) -> std::result::Result<Row, String> {
+    let id = |i: usize| id(i).map_err(|e| format!("line {line}: field `id`: {e}"));
     let get = |i: usize, name: &str| {
         field(i).ok_or_else(|| format!("line {line}: field `{name}` is missing"))
     };
@@ -175,24 +338,13 @@ fn parse_row(
         (true, Some(fps)) => t / fps,
         _ => t,
     };
-    let id_text = get(cols.id, "id")?;
-    let id = id_text
-        .trim()
-        .parse::<f64>()
-        .ok()
-        .filter(|v| v.fract() == 0.0 && v.is_finite())
-        .map(|v| v as i64)
-        .ok_or_else(|| {
-            format!("line {line}: field `id`: expected an integer, found {id_text:?}")
-        })?;
+    let id = id(cols.id)?;
     Ok(Row {
         line,
         time,
-        obs: Observation {
-            id,
-            x: number(cols.x, "x")?,
-            y: number(cols.y, "y")?,
-        },
+        id,
+        x: number(cols.x, "x")?,
+        y: number(cols.y, "y")?,
     })
 }
 
@@ -208,6 +360,7 @@ fn write_frame(
     out: &mut dyn Write,
     time: f64,
     people: &[Forecast],
+    ids: &IdMap,
     opts: &StreamOptions,
     wrote_header: &mut bool,
 ) -> Result<()> {
@@ -237,7 +390,7 @@ fn write_frame(
                             })
                         })
                         .collect();
-                    json!({ "id": f.id, "times": times, "modes": modes })
+                    json!({ "id": ids.external(f.id).json(), "times": times, "modes": modes })
                 })
                 .collect();
             writeln!(
@@ -258,7 +411,7 @@ fn write_frame(
                             out,
                             "{},{},{m},{},{},{},{},{}",
                             round(time, 1e-6),
-                            f.id,
+                            csv_field(&ids.external(f.id).to_string()),
                             round(f64::from(mode.probability), 1e-6),
                             s + 1,
                             round(*t, 1e-6),
@@ -271,6 +424,15 @@ fn write_frame(
         }
     }
     Ok(())
+}
+
+/// `text` as one CSV field: quoted where it holds a comma, a quote or a line break.
+fn csv_field(text: &str) -> std::borrow::Cow<'_, str> {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\"")).into()
+    } else {
+        text.into()
+    }
 }
 
 /// The frame being gathered: its time, first line and rows.
@@ -289,10 +451,11 @@ struct Stream<'a> {
     stats: StreamStats,
     pending: Option<Pending>,
     wrote_header: bool,
+    ids: IdMap,
 }
 
 impl Stream<'_> {
-    /// Gives the predictor the gathered frame and writes its forecasts.
+    /// Gives the predictor the gathered frame, writes its forecasts and flushes them.
     fn flush(&mut self) -> Result<()> {
         let Some(p) = self.pending.take() else {
             return Ok(());
@@ -301,7 +464,7 @@ impl Stream<'_> {
         let taken = self
             .predictor
             .update(p.time, &p.rows)
-            .map_err(|e| format!("line {}: {e}", p.line))
+            .map_err(|e| format!("line {}: {}", p.line, self.ids.rename(&e.to_string())))
             .and_then(|()| {
                 self.predictor
                     .forecast()
@@ -313,7 +476,17 @@ impl Stream<'_> {
                     .latencies_ms
                     .push(start.elapsed().as_secs_f64() * 1e3);
                 self.stats.frames += 1;
-                write_frame(self.out, p.time, &people, self.opts, &mut self.wrote_header)
+                write_frame(
+                    self.out,
+                    p.time,
+                    &people,
+                    &self.ids,
+                    self.opts,
+                    &mut self.wrote_header,
+                )?;
+                self.out.flush().context("writing the forecasts")?;
+                self.ids.prune(&self.predictor.tracked());
+                Ok(())
             }
             Err(message) => {
                 self.stats.refused_frames += 1;
@@ -326,35 +499,143 @@ impl Stream<'_> {
         }
     }
 
+    /// A row that did not parse: reported and skipped, or (strict) the error.
+    fn bad_row(&mut self, message: String) -> Result<()> {
+        self.stats.bad_rows += 1;
+        if self.opts.strict {
+            bail!("{message}");
+        }
+        writeln!(self.err, "{message}; row skipped")?;
+        Ok(())
+    }
+
     /// One parsed (or failed) row.
     fn take(&mut self, row: std::result::Result<Row, String>) -> Result<()> {
-        let mut row = match row {
+        let row = match row {
             Ok(row) => row,
-            Err(message) => {
-                self.stats.bad_rows += 1;
-                if self.opts.strict {
-                    bail!("{message}");
-                }
-                writeln!(self.err, "{message}; row skipped")?;
-                return Ok(());
-            }
+            Err(message) => return self.bad_row(message),
         };
         self.stats.rows += 1;
-        row.obs.x *= self.opts.scale;
-        row.obs.y *= self.opts.scale;
+        let obs = Observation {
+            id: self.ids.intern(&row.id),
+            x: row.x * self.opts.scale,
+            y: row.y * self.opts.scale,
+        };
         match &mut self.pending {
-            Some(p) if p.time == row.time => p.rows.push(row.obs),
+            Some(p) if p.time == row.time => p.rows.push(obs),
             _ => {
                 self.flush()?;
                 self.pending = Some(Pending {
                     time: row.time,
                     line: row.line,
-                    rows: vec![row.obs],
+                    rows: vec![obs],
                 });
             }
         }
         Ok(())
     }
+
+    /// A whole frame, `{"time": t, "people": [{"id", "x", "y"}, ...]}` on line `line`: taken
+    /// at once (after the frame before it), or reported as one bad row when any of it is bad.
+    fn take_frame(
+        &mut self,
+        line: usize,
+        obj: &serde_json::Map<String, serde_json::Value>,
+    ) -> Result<()> {
+        self.flush()?;
+        let rows = frame_rows(line, obj, self.opts.fps);
+        match rows {
+            Ok(rows) => {
+                for row in rows {
+                    self.take(Ok(row))?;
+                }
+                if self.pending.is_none() {
+                    // An empty frame still moves the clock: the people are all unseen in it.
+                    let time = frame_time(line, obj, self.opts.fps).map_err(anyhow::Error::msg)?;
+                    self.pending = Some(Pending {
+                        time,
+                        line,
+                        rows: Vec::new(),
+                    });
+                }
+                self.flush()
+            }
+            Err(message) => self.bad_row(message),
+        }
+    }
+}
+
+/// The time of a frame object (`time`, or `frame` / fps).
+fn frame_time(
+    line: usize,
+    obj: &serde_json::Map<String, serde_json::Value>,
+    fps: Option<f64>,
+) -> std::result::Result<f64, String> {
+    let (key, scale) = match (obj.get("time"), obj.get("frame"), fps) {
+        (Some(_), _, _) => ("time", 1.0),
+        (None, Some(_), Some(fps)) => ("frame", 1.0 / fps),
+        (None, Some(_), None) => {
+            return Err(format!(
+                "line {line}: `frame` keys need --fps to turn frames into seconds"
+            ));
+        }
+        (None, None, _) => return Err(format!("line {line}: the frame has no `time` key")),
+    };
+    obj[key].as_f64().map(|t| t * scale).ok_or_else(|| {
+        format!(
+            "line {line}: field `{key}`: expected a number, found {}",
+            obj[key]
+        )
+    })
+}
+
+/// The rows of a frame object, every person checked.
+fn frame_rows(
+    line: usize,
+    obj: &serde_json::Map<String, serde_json::Value>,
+    fps: Option<f64>,
+) -> std::result::Result<Vec<Row>, String> {
+    if let Some(key) = obj
+        .keys()
+        .find(|k| !["time", "frame", "people"].contains(&k.as_str()))
+    {
+        return Err(format!(
+            "line {line}: unknown key `{key}` in a frame (expected `time` or `frame`, and `people`)"
+        ));
+    }
+    let time = frame_time(line, obj, fps)?;
+    let people = obj["people"].as_array().ok_or_else(|| {
+        format!("line {line}: field `people`: expected an array of {{\"id\", \"x\", \"y\"}}")
+    })?;
+    people
+        .iter()
+        .enumerate()
+        .map(|(i, person)| {
+            let at = |e: String| format!("line {line}: people[{i}]: {e}");
+            let p = person
+                .as_object()
+                .ok_or_else(|| at(format!("expected an object, found {person}")))?;
+            if let Some(key) = p.keys().find(|k| !["id", "x", "y"].contains(&k.as_str())) {
+                return Err(at(format!("unknown key `{key}` (expected `id`, `x`, `y`)")));
+            }
+            let get = |k: &str| {
+                p.get(k)
+                    .ok_or_else(|| at(format!("field `{k}` is missing")))
+            };
+            let number = |k: &str| {
+                get(k)?
+                    .as_f64()
+                    .ok_or_else(|| at(format!("field `{k}`: expected a number, found {}", p[k])))
+            };
+            Ok(Row {
+                line,
+                time,
+                id: TrackId::from_json(get("id")?).map_err(|e| at(format!("field `id`: {e}")))?,
+                x: number("x")?,
+                y: number("y")?,
+            })
+        })
+        .collect()
 }
 
 /// The shipped models (`models/<name>`), each with the words a file or folder name may call
@@ -472,26 +753,46 @@ pub fn choose_checkpoint(
     Ok((dir, why))
 }
 
-/// The row of one JSON line (its keys play the CSV header's part).
-fn json_row(line_no: usize, line: &str, fps: Option<f64>) -> std::result::Result<Row, String> {
-    let obj = serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(line)
-        .map_err(|e| format!("line {line_no}: not a JSON object: {e}"))?;
+/// The row of one JSON line's object (its keys play the CSV header's part).
+fn json_row(
+    line_no: usize,
+    obj: &serde_json::Map<String, serde_json::Value>,
+    fps: Option<f64>,
+) -> std::result::Result<Row, String> {
     let keys: Vec<&str> = obj.keys().map(String::as_str).collect();
     let cols = Columns::from_header(&keys, fps)
         .map_err(|e| format!("{e:#}").replacen("line 1", &format!("line {line_no}"), 1))?;
-    let values: Vec<Option<String>> = obj
-        .values()
-        .map(|v| match v {
-            serde_json::Value::String(s) => Some(s.clone()),
-            serde_json::Value::Number(n) => Some(n.to_string()),
-            _ => None,
-        })
-        .collect();
-    parse_row(line_no, |i| values.get(i).cloned().flatten(), &cols, fps)
+    let values: Vec<&serde_json::Value> = obj.values().collect();
+    let text = |i: usize| match values.get(i) {
+        Some(serde_json::Value::String(s)) => Some(s.clone()),
+        Some(serde_json::Value::Number(n)) => Some(n.to_string()),
+        _ => None,
+    };
+    let id = |i: usize| match values.get(i) {
+        Some(v) => TrackId::from_json(v),
+        None => Err("expected an id, found nothing".to_string()),
+    };
+    parse_row(line_no, text, id, &cols, fps)
 }
 
-/// Reads `input` to its end, feeding `predictor` frame by frame and writing forecasts to
-/// `out`; reports skipped rows and refused frames on `err`.
+/// The fields of one CSV line (quotes as RFC 4180), or why it does not parse.
+fn csv_fields(line: &str) -> std::result::Result<Vec<String>, String> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(line.as_bytes());
+    match reader.records().next() {
+        Some(Ok(record)) => Ok(record.iter().map(str::to_string).collect()),
+        Some(Err(e)) => Err(e.to_string()),
+        None => Ok(Vec::new()),
+    }
+}
+
+/// Reads `input` to its end, feeding `predictor` frame by frame and writing (and flushing)
+/// each frame's forecasts to `out` as soon as the frame is complete; reports skipped rows and
+/// refused frames on `err`. A blank line, or a whole-frame JSON object, ends a frame at once
+/// (the module docs).
 ///
 /// # Errors
 /// Unreadable input, a CSV header without the needed columns, a failed write, a scale that is
@@ -509,12 +810,16 @@ pub fn run(
             opts.scale
         );
     }
-    let json_lines = input
-        .fill_buf()
-        .context("reading the input")?
-        .iter()
-        .find(|b| !b.is_ascii_whitespace())
-        == Some(&b'{');
+    let mut ids = IdMap::new();
+    if let Some(robot) = &opts.robot {
+        let id = TrackId::parse(robot).map_err(|e| anyhow::anyhow!("--robot {robot:?}: {e}"))?;
+        let internal = ids.intern(&id);
+        ids.pinned = Some(internal);
+        predictor.set_settings(PredictorSettings {
+            robot: Some(internal),
+            ..predictor.settings().clone()
+        });
+    }
     let mut stream = Stream {
         predictor,
         out,
@@ -523,38 +828,63 @@ pub fn run(
         stats: StreamStats::default(),
         pending: None,
         wrote_header: false,
+        ids,
     };
-    if json_lines {
-        for (k, line) in input.lines().enumerate() {
-            let line = line.with_context(|| format!("reading line {}", k + 1))?;
-            if !line.trim().is_empty() {
-                stream.take(json_row(k + 1, &line, opts.fps))?;
+    let mut json_lines = None;
+    let mut cols: Option<Columns> = None;
+    let mut bytes = Vec::new();
+    for line_no in 1.. {
+        bytes.clear();
+        let n = input
+            .read_until(b'\n', &mut bytes)
+            .with_context(|| format!("reading line {line_no}"))?;
+        if n == 0 {
+            break;
+        }
+        let Ok(line) = std::str::from_utf8(&bytes) else {
+            stream.bad_row(format!("line {line_no}: not UTF-8 text"))?;
+            continue;
+        };
+        let line = line.trim();
+        if line.is_empty() {
+            // The end of a frame.
+            stream.flush()?;
+            continue;
+        }
+        let json = *json_lines.get_or_insert(line.starts_with('{'));
+        if json {
+            match serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(line) {
+                Ok(obj) if obj.contains_key("people") => stream.take_frame(line_no, &obj)?,
+                Ok(obj) => stream.take(json_row(line_no, &obj, opts.fps))?,
+                Err(e) => stream.bad_row(format!("line {line_no}: not a JSON object: {e}"))?,
             }
+            continue;
         }
-    } else {
-        let mut reader = csv::ReaderBuilder::new()
-            .flexible(true)
-            .trim(csv::Trim::All)
-            .from_reader(input);
-        let header = reader
-            .headers()
-            .context("line 1: reading the CSV header")?
-            .clone();
-        let names: Vec<&str> = header.iter().collect();
-        let cols = Columns::from_header(&names, opts.fps)?;
-        for record in reader.records() {
-            let row = match record {
-                Ok(r) => {
-                    let line = r.position().map_or(0, |p| p.line() as usize);
-                    parse_row(line, |i| r.get(i).map(str::to_string), &cols, opts.fps)
-                }
-                Err(e) => {
-                    let line = e.position().map_or(0, |p| p.line() as usize);
-                    Err(format!("line {line}: {e}"))
-                }
-            };
-            stream.take(row)?;
-        }
+        let fields = match csv_fields(line) {
+            Ok(fields) => fields,
+            Err(e) if cols.is_none() => bail!("line {line_no}: reading the CSV header: {e}"),
+            Err(e) => {
+                stream.bad_row(format!("line {line_no}: {e}"))?;
+                continue;
+            }
+        };
+        let Some(columns) = &cols else {
+            let names: Vec<&str> = fields.iter().map(String::as_str).collect();
+            cols = Some(Columns::from_header(&names, opts.fps).map_err(|e| {
+                anyhow::anyhow!(
+                    "{}",
+                    format!("{e:#}").replacen("line 1", &format!("line {line_no}"), 1)
+                )
+            })?);
+            continue;
+        };
+        let text = |i: usize| fields.get(i).cloned();
+        let id = |i: usize| match fields.get(i) {
+            Some(f) => TrackId::parse(f),
+            None => Err("expected an id, found nothing".to_string()),
+        };
+        let row = parse_row(line_no, text, id, columns, opts.fps);
+        stream.take(row)?;
     }
     stream.flush()?;
     Ok(stream.stats)
@@ -806,5 +1136,135 @@ mod tests {
         assert!(e.starts_with("line 3: field `x`"), "{e}");
         let e = go("time,id,y\n", &strict).0.unwrap_err().to_string();
         assert!(e.contains("no `x` column"), "{e}");
+    }
+
+    /// String ids (CSV text, JSON strings) come back as they were written, integer ids as
+    /// integers; an integer that does not fit is an error naming its line; the predictor's
+    /// errors name the stream's id.
+    #[test]
+    fn ids_are_echoed_as_written_and_an_oversized_integer_names_its_line() {
+        let input = "time,id,x,y\n0.0,walker-a,0.0,0.0\n0.0,42,5.0,0.0\n0.0,3f2b-11ee,2.0,2.0\n\
+                     0.4,walker-a,0.5,0.0\n0.4,42,4.5,0.0\n0.4,3f2b-11ee,2.0,2.4\n\
+                     0.8,99999999999999999999,1.0,0.0\n0.8,walker-a,1.0,0.0\n0.8,walker-a,1.1,0.0\n";
+        let (r, out, err) = go(input, &opts(OutputFormat::Json));
+        let stats = r.unwrap();
+        assert_eq!(
+            (stats.frames, stats.bad_rows, stats.refused_frames),
+            (2, 1, 1)
+        );
+        assert!(
+            err.contains(
+                "line 8: field `id`: the integer id 99999999999999999999 does not fit in 64 bits"
+            ),
+            "{err}"
+        );
+        assert!(
+            err.contains("line 9: id walker-a appears more than once"),
+            "{err}"
+        );
+        let last: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+        let ids: Vec<&serde_json::Value> = last["people"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| &p["id"])
+            .collect();
+        assert!(
+            ids.contains(&&json!("walker-a")) && ids.contains(&&json!(42)),
+            "{ids:?}"
+        );
+        assert!(ids.contains(&&json!("3f2b-11ee")), "{ids:?}");
+        // JSON: a string stays a string even when it looks like a number.
+        let json = "{\"time\": 0.0, \"id\": \"42\", \"x\": 1.0, \"y\": 2.0}\n{\"time\": 0.0, \"id\": 42, \"x\": 4.0, \"y\": 2.0}\n\
+                    {\"time\": 0.4, \"id\": \"42\", \"x\": 1.2, \"y\": 2.0}\n{\"time\": 0.4, \"id\": 42, \"x\": 4.2, \"y\": 2.0}\n\
+                    {\"time\": 0.8, \"id\": 1.5, \"x\": 1.2, \"y\": 2.0}\n";
+        let (r, out, err) = go(json, &opts(OutputFormat::Json));
+        assert_eq!(r.unwrap().bad_rows, 1);
+        assert!(
+            err.contains("line 5: field `id`: the id 1.5 is not an integer"),
+            "{err}"
+        );
+        let last: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+        let ids: Vec<&serde_json::Value> = last["people"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| &p["id"])
+            .collect();
+        assert_eq!(ids.len(), 2, "\"42\" and 42 are two people");
+        assert!(ids.contains(&&json!("42")) && ids.contains(&&json!(42)));
+        // CSV output quotes a text id that holds a comma.
+        let (_, out, _) = go(
+            "time,id,x,y\n0.0,\"a,b\",0.0,0.0\n0.4,\"a,b\",0.5,0.0\n",
+            &opts(OutputFormat::Csv),
+        );
+        assert!(
+            out.lines().nth(1).unwrap().starts_with("0.4,\"a,b\",0,"),
+            "{out}"
+        );
+    }
+
+    /// Integer ids keep their value unless a text id holds it; no two ids share one.
+    #[test]
+    fn the_id_map_never_merges_two_ids() {
+        let mut m = IdMap::new();
+        let text = m.intern(&TrackId::Text("a".into()));
+        assert_eq!(text, i64::MIN);
+        let int = m.intern(&TrackId::Int(i64::MIN));
+        assert_ne!(int, text, "the integer −2^63 after a text id that took it");
+        assert_eq!(m.intern(&TrackId::Int(7)), 7);
+        assert_eq!(m.external(int), TrackId::Int(i64::MIN));
+        assert_eq!(m.external(text), TrackId::Text("a".into()));
+        assert_eq!(m.rename("id 7 at time 1 s: x"), "id 7 at time 1 s: x");
+        assert_eq!(
+            m.rename(&format!("id {text} appears more than once")),
+            "id a appears more than once"
+        );
+        for (text, want) in [
+            ("12", Ok(TrackId::Int(12))),
+            ("-3", Ok(TrackId::Int(-3))),
+            ("12.0", Ok(TrackId::Int(12))),
+            ("1e3", Ok(TrackId::Int(1000))),
+            ("ped_7", Ok(TrackId::Text("ped_7".into()))),
+            ("nan", Ok(TrackId::Text("nan".into()))),
+        ] {
+            assert_eq!(TrackId::parse(text), want, "{text}");
+        }
+        assert!(TrackId::parse("").is_err());
+        assert!(TrackId::parse("9223372036854775808").is_err());
+        assert!(TrackId::parse("1e300").is_err());
+        assert_eq!(
+            TrackId::parse("9223372036854775807"),
+            Ok(TrackId::Int(i64::MAX))
+        );
+    }
+
+    /// A whole frame as one JSON object is answered at once, and a blank line ends a frame of
+    /// rows; an empty frame moves the clock.
+    #[test]
+    fn frame_objects_and_blank_lines_end_frames() {
+        let json = "{\"time\": 0.0, \"people\": [{\"id\": \"a\", \"x\": 0.0, \"y\": 0.0}, {\"id\": 2, \"x\": 5.0, \"y\": 0.0}]}\n\
+                    {\"time\": 0.4, \"people\": [{\"id\": \"a\", \"x\": 0.5, \"y\": 0.0}, {\"id\": 2, \"x\": 4.5, \"y\": 0.0}]}\n\
+                    {\"time\": 0.8, \"people\": []}\n\
+                    {\"time\": 1.2, \"people\": [{\"id\": \"a\", \"x\": 1.5}]}\n\
+                    {\"time\": 1.2, \"people\": [{\"id\": \"a\", \"x\": 1.5, \"y\": 0.0, \"z\": 1}]}\n";
+        let (r, out, err) = go(json, &opts(OutputFormat::Json));
+        let stats = r.unwrap();
+        assert_eq!((stats.frames, stats.rows, stats.bad_rows), (3, 4, 2));
+        assert!(
+            err.contains("line 4: people[0]: field `y` is missing"),
+            "{err}"
+        );
+        assert!(err.contains("line 5: people[0]: unknown key `z`"), "{err}");
+        let lines: Vec<serde_json::Value> = out
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        assert_eq!(lines[1]["people"][0]["id"], json!("a"));
+        assert_eq!(lines[2]["time"], json!(0.8));
+        let csv = "time,id,x,y\n0.0,1,0.0,0.0\n\n\n0.4,1,0.5,0.0\n\n";
+        let (r, out, _) = go(csv, &opts(OutputFormat::Json));
+        assert_eq!(r.unwrap().frames, 2);
+        assert_eq!(out.lines().count(), 2);
     }
 }

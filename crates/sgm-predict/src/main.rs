@@ -22,7 +22,16 @@ use sgm_predict::{OutputFormat, StreamOptions, choose_checkpoint, run};
 
 /// Forecast every tracked person's K futures, frame by frame, from a stream of observations.
 #[derive(Debug, Parser)]
-#[command(name = "sgm-predict", version)]
+#[command(
+    name = "sgm-predict",
+    version,
+    after_help = "Input: CSV with a header (time,id,x,y in seconds and metres, or frame,agent,x,y with --fps), \
+or JSON lines with those keys. Rows of one time are one frame. A frame is answered (one JSON line, or CSV rows, \
+flushed at once) when it ends: at the first row of a later time, or at once at an end marker:\n  \
+CSV / JSON lines: a blank line after the frame's rows\n  \
+JSON lines: a whole frame as one line, {\"time\": 0.4, \"people\": [{\"id\": 1, \"x\": 0.5, \"y\": 2.0}, ...]}\n\
+Ids are integers or any text (UUIDs, names), echoed back as given; an integer id must fit in 64 bits."
+)]
 struct Args {
     /// Model directory (a run's `best/` or a shipped `models/<scene>`). Default: the shipped
     /// model for `--scene`, else for the scene the input file's name calls its data by
@@ -52,9 +61,10 @@ struct Args {
     /// Frames per second of `frame,agent,x,y` input.
     #[arg(long)]
     fps: Option<f64>,
-    /// The robot's id: forecast too, and the ego of the robot-centric frame.
+    /// The robot's id (an integer or text, as the stream writes it): forecast too, and the ego
+    /// of the robot-centric frame.
     #[arg(long)]
-    robot: Option<i64>,
+    robot: Option<String>,
     /// Seconds an id may go unseen before it is dropped.
     #[arg(long, default_value_t = 1.0)]
     max_unseen: f64,
@@ -74,7 +84,11 @@ struct Args {
     device: String,
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    sgm_data::cli::exit_code(run_stream())
+}
+
+fn run_stream() -> Result<()> {
     let args = Args::parse();
     let device = device(&args.device)?;
     let (checkpoint, why) = choose_checkpoint(
@@ -89,7 +103,7 @@ fn main() -> Result<()> {
         .with_settings(PredictorSettings {
             max_unseen: args.max_unseen,
             max_speed: args.max_speed,
-            robot: args.robot,
+            robot: None,
         });
     let input: Box<dyn std::io::BufRead> = match &args.input {
         Some(path) => Box::new(BufReader::new(
@@ -109,6 +123,7 @@ fn main() -> Result<()> {
         format: args.format,
         strict: args.strict,
         scale: args.scale,
+        robot: args.robot.clone(),
     };
     let source = args
         .input

@@ -147,3 +147,111 @@ fn the_default_model_is_the_shipped_one_for_the_inputs_scene() {
         "{stderr}"
     );
 }
+
+/// A live pipe: each frame of the sample stream is written with its end marker (a blank line
+/// after CSV rows, or the whole frame as one JSON object), and its answer is read before the
+/// next frame is written. An answer that does not come (a frame held back until the next one
+/// starts, or output left in a buffer) fails the test at the timeout instead of hanging it.
+#[test]
+fn each_frame_is_answered_at_its_end_marker_before_the_next_is_written() {
+    use std::io::BufRead;
+    use std::sync::mpsc;
+    use std::time::Duration;
+    let sample =
+        std::fs::read_to_string(root().join("examples/streaming/zara1_tracks.csv")).unwrap();
+    let mut frames: Vec<(String, Vec<&str>)> = Vec::new();
+    for line in sample.lines().skip(1) {
+        let time = line.split(',').next().unwrap().to_string();
+        match frames.last_mut() {
+            Some((t, rows)) if *t == time => rows.push(line),
+            _ => frames.push((time, vec![line])),
+        }
+    }
+    for json in [false, true] {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_sgm-predict"))
+            .current_dir(root())
+            .args(["--checkpoint", "models/zara1", "--top", "1"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let stdout = child.stdout.take().unwrap();
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in std::io::BufReader::new(stdout).lines() {
+                if tx.send(line.unwrap()).is_err() {
+                    break;
+                }
+            }
+        });
+        let mut stdin = child.stdin.take().unwrap();
+        if !json {
+            writeln!(stdin, "time,id,x,y").unwrap();
+        }
+        for (time, rows) in frames.iter().take(12) {
+            if json {
+                let people: Vec<String> = rows
+                    .iter()
+                    .map(|r| {
+                        let f: Vec<&str> = r.split(',').collect();
+                        format!(
+                            r#"{{"id": "walker-{}", "x": {}, "y": {}}}"#,
+                            f[1], f[2], f[3]
+                        )
+                    })
+                    .collect();
+                writeln!(
+                    stdin,
+                    r#"{{"time": {time}, "people": [{}]}}"#,
+                    people.join(", ")
+                )
+                .unwrap();
+            } else {
+                for r in rows {
+                    writeln!(stdin, "{r}").unwrap();
+                }
+                writeln!(stdin).unwrap();
+            }
+            stdin.flush().unwrap();
+            let answer = rx
+                .recv_timeout(Duration::from_secs(60))
+                .unwrap_or_else(|_| {
+                    panic!("no answer to the frame at {time} before the next (json {json})")
+                });
+            let v: serde_json::Value = serde_json::from_str(&answer).unwrap();
+            assert_eq!(v["time"].as_f64().unwrap(), time.parse::<f64>().unwrap());
+            if json {
+                for p in v["people"].as_array().unwrap() {
+                    assert!(p["id"].as_str().unwrap().starts_with("walker-"), "{p}");
+                }
+            }
+        }
+        drop(stdin);
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{stderr}");
+        assert!(stderr.contains("12 frames"), "{stderr}");
+    }
+}
+
+/// Errors go through the one-line `error:` path the other tools use.
+#[test]
+fn errors_are_one_line() {
+    let e = fails(
+        &["--checkpoint", "models/zara1", "--strict"],
+        b"time,id,x,y\n0.0,99999999999999999999,1.0,2.0\n",
+    );
+    assert_eq!(
+        e.lines().filter(|l| l.starts_with("error:")).count(),
+        1,
+        "{e}"
+    );
+    assert!(!e.contains("Caused by"), "{e}");
+    assert!(
+        e.contains(
+            "line 2: field `id`: the integer id 99999999999999999999 does not fit in 64 bits"
+        ),
+        "{e}"
+    );
+}

@@ -124,6 +124,9 @@ def test_a_refused_frame_raises_and_leaves_the_predictor_as_it_was():
         assert after.ids.tolist() == before.ids.tolist()
         np.testing.assert_array_equal(after.paths, before.paths)
     p.update(t, i, xy)  # the good frame is still taken
+    named = sgm.Predictor("zara1")
+    with pytest.raises(ValueError, match="id 'walker' appears more than once"):
+        named.update(0.0, ["walker", "walker"], [[0.0, 0.0], [1.0, 1.0]])
     p.reset()
     assert p.forecast().ids.tolist() == []
 

@@ -160,7 +160,20 @@ class Predictor:
                 positions = np.zeros((0, 2))
             else:
                 positions = _real_array("xy", xy, np.float64, 2)
-            self._inner.update(float(t), internal, positions)
+            try:
+                self._inner.update(float(t), internal, positions)
+            except ValueError as e:
+                raise ValueError(self._rename(str(e))) from None
+
+    def _rename(self, message: str) -> str:
+        """A predictor error (``id 3 at ...``) with the caller's string id in place of ours."""
+        if self._kind != "str" or not message.startswith("id "):
+            return message
+        head, _, rest = message[3:].partition(" ")
+        try:
+            return f"id {self._strings[int(head)]!r} {rest}"
+        except (ValueError, IndexError):
+            return message
 
     def forecast(self) -> Forecast:
         """The forecast of everyone tracked (see :class:`Forecast`)."""
