@@ -291,9 +291,10 @@ impl SgmConfig {
     }
 
     /// Analytic floating-point operations of the Mamba mixers in one forward over a batch of one
-    /// scene with `n_agents` agents ([`MambaConfig::forward_flops`] per call): each triplet
-    /// branch's Cycle Mamba layers (temporal over the 2T cycle, egocentric and goal-centric over
-    /// 2(T + 1)), the global scan over the agents at each step (`eval_orderings` times at
+    /// scene with `n_agents` agents ([`MambaConfig::forward_flops`] per call,
+    /// [`MambaConfig::cycle_forward_flops`] per Cycle Mamba layer): each triplet branch's Cycle
+    /// Mamba layers (temporal over the 2T cycle, egocentric and goal-centric over 2(T + 1)),
+    /// the global scan over the agents at each step (`eval_orderings` times at
     /// eval) and the neighbourhood scan over each agent's k neighbours. These are the bulk of
     /// the model's arithmetic; the embedding, graph, community encoder, gate, attention
     /// baseline and decoder are not counted.
@@ -302,7 +303,7 @@ impl SgmConfig {
         let t = self.t_obs;
         let triplet = if self.triplet {
             self.triplet_layers as u64
-                * (m.forward_flops(n_agents, 2 * t) + 2 * m.forward_flops(n_agents, 2 * (t + 1)))
+                * (m.cycle_forward_flops(n_agents, t) + 2 * m.cycle_forward_flops(n_agents, t + 1))
         } else {
             0
         };
@@ -704,9 +705,10 @@ mod tests {
         let cfg = SgmConfig::new();
         let m = cfg.mamba();
         let (n, t) = (50, cfg.t_obs);
-        // Two layers × (temporal over 2T + two branches over 2(T + 1)) + the global scan + the
+        // Two layers × (temporal over the 2T cycle + two branches over 2(T + 1), in_proj and
+        // out_proj over half of each) + the global scan + the
         // neighbourhood scan over k = 8 neighbours per agent.
-        let want = 2 * (m.forward_flops(n, 2 * t) + 2 * m.forward_flops(n, 2 * (t + 1)))
+        let want = 2 * (m.cycle_forward_flops(n, t) + 2 * m.cycle_forward_flops(n, t + 1))
             + m.forward_flops(t, n)
             + m.forward_flops(n, 8);
         assert_eq!(cfg.mixer_flops(n), want);

@@ -127,6 +127,14 @@ impl MambaConfig {
         projections + conv + scan + tokens * i
     }
 
+    /// Analytic floating-point operations of one [`MambaBlock::forward_cycle`] over `b`
+    /// sequences of length `l`: [`forward_flops`](Self::forward_flops) of the 2l-step cycle
+    /// less the half of `in_proj` (2·d·2i per token) and of `out_proj` (2·i·d) that it saves.
+    pub fn cycle_forward_flops(&self, b: usize, l: usize) -> u64 {
+        let (d, i) = (self.d_model as u64, self.d_inner() as u64);
+        self.forward_flops(b, 2 * l) - 6 * (b * l) as u64 * d * i
+    }
+
     /// Builds the mixer with the reference initialisation.
     pub fn init(&self, device: &Device) -> MambaBlock {
         let (d, i, n, r, k) = (
@@ -324,16 +332,67 @@ impl MambaBlock {
         state: Option<MambaState>,
         want_state: bool,
     ) -> (Tensor<3>, Option<MambaState>) {
-        let [b, l, _] = x.dims();
-        let (i, n, r) = (self.d_inner(), self.d_state, self.dt_rank);
-        // Mixed precision (crate::precision): projections in their type, the scan in A's.
-        let (io, proj, sd) = (x.dtype(), self.proj_dtype(), self.scan_dtype());
-        // in_proj as its two column halves: the same values as narrowing its output, while
-        // the backward of a narrow of the activation builds a zero tensor of the whole
-        // [b, l, 2i] output per half (the weight's narrow builds one of [d, 2i]).
-        let x = x.cast(proj);
+        let io = x.dtype();
+        let (x_bli, z_bli) = self.project_in(x);
+        let (y_bli, state) = self.scan_gated(x_bli, z_bli, state, want_state);
+        (self.out_proj.forward(y_bli).cast(io), state)
+    }
+
+    /// The mixer over the cycle sequence `[flip(x), x]` (Cycle Mamba, Eq. 10), its two halves
+    /// combined by `combine` (`[b, 2l, i]` → `[b, l, i]`) before `out_proj`. The same function
+    /// as `combine_d(forward([flip(x), x]))` with `combine_d` the same combination at width d,
+    /// with fewer FLOPs: `in_proj` is per token, so it runs once over the l tokens of `x` and
+    /// its outputs are flipped and joined, and `out_proj` is linear, so a linear combination
+    /// of its outputs is `out_proj` of that combination of its inputs (with a bias, too, when
+    /// the combination's weights sum to one, as Eq. 10's do). The conv and the scan still run
+    /// over the 2l-step cycle.
+    ///
+    /// # Shapes
+    /// - `x`: `[b, l, d]`
+    /// - output: `[b, l, d]`
+    pub fn forward_cycle(
+        &self,
+        x: Tensor<3>,
+        combine: impl FnOnce(Tensor<3>) -> Tensor<3>,
+    ) -> Tensor<3> {
+        let [b, l, d] = x.dims();
+        let io = x.dtype();
+        let (x_bli, z_bli) = self.project_in(x);
+        let cycle = |t: Tensor<3>| Tensor::cat(vec![t.clone().flip([1]), t], 1);
+        let (y_cycle, _) = self.scan_gated(cycle(x_bli), cycle(z_bli), None, false);
+        let y_bli = combine(y_cycle);
+        assert_shape!(y_bli, [b, l, self.d_inner()]);
+        let y = self.out_proj.forward(y_bli).cast(io);
+        assert_shape!(y, [b, l, d]);
+        y
+    }
+
+    /// `in_proj` as its two column halves, the scanned branch and the gate `[b, l, i]` each
+    /// (in the projections' type): the same values as narrowing its output, while the
+    /// backward of a narrow of the activation builds a zero tensor of the whole `[b, l, 2i]`
+    /// output per half (the weight's narrow builds one of `[d, 2i]`).
+    fn project_in(&self, x: Tensor<3>) -> (Tensor<3>, Tensor<3>) {
+        let i = self.d_inner();
+        let x = x.cast(self.proj_dtype());
         let x_bli = linear_columns(&self.in_proj, x.clone(), 0, i);
         let z_bli = linear_columns(&self.in_proj, x, i, i);
+        (x_bli, z_bli)
+    }
+
+    /// The conv, `x_proj`, `dt_proj`, the scan and the SiLU(z) gate: the in-projected branch
+    /// and gate `[b, l, i]` in, the gated scan output `[b, l, i]` (in the projections' type)
+    /// out, and the state after the sequence when `want_state`.
+    fn scan_gated(
+        &self,
+        x_bli: Tensor<3>,
+        z_bli: Tensor<3>,
+        state: Option<MambaState>,
+        want_state: bool,
+    ) -> (Tensor<3>, Option<MambaState>) {
+        let [b, l, _] = x_bli.dims();
+        let (i, n, r) = (self.d_inner(), self.d_state, self.dt_rank);
+        // Mixed precision (crate::precision): projections in their type, the scan in A's.
+        let (proj, sd) = (self.proj_dtype(), self.scan_dtype());
 
         // The fused scan runs on the CPU backends and on CubeCL (wgpu); the fused conv, a
         // host kernel, on the CPU backends only.
@@ -381,7 +440,7 @@ impl MambaBlock {
             (Some(conv_bik), Some(ssm_bin)) => Some(MambaState { conv_bik, ssm_bin }),
             _ => None,
         };
-        (self.out_proj.forward(y_bli).cast(io), state)
+        (y_bli, state)
     }
 
     /// One token: the recurrent form of [`forward`](Self::forward).

@@ -10,6 +10,11 @@
 //! out = x + y                                    (pre-norm residual layer)
 //! ```
 //!
+//! Computed as the same function with fewer FLOPs ([`MambaBlock::forward_cycle`]): the
+//! mixer's in_proj runs over the l tokens of RMSNorm(x) and its outputs are flipped and
+//! joined; Eq. 10 combines the halves of the gated scan output before out_proj, which then
+//! runs over l tokens. The conv and the scan run over the 2l cycle as before.
+//!
 //! `CycleMamba^(2)` in Alg. 1 is two such layers, each with its own θ.
 //!
 //! Dimension legend: b batch, l length, d model.
@@ -70,7 +75,8 @@ impl CycleMambaConfig {
 }
 
 impl CycleMambaLayer {
-    /// Eq. 10's combination of the two halves of a cycle output.
+    /// Eq. 10's combination of the two halves of a cycle output (at any width: the mixer
+    /// combines its inner `[b, 2l, i]` output before `out_proj`).
     ///
     /// # Shapes
     /// - `y_cycle`: `[b, 2l, d]`
@@ -90,9 +96,10 @@ impl CycleMambaLayer {
     /// - `x`: `[b, l, d]`
     /// - output: `[b, l, d]`
     pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        // The mixer over [flip(x̂), x̂], combined before out_proj (MambaBlock::forward_cycle:
+        // the same function with in_proj over l tokens and out_proj over l, not 2l).
         let x_norm = self.norm.forward(x.clone());
-        let cycle = Tensor::cat(vec![x_norm.clone().flip([1]), x_norm], 1); // [b, 2l, d]
-        x + self.combine(self.mixer.forward(cycle))
+        x + self.mixer.forward_cycle(x_norm, |y| self.combine(y))
     }
 }
 
@@ -133,6 +140,97 @@ mod tests {
             .forward(x)
             .into_data()
             .assert_approx_eq::<f32>(&by_hand.into_data(), Tolerance::rel_abs(1e-5, 1e-6));
+    }
+
+    /// The layer as computed (in_proj over l, halves combined before out_proj) equals Eq. 10
+    /// as written (the mixer over the 2l cycle, halves combined after it), values and every
+    /// parameter's gradient, with each scan route and with biases on the projections.
+    #[test]
+    fn the_rewritten_layer_equals_eq_10_as_written_with_its_gradients() {
+        use crate::mamba::ScanKind;
+        let device = device().autodiff();
+        for (scan, bias) in [
+            (ScanKind::Fused, false),
+            (ScanKind::Sequential, false),
+            (ScanKind::Fused, true),
+        ] {
+            device.seed(21);
+            let mut layer = CycleMambaConfig::new(
+                MambaConfig::new(8)
+                    .with_d_state(4)
+                    .with_bias(bias)
+                    .with_scan(scan),
+            )
+            .with_layers(1)
+            .with_theta_init(0.7)
+            .init(&device)
+            .layers
+            .remove(0);
+            layer.mixer.scan = scan;
+            let x0 = Tensor::<3>::random([3, 6, 8], Distribution::Normal(0.0, 1.0), &device);
+            let as_written = |x: Tensor<3>| {
+                let xn = layer.norm.forward(x.clone());
+                let cycle = Tensor::cat(vec![xn.clone().flip([1]), xn], 1);
+                x + layer.combine(layer.mixer.forward(cycle))
+            };
+            let run = |f: &dyn Fn(Tensor<3>) -> Tensor<3>| {
+                let x = x0.clone().require_grad();
+                let y = f(x.clone());
+                let grads = (y.clone() * y.clone()).sum().backward();
+                let m = &layer.mixer;
+                let mut flat = vec![
+                    y.into_data(),
+                    x.grad(&grads).unwrap().into_data(),
+                    layer.theta.grad(&grads).unwrap().into_data(),
+                    m.in_proj.weight.grad(&grads).unwrap().into_data(),
+                    m.out_proj.weight.grad(&grads).unwrap().into_data(),
+                    m.x_proj.weight.grad(&grads).unwrap().into_data(),
+                    m.dt_proj.weight.grad(&grads).unwrap().into_data(),
+                    m.conv1d.weight.grad(&grads).unwrap().into_data(),
+                    m.a_log.grad(&grads).unwrap().into_data(),
+                    m.d.grad(&grads).unwrap().into_data(),
+                ];
+                if bias {
+                    flat.push(
+                        m.out_proj
+                            .bias
+                            .as_ref()
+                            .unwrap()
+                            .grad(&grads)
+                            .unwrap()
+                            .into_data(),
+                    );
+                    flat.push(
+                        m.in_proj
+                            .bias
+                            .as_ref()
+                            .unwrap()
+                            .grad(&grads)
+                            .unwrap()
+                            .into_data(),
+                    );
+                }
+                flat
+            };
+            let (got, want) = (run(&|x| layer.forward(x)), run(&as_written));
+            assert_eq!(got.len(), want.len());
+            for (g, w) in got.iter().zip(&want) {
+                g.assert_approx_eq::<f32>(w, Tolerance::rel_abs(1e-5, 1e-5));
+            }
+        }
+    }
+
+    /// The rewrite's FLOPs: the 2l cycle's less half of in_proj and out_proj.
+    #[test]
+    fn the_rewrite_saves_half_of_in_proj_and_out_proj() {
+        let m = MambaConfig::new(256);
+        let (d, i) = (256u64, 512u64);
+        let full = m.forward_flops(50, 16);
+        let cycle = m.cycle_forward_flops(50, 8);
+        assert_eq!(full - cycle, 50 * 8 * (2 * d * 2 * i + 2 * i * d));
+        // At the paper's sizes that is about 40 % of a layer's mixer FLOPs.
+        let share = (full - cycle) as f64 / full as f64;
+        assert!((0.35..0.5).contains(&share), "{share}");
     }
 
     #[test]
