@@ -1138,6 +1138,13 @@ mod tests {
         assert!(e.contains("no `x` column"), "{e}");
     }
 
+    /// The ids of the last frame's people.
+    fn last_ids(out: &str) -> Vec<serde_json::Value> {
+        let last: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
+        let people = last["people"].as_array().unwrap();
+        people.iter().map(|p| p["id"].clone()).collect()
+    }
+
     /// String ids (CSV text, JSON strings) come back as they were written, integer ids as
     /// integers; an integer that does not fit is an error naming its line; the predictor's
     /// errors name the stream's id.
@@ -1162,18 +1169,12 @@ mod tests {
             err.contains("line 9: id walker-a appears more than once"),
             "{err}"
         );
-        let last: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
-        let ids: Vec<&serde_json::Value> = last["people"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|p| &p["id"])
-            .collect();
+        let ids = last_ids(&out);
         assert!(
-            ids.contains(&&json!("walker-a")) && ids.contains(&&json!(42)),
+            ids.contains(&json!("walker-a")) && ids.contains(&json!(42)),
             "{ids:?}"
         );
-        assert!(ids.contains(&&json!("3f2b-11ee")), "{ids:?}");
+        assert!(ids.contains(&json!("3f2b-11ee")), "{ids:?}");
         // JSON: a string stays a string even when it looks like a number.
         let json = "{\"time\": 0.0, \"id\": \"42\", \"x\": 1.0, \"y\": 2.0}\n{\"time\": 0.0, \"id\": 42, \"x\": 4.0, \"y\": 2.0}\n\
                     {\"time\": 0.4, \"id\": \"42\", \"x\": 1.2, \"y\": 2.0}\n{\"time\": 0.4, \"id\": 42, \"x\": 4.2, \"y\": 2.0}\n\
@@ -1184,15 +1185,9 @@ mod tests {
             err.contains("line 5: field `id`: the id 1.5 is not an integer"),
             "{err}"
         );
-        let last: serde_json::Value = serde_json::from_str(out.lines().last().unwrap()).unwrap();
-        let ids: Vec<&serde_json::Value> = last["people"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|p| &p["id"])
-            .collect();
+        let ids = last_ids(&out);
         assert_eq!(ids.len(), 2, "\"42\" and 42 are two people");
-        assert!(ids.contains(&&json!("42")) && ids.contains(&&json!(42)));
+        assert!(ids.contains(&json!("42")) && ids.contains(&json!(42)));
         // CSV output quotes a text id that holds a comma.
         let (_, out, _) = go(
             "time,id,x,y\n0.0,\"a,b\",0.0,0.0\n0.4,\"a,b\",0.5,0.0\n",

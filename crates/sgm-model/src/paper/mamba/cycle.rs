@@ -84,9 +84,12 @@ impl CycleMambaLayer {
     pub fn combine(&self, y_cycle: Tensor<3>) -> Tensor<3> {
         let [b, l2, d] = y_cycle.dims();
         let l = l2 / 2;
+        let dtype = y_cycle.dtype();
         let y_bwd = y_cycle.clone().narrow(1, 0, l).flip([1]);
         let y_fwd = y_cycle.narrow(1, l, l);
-        let g = sigmoid(self.theta.val()).reshape([1, 1, 1]);
+        // In y's type: the mixer combines its inner output in the projections' type, f16 in a
+        // mixed-precision working copy (crate::precision), where θ stays f32.
+        let g = sigmoid(self.theta.val()).cast(dtype).reshape([1, 1, 1]);
         let y = y_fwd * g.clone() + y_bwd * (g.neg() + 1.0);
         assert_shape!(y, [b, l, d]);
         y
