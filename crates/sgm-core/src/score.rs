@@ -15,7 +15,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use burn::prelude::*;
-use sgm_data::{Split, Window};
+use sgm_data::{DatasetConfig, Split, Window};
 use sgm_model::SgmConfig;
 
 use crate::baselines::{CVM_S_SEED, ConstantVelocity};
@@ -168,13 +168,31 @@ pub fn score_run(
     batch_size: usize,
     compare: bool,
 ) -> Result<ScoredRun> {
-    let run = RunDir::open(dir)?;
-    let dataset = run.dataset()?.with_context(|| {
+    let dataset = RunDir::open(dir)?.dataset()?.with_context(|| {
         format!(
             "{}: no config.toml, so the dataset is unknown",
             dir.display()
         )
     })?;
+    score_run_on(
+        dir, &dataset, data_dir, split, device, k, batch_size, compare,
+    )
+}
+
+/// [`score_run`] on `split` of `dataset` (windowed as the model was trained, which is checked)
+/// rather than of the run's own data.
+#[allow(clippy::too_many_arguments)]
+pub fn score_run_on(
+    dir: &Path,
+    dataset: &DatasetConfig,
+    data_dir: &Path,
+    split: Split,
+    device: &Device,
+    k: Option<usize>,
+    batch_size: usize,
+    compare: bool,
+) -> Result<ScoredRun> {
+    let run = RunDir::open(dir)?;
     let windows = dataset
         .load(data_dir, split)
         .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?

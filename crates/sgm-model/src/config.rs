@@ -597,12 +597,9 @@ impl SgmConfig {
     /// value of the wrong type is an error naming its path. The result is not validated
     /// ([`validate`](Self::validate) is).
     pub fn with_keys(&self, keys: &Keys) -> Result<Self, KeyError> {
-        let mut merged = serde_json::to_value(self).expect("an SgmConfig serialises to JSON");
-        let serde_json::Value::Object(base) = &mut merged else {
-            unreachable!("an SgmConfig serialises to a JSON object")
-        };
-        overlay(base, keys, "")?;
-        serde_path_to_error::deserialize(merged).map_err(|e| KeyError {
+        let mut base = self.to_keys();
+        overlay(&mut base, keys, "")?;
+        serde_path_to_error::deserialize(serde_json::Value::Object(base)).map_err(|e| KeyError {
             path: e.path().to_string(),
             message: e.inner().to_string(),
         })

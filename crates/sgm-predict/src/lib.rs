@@ -543,15 +543,13 @@ impl Stream<'_> {
         obj: &serde_json::Map<String, serde_json::Value>,
     ) -> Result<()> {
         self.flush()?;
-        let rows = frame_rows(line, obj, self.opts.fps);
-        match rows {
-            Ok(rows) => {
+        match frame_rows(line, obj, self.opts.fps) {
+            Ok((time, rows)) => {
                 for row in rows {
                     self.take(Ok(row))?;
                 }
                 if self.pending.is_none() {
                     // An empty frame still moves the clock: the people are all unseen in it.
-                    let time = frame_time(line, obj, self.opts.fps).map_err(anyhow::Error::msg)?;
                     self.pending = Some(Pending {
                         time,
                         line,
@@ -589,12 +587,12 @@ fn frame_time(
     })
 }
 
-/// The rows of a frame object, every person checked.
+/// The time and rows of a frame object, every person checked.
 fn frame_rows(
     line: usize,
     obj: &serde_json::Map<String, serde_json::Value>,
     fps: Option<f64>,
-) -> std::result::Result<Vec<Row>, String> {
+) -> std::result::Result<(f64, Vec<Row>), String> {
     if let Some(key) = obj
         .keys()
         .find(|k| !["time", "frame", "people"].contains(&k.as_str()))
@@ -607,7 +605,7 @@ fn frame_rows(
     let people = obj["people"].as_array().ok_or_else(|| {
         format!("line {line}: field `people`: expected an array of {{\"id\", \"x\", \"y\"}}")
     })?;
-    people
+    let rows = people
         .iter()
         .enumerate()
         .map(|(i, person)| {
@@ -635,7 +633,8 @@ fn frame_rows(
                 y: number("y")?,
             })
         })
-        .collect()
+        .collect::<std::result::Result<Vec<Row>, String>>()?;
+    Ok((time, rows))
 }
 
 /// The shipped models (`models/<name>`), each with the words a file or folder name may call

@@ -22,7 +22,7 @@ use numpy::{
 };
 use pyo3::exceptions::{PyFileNotFoundError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SceneBatch, SddConfig, SimConfig, Split};
+use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split};
 use sgm_model::{Observation, PredictorSettings, Sgm, SgmConfig, SgmInput, load_model};
 
 /// `ValueError` with `e`'s message (its causes joined by ": ").
@@ -73,6 +73,12 @@ fn model_dir(model: &str) -> PyResult<PathBuf> {
 fn device(device: &str) -> PyResult<Device> {
     let name = if device == "cpu" { "ndarray" } else { device };
     sgm_core::device(name).map_err(|e| value_error(format!("device {device:?}: {e:#}")))
+}
+
+/// A host array whose length does not match its shape: this module's own bug, never the
+/// caller's input.
+fn shape_error(e: numpy::ndarray::ShapeError) -> PyErr {
+    PyRuntimeError::new_err(e.to_string())
 }
 
 /// Loads a model directory in eval mode.
@@ -197,7 +203,6 @@ impl Predictor {
             (None, None) => Vec::new(),
         };
         let ids: Vec<i64> = forecasts.iter().map(|f| f.id).collect();
-        let shape_error = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
         Ok((
             Array1::from(ids).into_pyarray(py),
             Array4::from_shape_vec((m, k, tp, 2), paths)
@@ -306,7 +311,6 @@ fn predict<'py>(
         Ok((paths, probs))
     };
     let (paths, probs) = py.detach(run).map_err(PyRuntimeError::new_err)?;
-    let shape_error = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
     Ok((
         Array5::from_shape_vec((b, n, k, tp, 2), paths)
             .map_err(shape_error)?
@@ -317,36 +321,26 @@ fn predict<'py>(
     ))
 }
 
-/// The dataset of `scene` (an ETH/UCY scene, `"sdd"` or `"sim"`), or of the model's own
-/// training config when `scene` is `None`.
-fn dataset(dir: &Path, scene: Option<&str>) -> PyResult<DatasetConfig> {
-    match scene {
-        None => sgm_core::RunDir::open(dir)
-            .and_then(|run| run.dataset())
-            .map_err(value_error)?
-            .ok_or_else(|| {
-                value_error(format!(
-                    "{}: no config.toml, so its dataset is unknown: pass scene=",
-                    dir.display()
-                ))
-            }),
-        Some("sdd") => Ok(DatasetConfig::Sdd(SddConfig::default())),
-        Some("sim") => Ok(DatasetConfig::Sim(SimConfig::default())),
-        Some(scene) => Ok(DatasetConfig::EthUcy(EthUcyConfig::new(
+/// The dataset of `scene`: an ETH/UCY scene, `"sdd"` or `"sim"`, with its default settings.
+fn dataset(scene: &str) -> PyResult<DatasetConfig> {
+    Ok(match scene {
+        "sdd" => DatasetConfig::Sdd(SddConfig::default()),
+        "sim" => DatasetConfig::Sim(SimConfig::default()),
+        scene => DatasetConfig::EthUcy(EthUcyConfig::new(
             scene.parse::<EthUcyScene>().map_err(value_error)?,
-        ))),
-    }
+        )),
+    })
 }
 
 fn split(name: &str) -> PyResult<Split> {
-    match name {
-        "train" => Ok(Split::Train),
-        "val" => Ok(Split::Val),
-        "test" => Ok(Split::Test),
-        other => Err(value_error(format!(
-            "split {other:?}: expected \"train\", \"val\" or \"test\""
-        ))),
-    }
+    Split::ALL
+        .into_iter()
+        .find(|s| s.name() == name)
+        .ok_or_else(|| {
+            value_error(format!(
+                "split {name:?}: expected \"train\", \"val\" or \"test\""
+            ))
+        })
 }
 
 /// A dataset error: `FileNotFoundError` where a file is missing, else `ValueError`.
@@ -379,31 +373,18 @@ fn evaluate(
     compare: bool,
 ) -> PyResult<String> {
     let dir = model_dir(model)?;
-    let data = dataset(&dir, scene)?;
+    let data = scene.map(dataset).transpose()?;
     let split = self::split(split)?;
     let device = self::device(device)?;
     let data_dir = PathBuf::from(data_dir);
     let run = || -> anyhow::Result<String> {
-        let windows = data.load(&data_dir, split)?.windows;
-        let run = sgm_core::RunDir::open(&dir)?;
-        let (config, mut f) = run.forecaster(&device, None)?;
-        let label = format!("{} {}", data.scene_label(), split.name());
-        sgm_core::run::check_windowing(&config, &dir.display().to_string(), &windows, &label)?;
-        let mut baselines = if compare {
-            sgm_core::score::standard_baselines(f.k)
-        } else {
-            Vec::new()
+        let scored = match &data {
+            Some(data) => {
+                sgm_core::score_run_on(&dir, data, &data_dir, split, &device, None, 64, compare)?
+            }
+            None => sgm_core::score_run(&dir, &data_dir, split, &device, None, 64, compare)?,
         };
-        let mut table = sgm_core::score::ReportBuilder::new(f.k);
-        table.scene(
-            &data.scene_label(),
-            &mut f,
-            &mut baselines,
-            &windows,
-            64,
-            |_, _, _, _| Ok(()),
-        )?;
-        Ok(serde_json::to_string(&table.finish().json())?)
+        Ok(serde_json::to_string(&scored.report.json())?)
     };
     py.detach(run).map_err(data_error)
 }
@@ -425,7 +406,7 @@ fn windows<'py>(
     scene: &str,
     split: &str,
 ) -> PyResult<WindowArrays<'py>> {
-    let data = dataset(Path::new(""), Some(scene))?;
+    let data = dataset(scene)?;
     let split = self::split(split)?;
     let data_dir = PathBuf::from(data_dir);
     let windows = py
@@ -435,26 +416,19 @@ fn windows<'py>(
     let w = windows.len();
     let n = windows.iter().map(|w| w.num_agents()).max().unwrap_or(0);
     let t = windows.first().map_or(0, |w| w.t_obs + w.t_pred);
-    #[allow(deprecated)] // batching on the host only
-    let host = Device::ndarray();
     let mut positions = Vec::with_capacity(w * n * t * 2);
     let mut mask = Vec::with_capacity(w * n);
     let mut scale = Vec::with_capacity(w);
     for window in &windows {
-        let batch = SceneBatch::from_windows(std::slice::from_ref(window), &host)
-            .map_err(|e| value_error(format!("{e:#}")))?;
-        let p: Vec<f32> = batch
-            .positions
-            .into_data()
-            .try_into_vec()
-            .map_err(|e| PyRuntimeError::new_err(format!("{e:?}")))?;
         let real = window.num_agents();
-        positions.extend(&p[..real * t * 2]);
+        for i in 0..real {
+            let track = window.track(i);
+            positions.extend(track.iter().flat_map(|p| window.coord_scale.to_model(*p)));
+        }
         positions.extend(std::iter::repeat_n(0.0, (n - real) * t * 2));
         mask.extend((0..n).map(|i| i < real));
         scale.push(f64::from(window.coord_scale.0));
     }
-    let shape_error = |e: numpy::ndarray::ShapeError| PyRuntimeError::new_err(e.to_string());
     Ok((
         Array4::from_shape_vec((w, n, t, 2), positions)
             .map_err(shape_error)?

@@ -77,20 +77,17 @@ fn every_shipped_config_parses_and_resolves() {
 fn rewritten_configs_keep_their_models() {
     use sgm_model::SgmConfig;
     let root = common::configs_dir();
-    let resolve = |name: &str| {
-        let f = TrainFile::load(&root.join(name)).unwrap();
-        let mut keys = f.model.resolve(8, 12, 0.4).unwrap().to_keys();
-        for k in ["t_obs", "t_pred", "dt"] {
-            keys.remove(k);
-        }
-        keys
-    };
+    // Every key but the data's (the presets' defaults against the resolved 8 / 12 / 0.4).
     let keys = |c: SgmConfig| {
         let mut keys = c.to_keys();
         for k in ["t_obs", "t_pred", "dt"] {
             keys.remove(k);
         }
         keys
+    };
+    let resolve = |name: &str| {
+        let f = TrainFile::load(&root.join(name)).unwrap();
+        keys(f.model.resolve(8, 12, 0.4).unwrap())
     };
     for scene in ["eth", "hotel", "univ", "zara1", "zara2", "sdd"] {
         assert_eq!(
