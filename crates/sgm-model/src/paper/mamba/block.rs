@@ -19,6 +19,7 @@
 //! Dimension legend: b batch, l length, d model, i inner (= expand·d), n state, r dt rank,
 //! k conv width.
 
+use burn::backend::Dispatch;
 use burn::module::Param;
 use burn::nn::conv::{Conv1d, Conv1dConfig};
 use burn::nn::{Initializer, Linear, LinearConfig, PaddingConfig1d, RmsNorm, RmsNormConfig};
@@ -27,10 +28,12 @@ use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{DType, Distribution};
 
 use super::conv::causal_conv_silu;
+use super::cycle::combine_halves;
 use super::fused::{
-    fused_scan_available, host_kernels_available, selective_scan_fused_gated,
-    selective_scan_fused_gated_stateless,
+    fused_scan_available, host_inference_available, host_kernels_available,
+    selective_scan_fused_gated, selective_scan_fused_gated_stateless,
 };
+use super::host_mixer::HostMixerOps;
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
 
 /// How the selective scan is evaluated (same result, different cost).
@@ -332,16 +335,62 @@ impl MambaBlock {
         state: Option<MambaState>,
         want_state: bool,
     ) -> (Tensor<3>, Option<MambaState>) {
+        if state.is_none() && !want_state && self.host_route(&x) {
+            return (self.forward_host(x, None), None);
+        }
         let io = x.dtype();
         let (x_bli, z_bli) = self.project_in(x);
         let (y_bli, state) = self.scan_gated(x_bli, z_bli, state, want_state);
         (self.out_proj.forward(y_bli).cast(io), state)
     }
 
+    /// Whether a forward of `x` from the zero state runs as one host pass
+    /// ([`HostMixer`](super::host_mixer::HostMixer)): with
+    /// the fused scan, on a plain (non-autodiff) CPU backend with the host kernels, in f32.
+    fn host_route(&self, x: &Tensor<3>) -> bool {
+        self.scan == ScanKind::Fused
+            && host_inference_available(&x.device())
+            && [x.dtype(), self.proj_dtype(), self.scan_dtype()] == [DType::F32; 3]
+    }
+
+    /// The host pass over `x` `[b, l, d]` (see [`host_route`](Self::host_route)).
+    fn forward_host(&self, x: Tensor<3>, theta: Option<Tensor<1>>) -> Tensor<3> {
+        let device = x.device();
+        let zeros = || Tensor::<1>::zeros([self.d_inner()], &device);
+        let val = |b: &Option<Param<Tensor<1>>>| b.as_ref().map(|p| p.val());
+        let (in_b, out_b) = (val(&self.in_proj.bias), val(&self.out_proj.bias));
+        let proj_bias = in_b.is_some() && out_b.is_some();
+        assert!(
+            proj_bias || (in_b.is_none() && out_b.is_none()),
+            "host mixer: in_proj and out_proj have a bias each or neither (MambaConfig::bias)"
+        );
+        let cycle = theta.is_some();
+        let theta = theta.unwrap_or_else(zeros);
+        let y = <Dispatch as HostMixerOps>::host_mixer_forward(
+            x.into_dispatch(),
+            self.in_proj.weight.val().into_dispatch(),
+            in_b.unwrap_or_else(zeros).into_dispatch(),
+            self.conv1d.weight.val().into_dispatch(),
+            val(&self.conv1d.bias).unwrap_or_else(zeros).into_dispatch(),
+            self.x_proj.weight.val().into_dispatch(),
+            self.dt_proj.weight.val().into_dispatch(),
+            val(&self.dt_proj.bias)
+                .unwrap_or_else(zeros)
+                .into_dispatch(),
+            self.a_log.val().into_dispatch(),
+            self.d.val().into_dispatch(),
+            self.out_proj.weight.val().into_dispatch(),
+            out_b.unwrap_or_else(zeros).into_dispatch(),
+            theta.into_dispatch(),
+            proj_bias,
+            cycle,
+        );
+        Tensor::from_dispatch(y)
+    }
+
     /// The mixer over the cycle sequence `[flip(x), x]` (Cycle Mamba, Eq. 10), its two halves
-    /// combined by `combine` (`[b, 2l, i]` → `[b, l, i]`) before `out_proj`. The same function
-    /// as `combine_d(forward([flip(x), x]))` with `combine_d` the same combination at width d,
-    /// with fewer FLOPs: `in_proj` is per token, so it runs once over the l tokens of `x` and
+    /// combined by Eq. 10 with the layer's θ ([`combine_halves`]) before `out_proj`. The same
+    /// function as `combine_halves(forward([flip(x), x]), θ)`, with fewer FLOPs: `in_proj` is per token, so it runs once over the l tokens of `x` and
     /// its outputs are flipped and joined, and `out_proj` is linear, so a linear combination
     /// of its outputs is `out_proj` of that combination of its inputs (with a bias, too, when
     /// the combination's weights sum to one, as Eq. 10's do). The conv and the scan still run
@@ -350,17 +399,18 @@ impl MambaBlock {
     /// # Shapes
     /// - `x`: `[b, l, d]`
     /// - output: `[b, l, d]`
-    pub fn forward_cycle(
-        &self,
-        x: Tensor<3>,
-        combine: impl FnOnce(Tensor<3>) -> Tensor<3>,
-    ) -> Tensor<3> {
+    pub fn forward_cycle(&self, x: Tensor<3>, theta: Tensor<1>) -> Tensor<3> {
         let [b, l, d] = x.dims();
+        if self.host_route(&x) {
+            let y = self.forward_host(x, Some(theta));
+            assert_shape!(y, [b, l, d]);
+            return y;
+        }
         let io = x.dtype();
         let (x_bli, z_bli) = self.project_in(x);
         let cycle = |t: Tensor<3>| Tensor::cat(vec![t.clone().flip([1]), t], 1);
         let (y_cycle, _) = self.scan_gated(cycle(x_bli), cycle(z_bli), None, false);
-        let y_bli = combine(y_cycle);
+        let y_bli = combine_halves(y_cycle, theta);
         assert_shape!(y_bli, [b, l, self.d_inner()]);
         let y = self.out_proj.forward(y_bli).cast(io);
         assert_shape!(y, [b, l, d]);
@@ -546,6 +596,52 @@ mod tests {
 
     fn small() -> MambaConfig {
         MambaConfig::new(8).with_d_state(4).with_d_conv(3)
+    }
+
+    /// The host pass ([`HostMixer`](super::super::host_mixer::HostMixer)) on a plain device (ndarray, and flex where it is built) equals the tensor route (the same
+    /// parameters under autodiff, which never takes it), for a plain forward and a cycle, with
+    /// and without the projections' and the conv's biases, across block splits.
+    #[test]
+    fn the_host_pass_equals_the_tensor_route() {
+        #[allow(unused_mut)]
+        let mut devices = vec![device()];
+        #[cfg(feature = "flex")]
+        devices.push(Device::flex());
+        for device in devices {
+            host_pass_case(device);
+        }
+    }
+
+    fn host_pass_case(device: Device) {
+        for (bias, conv_bias, b, l) in [
+            (false, true, 5, 7),
+            (true, false, 1, 3),
+            (true, true, 40, 9),
+        ] {
+            device.seed(5);
+            let cfg = MambaConfig::new(16)
+                .with_d_state(4)
+                .with_bias(bias)
+                .with_conv_bias(conv_bias);
+            let tensors = cfg.init(&device.clone().autodiff());
+            let host = tensors.valid();
+            let x = Tensor::<3>::random([b, l, 16], Distribution::Normal(0.0, 1.0), &device);
+            let x_ad = Tensor::<3>::from_data(x.to_data(), &device.clone().autodiff());
+            assert!(host.host_route(&x) && !tensors.host_route(&x_ad));
+            let theta = Tensor::<1>::from_floats([0.3], &device);
+            let theta_ad = Tensor::<1>::from_floats([0.3], &x_ad.device());
+            for (got, want) in [
+                (host.forward(x.clone()), tensors.forward(x_ad.clone())),
+                (
+                    host.forward_cycle(x.clone(), theta),
+                    tensors.forward_cycle(x_ad.clone(), theta_ad),
+                ),
+            ] {
+                assert_eq!(got.dims(), [b, l, 16]);
+                got.into_data()
+                    .assert_approx_eq::<f32>(&want.into_data(), Tolerance::rel_abs(1e-5, 1e-6));
+            }
+        }
     }
 
     #[test]

@@ -116,10 +116,17 @@ impl ConvSlices<'_> {
 
 /// Forward: u = SiLU(conv(x̃)) `[b, l, i]`.
 pub fn conv_silu_forward(s: ConvDims, inp: ConvSlices<'_>) -> Vec<f32> {
+    let mut u = vec![0.0; s.b * s.l * s.i];
+    conv_silu_forward_into(s, inp, &mut u);
+    u
+}
+
+/// [`conv_silu_forward`] into `u` `[b, l, i]`, every element of which it writes.
+pub fn conv_silu_forward_into(s: ConvDims, inp: ConvSlices<'_>, u: &mut [f32]) {
     inp.check(s);
     let ConvDims { b, l, i, .. } = s;
+    assert_eq!(u.len(), b * l * i, "fused conv: u must be [{b}, {l}, {i}]");
     let w_ki = inp.weights_ki(s);
-    let mut u = vec![0.0; b * l * i];
     u.par_chunks_mut((l * i).max(1))
         .enumerate()
         .for_each(|(row, u)| {
@@ -128,7 +135,6 @@ pub fn conv_silu_forward(s: ConvDims, inp: ConvSlices<'_>) -> Vec<f32> {
                 *v *= sigmoid(*v);
             }
         });
-    u
 }
 
 /// Gradients of [`conv_silu_forward`]'s inputs.

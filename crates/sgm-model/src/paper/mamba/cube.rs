@@ -449,17 +449,17 @@ impl SelectiveScanOps for Cube {
 mod tests {
     // The op's values and every gradient against the tensor-op scan, on wgpu, are the tests of
     // `super::super::fused` (each runs on every route); here, the block that uses them.
-    use crate::mamba::fused::tests::wgpu_device;
+    use crate::mamba::fused::tests::gpu_device;
     use crate::mamba::{MambaConfig, ScanKind, fused_scan_available, host_kernels_available};
     use burn::prelude::*;
     use burn::tensor::{Distribution, Tolerance};
 
-    /// On wgpu the default block (`ScanKind::Fused`: the CubeCL scan with softplus and the gate,
+    /// On the GPU the default block (`ScanKind::Fused`: the CubeCL scan with softplus and the gate,
     /// Burn's conv) gives the tensor-op scan's output, its gradients (input and every weight),
     /// and the same carried state and continuation.
     #[test]
-    fn the_block_on_wgpu_equals_the_tensor_op_scan() {
-        let Some(device) = wgpu_device() else { return };
+    fn the_block_on_the_gpu_equals_the_tensor_op_scan() {
+        let Some(device) = gpu_device() else { return };
         let device = device.autodiff();
         assert!(fused_scan_available(&device) && !host_kernels_available(&device));
         device.seed(5);

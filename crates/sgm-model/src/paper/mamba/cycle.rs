@@ -82,17 +82,7 @@ impl CycleMambaLayer {
     /// - `y_cycle`: `[b, 2l, d]`
     /// - output: `[b, l, d]`
     pub fn combine(&self, y_cycle: Tensor<3>) -> Tensor<3> {
-        let [b, l2, d] = y_cycle.dims();
-        let l = l2 / 2;
-        let dtype = y_cycle.dtype();
-        let y_bwd = y_cycle.clone().narrow(1, 0, l).flip([1]);
-        let y_fwd = y_cycle.narrow(1, l, l);
-        // In y's type: the mixer combines its inner output in the projections' type, f16 in a
-        // mixed-precision working copy (crate::precision), where θ stays f32.
-        let g = sigmoid(self.theta.val()).cast(dtype).reshape([1, 1, 1]);
-        let y = y_fwd * g.clone() + y_bwd * (g.neg() + 1.0);
-        assert_shape!(y, [b, l, d]);
-        y
+        combine_halves(y_cycle, self.theta.val())
     }
 
     /// # Shapes
@@ -102,8 +92,29 @@ impl CycleMambaLayer {
         // The mixer over [flip(x̂), x̂], combined before out_proj (MambaBlock::forward_cycle:
         // the same function with in_proj over l tokens and out_proj over l, not 2l).
         let x_norm = self.norm.forward(x.clone());
-        x + self.mixer.forward_cycle(x_norm, |y| self.combine(y))
+        x + self.mixer.forward_cycle(x_norm, self.theta.val())
     }
+}
+
+/// Eq. 10: the halves of a cycle output combined, `σ(θ)·y_fwd + (1 − σ(θ))·flip(y_bwd)`, at
+/// any width (the mixer combines its inner `[b, 2l, i]` output before `out_proj`).
+///
+/// # Shapes
+/// - `y_cycle`: `[b, 2l, d]`, `theta`: `[1]`
+/// - output: `[b, l, d]`
+pub fn combine_halves(y_cycle: Tensor<3>, theta: Tensor<1>) -> Tensor<3> {
+    let [b, l2, d] = y_cycle.dims();
+    assert_shape!(theta, [1]);
+    let l = l2 / 2;
+    let dtype = y_cycle.dtype();
+    let y_bwd = y_cycle.clone().narrow(1, 0, l).flip([1]);
+    let y_fwd = y_cycle.narrow(1, l, l);
+    // In y's type: the mixer combines its inner output in the projections' type, f16 in a
+    // mixed-precision working copy (crate::precision), where θ stays f32.
+    let g = sigmoid(theta).cast(dtype).reshape([1, 1, 1]);
+    let y = y_fwd * g.clone() + y_bwd * (g.neg() + 1.0);
+    assert_shape!(y, [b, l, d]);
+    y
 }
 
 impl CycleMamba {

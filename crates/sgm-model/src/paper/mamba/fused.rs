@@ -13,7 +13,7 @@
 //! - `Autodiff` over either: the forward above, and a backward node that calls the host
 //!   backward kernel (reverse-time scan) for the gradients of all seven inputs. Second-order
 //!   gradients through the scan are not supported.
-//! - `Cube` (feature `wgpu`: wgpu and any other CubeCL runtime compiled in): two CubeCL
+//! - `Cube` (features `wgpu` and `cuda`: every CubeCL runtime compiled in): two CubeCL
 //!   kernels, forward and backward, one thread per (batch row, channel) (`cube.rs`).
 //! - Everything else (LibTorch, Remote): no route. [`fused_scan_available`] says so and
 //!   [`MambaBlock`](super::MambaBlock) falls back to the tensor-op scan.
@@ -53,7 +53,7 @@ use super::scan::{ScanInput, ScanOutput};
 #[backend_extension(
     NdArray: cfg(feature = "ndarray"),
     Flex: cfg(feature = "flex"),
-    Cube: cfg(feature = "wgpu"),
+    Cube: cfg(feature = "cube"),
     Autodiff,
 )]
 pub trait SelectiveScanOps: Backend {
@@ -249,6 +249,27 @@ fn dims3(shape: &Shape) -> [usize; 3] {
         "fused scan: x must be [b, l, i], got {shape:?}"
     );
     [shape[0], shape[1], shape[2]]
+}
+
+/// A CPU tensor's `f32` values in place where they are contiguous (an NdArray array in standard
+/// layout, a contiguous Flex tensor), else read as [`read_f32`] does.
+pub(crate) fn host_slice<B: Backend>(tensor: &FloatTensor<B>) -> std::borrow::Cow<'_, [f32]> {
+    use std::borrow::Cow;
+    #[cfg(feature = "ndarray")]
+    if let Some(burn::backend::ndarray::NdArrayTensor::F32(storage)) =
+        (tensor as &dyn std::any::Any).downcast_ref()
+        && let Some(values) = storage.view().to_slice()
+    {
+        return Cow::Borrowed(values);
+    }
+    #[cfg(feature = "flex")]
+    if let Some(flex) =
+        (tensor as &dyn std::any::Any).downcast_ref::<burn::backend::flex::FlexTensor>()
+        && let Some(values) = flex.as_slice::<f32>()
+    {
+        return Cow::Borrowed(values);
+    }
+    Cow::Owned(read_f32::<B>(tensor.clone()))
 }
 
 /// A CPU tensor's values as `f32` (its read future is ready at once). An NdArray f32 tensor is
@@ -451,13 +472,13 @@ fn record<B: Backend + SelectiveScanOps, C: CheckpointStrategy, const N: usize>(
 }
 
 /// Whether `device` has a fused-scan route in this build: NdArray with the `ndarray` feature,
-/// Flex with `flex`, the CubeCL runtimes (wgpu) with `wgpu` ([`super::cube`]), and autodiff
+/// Flex with `flex`, the CubeCL runtimes with `wgpu` or `cuda` ([`super::cube`]), and autodiff
 /// over any of them.
 pub fn fused_scan_available(device: &Device) -> bool {
     fn routed(device: &DispatchDevice) -> bool {
         #[allow(unreachable_patterns)]
         match device {
-            #[cfg(feature = "wgpu")]
+            #[cfg(feature = "cube")]
             DispatchDevice::Cube(_) => true,
             DispatchDevice::Autodiff(inner) => routed(inner),
             other => host_route(other),
@@ -471,6 +492,13 @@ pub fn fused_scan_available(device: &Device) -> bool {
 /// interaction graph's host pass run, which read their tensors back to the host.
 pub fn host_kernels_available(device: &Device) -> bool {
     host_route(device.as_dispatch())
+}
+
+/// Whether `device` is a plain CPU backend with the host kernels in this build (NdArray or
+/// Flex, not under autodiff): where a mixer's inference forward runs as one host pass
+/// ([`super::host_mixer`]), which records no gradients.
+pub fn host_inference_available(device: &Device) -> bool {
+    !matches!(device.as_dispatch(), DispatchDevice::Autodiff(_)) && host_kernels_available(device)
 }
 
 fn host_route(device: &DispatchDevice) -> bool {
@@ -594,19 +622,39 @@ pub(crate) mod tests {
     const TOL: f64 = 1e-4;
 
     /// The routes under test, each on its own device (wrapped in autodiff with `autodiff`):
-    /// ndarray's host kernels, and with the `wgpu` feature the CubeCL kernels on wgpu's adapter
-    /// (lavapipe in CI), always against the tensor-op scan on the same device.
+    /// ndarray's host kernels, and with the `wgpu` or `cuda` feature the CubeCL kernels on the
+    /// GPU of [`gpu_device`] (lavapipe in CI), always against the tensor-op scan on the same
+    /// device.
     fn routes(autodiff: bool) -> Vec<Device> {
         #[allow(unused_mut)]
         let mut all = vec![device()];
-        #[cfg(feature = "wgpu")]
-        all.extend(wgpu_device());
+        #[cfg(feature = "cube")]
+        all.extend(gpu_device());
         all.into_iter()
             .map(|d| {
                 println!("fused scan route on {d:?}");
                 if autodiff { d.autodiff() } else { d }
             })
             .collect()
+    }
+
+    /// The CubeCL device the tests run on: CUDA's first GPU where `SGM_TEST_GPU=cuda` (in a
+    /// build with the `cuda` feature; `scripts/gpu_check.sh` sets it), else [`wgpu_device`].
+    #[cfg(feature = "cube")]
+    pub(crate) fn gpu_device() -> Option<Device> {
+        if std::env::var("SGM_TEST_GPU").as_deref() == Ok("cuda") {
+            #[cfg(feature = "cuda")]
+            return Some(Device::cuda(0));
+            #[cfg(not(feature = "cuda"))]
+            panic!("SGM_TEST_GPU=cuda in a build without the `cuda` feature");
+        }
+        #[cfg(feature = "wgpu")]
+        return wgpu_device();
+        #[cfg(not(feature = "wgpu"))]
+        {
+            println!("SKIPPED on the GPU: SGM_TEST_GPU is not `cuda` and wgpu is not built");
+            None
+        }
     }
 
     /// wgpu's adapter, or `None` (SKIPPED) where there is none, unless `SGM_REQUIRE_WGPU` is set

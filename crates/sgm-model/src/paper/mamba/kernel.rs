@@ -156,6 +156,17 @@ fn softplus_into(raw: &[f32], out: &mut [f32]) {
         }
     }
     #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        fn avx512(raw: &[f32], out: &mut [f32]) {
+            body::<true>(raw, out)
+        }
+        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
+        // above.
+        #[allow(unsafe_code)]
+        return unsafe { avx512(raw, out) };
+    }
+    #[cfg(target_arch = "x86_64")]
     if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]
         fn avx2(raw: &[f32], out: &mut [f32]) {
@@ -276,6 +287,16 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Opt
         });
 }
 
+/// Whether this CPU runs the kernels' AVX-512 builds (16 lanes; std caches the detection).
+/// `SGM_NO_AVX512=1` turns them off, to compare with the AVX2 build on the same machine.
+#[cfg(target_arch = "x86_64")]
+fn avx512() -> bool {
+    static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    std::arch::is_x86_feature_detected!("avx512f")
+        && avx2_fma()
+        && !*OFF.get_or_init(|| std::env::var_os("SGM_NO_AVX512").is_some())
+}
+
 /// Whether this CPU runs the kernels' AVX2 + FMA builds (std caches the detection).
 #[cfg(target_arch = "x86_64")]
 fn avx2_fma() -> bool {
@@ -298,6 +319,27 @@ fn forward_row(
     y: &mut [f32],
     states: RowStates<'_>,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        #[allow(clippy::too_many_arguments)]
+        fn avx512(
+            s: ScanDims,
+            inp: &ScanSlices<'_>,
+            a_ni: &[f32],
+            delta: &[f32],
+            row: usize,
+            h: &mut [f32],
+            y: &mut [f32],
+            states: RowStates<'_>,
+        ) {
+            forward_row_impl::<true>(s, inp, a_ni, delta, row, h, y, states)
+        }
+        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
+        // above.
+        #[allow(unsafe_code)]
+        return unsafe { avx512(s, inp, a_ni, delta, row, h, y, states) };
+    }
     #[cfg(target_arch = "x86_64")]
     if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]
@@ -580,6 +622,25 @@ fn backward_row(
     out: RowOut<'_>,
     st: &mut BlockState,
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        fn avx512(
+            s: ScanDims,
+            inp: &ScanSlices<'_>,
+            a_ni: &[f32],
+            row: usize,
+            up: Upstream<'_>,
+            out: RowOut<'_>,
+            st: &mut BlockState,
+        ) {
+            backward_row_impl::<true>(s, inp, a_ni, row, up, out, st)
+        }
+        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
+        // above.
+        #[allow(unsafe_code)]
+        return unsafe { avx512(s, inp, a_ni, row, up, out, st) };
+    }
     #[cfg(target_arch = "x86_64")]
     if avx2_fma() {
         #[target_feature(enable = "avx2,fma")]

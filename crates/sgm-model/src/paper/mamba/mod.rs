@@ -9,14 +9,18 @@
 //!   as it is (no transposes), with its backward.
 //! - [`block`]: the Mamba mixer with the reference parameter names, `forward` over a sequence and
 //!   `step` for one token with a [`MambaState`]; and the pre-norm residual [`MambaLayer`].
+//! - [`host_mixer`]: the whole mixer (and Cycle Mamba's, with Eq. 10) as one host pass for
+//!   inference on the CPU backends: GEMMs through the `gemm` crate, the conv and scan kernels,
+//!   block by block of rows in each core's cache.
 //! - [`cycle`]: one scan over `[flip(x), x]` mixed by a learned `σ(θ)` per layer.
 
 pub mod block;
 pub mod conv;
-#[cfg(feature = "wgpu")]
+#[cfg(feature = "cube")]
 mod cube;
 pub mod cycle;
 pub mod fused;
+pub mod host_mixer;
 pub mod kernel;
 pub mod scan;
 
@@ -24,6 +28,6 @@ pub use block::{MambaBlock, MambaConfig, MambaLayer, MambaState, ScanKind};
 pub use conv::{CausalConvSiluOps, causal_conv_silu};
 pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};
 pub use fused::{
-    SelectiveScanOps, fused_scan_available, host_kernels_available, selective_scan_fused,
-    selective_scan_fused_gated, selective_scan_fused_gated_stateless,
+    SelectiveScanOps, fused_scan_available, host_inference_available, host_kernels_available,
+    selective_scan_fused, selective_scan_fused_gated, selective_scan_fused_gated_stateless,
 };
