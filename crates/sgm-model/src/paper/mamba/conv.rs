@@ -35,7 +35,9 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::fused::{HostWriter, host_kernels_available, read_f32};
-use super::kernel::{sigmoid_fast as sigmoid, transpose};
+#[cfg(target_arch = "x86_64")]
+use super::kernel::{avx2_fma, avx512};
+use super::kernel::{sigmoid_fast as sigmoid, sigmoid_poly, transpose};
 
 /// Sizes of one conv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -99,6 +101,7 @@ impl ConvSlices<'_> {
     }
 
     /// The pre-activations of one row `[l, i]` into `p`, given [`weights_ki`](Self::weights_ki).
+    #[inline(always)]
     fn pre_activation(&self, dims: ConvDims, w_ki: &[f32], row: usize, p: &mut [f32]) {
         let ConvDims { l, i, k, .. } = dims;
         for t in 0..l {
@@ -129,12 +132,47 @@ pub fn conv_silu_forward_into(s: ConvDims, inp: ConvSlices<'_>, u: &mut [f32]) {
     let w_ki = inp.weights_ki(s);
     u.par_chunks_mut((l * i).max(1))
         .enumerate()
-        .for_each(|(row, u)| {
-            inp.pre_activation(s, &w_ki, row, u);
-            for v in u.iter_mut() {
-                *v *= sigmoid(*v);
-            }
-        });
+        .for_each(|(row, u)| forward_row(&inp, s, &w_ki, row, u));
+}
+
+/// One row of [`conv_silu_forward_into`], compiled for the widest of AVX-512 and AVX2 + FMA
+/// the CPU has.
+fn forward_row(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32]) {
+    #[inline(always)]
+    fn body<const FMA: bool>(
+        inp: &ConvSlices<'_>,
+        s: ConvDims,
+        w_ki: &[f32],
+        row: usize,
+        u: &mut [f32],
+    ) {
+        inp.pre_activation(s, w_ki, row, u);
+        for v in u.iter_mut() {
+            *v *= sigmoid_poly::<FMA>(*v);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        fn avx512(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32]) {
+            body::<true>(inp, s, w_ki, row, u)
+        }
+        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
+        // above.
+        #[allow(unsafe_code)]
+        return unsafe { avx512(inp, s, w_ki, row, u) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if avx2_fma() {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32]) {
+            body::<true>(inp, s, w_ki, row, u)
+        }
+        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+        #[allow(unsafe_code)]
+        return unsafe { avx2(inp, s, w_ki, row, u) };
+    }
+    body::<false>(inp, s, w_ki, row, u)
 }
 
 /// Gradients of [`conv_silu_forward`]'s inputs.

@@ -137,6 +137,45 @@ pub fn exp_fast(x: f32) -> f32 {
     exp_poly::<false>(x)
 }
 
+/// `σ(x)` on [`exp_poly`], for callers compiled with FMA (`FMA`) or without.
+#[inline(always)]
+pub(crate) fn sigmoid_poly<const FMA: bool>(x: f32) -> f32 {
+    1.0 / (1.0 + exp_poly::<FMA>(-x))
+}
+
+/// `y ← y ⊙ SiLU(z)` element-wise (the mixer's gate), compiled for the widest of AVX-512 and
+/// AVX2 + FMA the CPU has.
+pub(crate) fn gate_in_place(y: &mut [f32], z: &[f32]) {
+    #[inline(always)]
+    fn body<const FMA: bool>(y: &mut [f32], z: &[f32]) {
+        for (y, &z) in y.iter_mut().zip(z) {
+            *y *= z * sigmoid_poly::<FMA>(z);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    if avx512() {
+        #[target_feature(enable = "avx512f,avx2,fma")]
+        fn avx512(y: &mut [f32], z: &[f32]) {
+            body::<true>(y, z)
+        }
+        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
+        // above.
+        #[allow(unsafe_code)]
+        return unsafe { avx512(y, z) };
+    }
+    #[cfg(target_arch = "x86_64")]
+    if avx2_fma() {
+        #[target_feature(enable = "avx2,fma")]
+        fn avx2(y: &mut [f32], z: &[f32]) {
+            body::<true>(y, z)
+        }
+        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+        #[allow(unsafe_code)]
+        return unsafe { avx2(y, z) };
+    }
+    body::<false>(y, z)
+}
+
 /// `σ(x) = 1 / (1 + e⁻ˣ)` on [`exp_fast`].
 #[inline(always)]
 pub(crate) fn sigmoid_fast(x: f32) -> f32 {
@@ -280,9 +319,7 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Opt
                 transpose_into(&h_ni, n, i, h);
             }
             if let Some(z) = inp.z {
-                for (y, &z) in y.iter_mut().zip(&z[rows_of(s, row)]) {
-                    *y *= z * sigmoid_fast(z);
-                }
+                gate_in_place(y, &z[rows_of(s, row)]);
             }
         });
 }
@@ -290,7 +327,7 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Opt
 /// Whether this CPU runs the kernels' AVX-512 builds (16 lanes; std caches the detection).
 /// `SGM_NO_AVX512=1` turns them off, to compare with the AVX2 build on the same machine.
 #[cfg(target_arch = "x86_64")]
-fn avx512() -> bool {
+pub(crate) fn avx512() -> bool {
     static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     std::arch::is_x86_feature_detected!("avx512f")
         && avx2_fma()
@@ -299,7 +336,7 @@ fn avx512() -> bool {
 
 /// Whether this CPU runs the kernels' AVX2 + FMA builds (std caches the detection).
 #[cfg(target_arch = "x86_64")]
-fn avx2_fma() -> bool {
+pub(crate) fn avx2_fma() -> bool {
     std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
 }
 
