@@ -6,9 +6,9 @@
 # configs/quick/eth.toml timed with /usr/bin/time: wall seconds, CPU seconds, the cores it kept
 # busy ((user + sys) / wall) and its peak memory.
 #
-#   scripts/bench.sh                       # ndarray (the CPU default)
+#   scripts/bench.sh                       # cpu: the binaries' default (flex)
 #   DEVICES="ndarray flex" scripts/bench.sh  # one table per backend, in one go
-#   DEVICES=wgpu scripts/bench.sh          # on a GPU
+#   DEVICES=wgpu scripts/bench.sh          # on a GPU (DEVICES=cuda on NVIDIA)
 #   BENCH_ARGS="--agents 1,10,50 --repeats 9" scripts/bench.sh
 #
 # Each table is printed and saved to bench/latency_<device>.md with the machine it ran on.
@@ -39,9 +39,10 @@ epoch_row() {
 }
 
 mkdir -p bench
-for device in ${DEVICES:-ndarray}; do
+for device in ${DEVICES:-cpu}; do
     features=()
-    if [[ "$device" != "ndarray" ]]; then features=(--features "sgm-train/$device"); fi
+    # ndarray and flex are in the default build; the GPU backends are features.
+    case "$device" in wgpu | cuda) features=(--features "sgm-train/$device") ;; esac
     out="bench/latency_${device}.md"
     {
         echo "# latency, $device, $(date -u +%Y-%m-%dT%H:%MZ)"

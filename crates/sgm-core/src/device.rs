@@ -1,20 +1,39 @@
 //! Backend selection by name, for the command-line tools.
 //!
-//! `ndarray` is the CI default; `flex` (pure Rust, usually faster on CPU) and `wgpu` (GPUs,
-//! or lavapipe on a CPU) are cargo features of the binaries.
+//! `cpu`, the default, is the fastest CPU backend this binary was built with: Flex (pure Rust;
+//! measured against NdArray in docs/results/performance.md), else NdArray; the environment
+//! variable `SGM_CPU_BACKEND` (`ndarray` or `flex`) picks another, and `.ci/run` sets it to
+//! `ndarray`, the backend the project's tests run on. The binaries build both by default.
+//! `wgpu` (GPUs, or lavapipe on a CPU) and `cuda` (NVIDIA) are cargo features.
 
 use anyhow::{Result, bail};
 use burn::prelude::*;
 
 /// Names `--device` accepts.
-pub const DEVICE_NAMES: [&str; 3] = ["ndarray", "flex", "wgpu"];
+pub const DEVICE_NAMES: [&str; 5] = ["cpu", "ndarray", "flex", "wgpu", "cuda"];
+
+/// The default `--device`.
+pub const DEFAULT_DEVICE: &str = "cpu";
+
+/// The backend `cpu` stands for: `SGM_CPU_BACKEND` where it is set, else flex where this
+/// binary was built with it, else ndarray.
+pub fn cpu_backend() -> Result<String> {
+    match std::env::var("SGM_CPU_BACKEND") {
+        Ok(name) if name == "ndarray" || name == "flex" => Ok(name),
+        Ok(other) => bail!("SGM_CPU_BACKEND={other}: expected ndarray or flex"),
+        Err(_) if cfg!(feature = "flex") => Ok("flex".into()),
+        Err(_) => Ok("ndarray".into()),
+    }
+}
 
 /// The device called `name`, or an error saying which feature builds it.
 pub fn device(name: &str) -> Result<Device> {
     match name {
+        "cpu" => device(&cpu_backend()?),
         "ndarray" => ndarray(),
         "flex" => flex(),
         "wgpu" => wgpu(),
+        "cuda" => cuda(),
         other => bail!(
             "--device {other}: expected one of {}",
             DEVICE_NAMES.join(", ")
@@ -51,4 +70,34 @@ fn wgpu() -> Result<Device> {
 #[cfg(not(feature = "wgpu"))]
 fn wgpu() -> Result<Device> {
     bail!("--device wgpu: rebuild with `--features wgpu`")
+}
+
+#[cfg(feature = "cuda")]
+fn cuda() -> Result<Device> {
+    Ok(Device::cuda(0))
+}
+
+#[cfg(not(feature = "cuda"))]
+fn cuda() -> Result<Device> {
+    bail!("--device cuda: rebuild with `--features cuda`")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_name_is_a_device_or_says_which_feature_builds_it() {
+        for name in DEVICE_NAMES {
+            if let Err(e) = device(name) {
+                let msg = format!("{e:#}");
+                assert!(
+                    msg.contains("--features") || msg.contains("feature"),
+                    "{name}: {msg}"
+                );
+            }
+        }
+        let e = device("tpu").unwrap_err().to_string();
+        assert!(e.contains("expected one of cpu, ndarray"), "{e}");
+    }
 }

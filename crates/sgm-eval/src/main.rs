@@ -88,8 +88,9 @@ struct Args {
     /// Split to score (val only for diagnostics: published numbers are on test).
     #[arg(long, value_enum, default_value = "test")]
     split: SplitName,
-    /// Backend.
-    #[arg(long, default_value = "ndarray")]
+    /// Backend: cpu (the fastest CPU backend built in: flex, else ndarray), ndarray, flex,
+    /// wgpu or cuda (the last two are cargo features).
+    #[arg(long, default_value = sgm_core::DEFAULT_DEVICE)]
     device: String,
     /// Windows per forward pass.
     #[arg(long, default_value_t = 64)]

@@ -79,8 +79,9 @@ struct Args {
     /// Stop at the first bad row or refused frame (default: report it on stderr, go on).
     #[arg(long)]
     strict: bool,
-    /// Backend: ndarray (default), flex or wgpu (cargo features).
-    #[arg(long, default_value = "ndarray")]
+    /// Backend: cpu (the fastest CPU backend built in: flex, else ndarray), ndarray, flex,
+    /// wgpu or cuda (the last two are cargo features).
+    #[arg(long, default_value = sgm_core::DEFAULT_DEVICE)]
     device: String,
 }
 

@@ -68,11 +68,10 @@ fn model_dir(model: &str) -> PyResult<PathBuf> {
     )))
 }
 
-/// The backend named by `device`: `"cpu"` (ndarray, the CPU default of the binaries),
-/// `"ndarray"`, `"flex"` or `"wgpu"`, where this module was built with it.
+/// The backend named by `device`: `"cpu"` (the fastest CPU backend built in, as in the
+/// binaries), `"ndarray"`, `"flex"`, `"wgpu"` or `"cuda"`, where this module was built with it.
 fn device(device: &str) -> PyResult<Device> {
-    let name = if device == "cpu" { "ndarray" } else { device };
-    sgm_core::device(name).map_err(|e| value_error(format!("device {device:?}: {e:#}")))
+    sgm_core::device(device).map_err(|e| value_error(format!("device {device:?}: {e:#}")))
 }
 
 /// A host array whose length does not match its shape: this module's own bug, never the

@@ -3,9 +3,9 @@
 //! with attention over the agents in place of the global scan.
 //!
 //! ```text
-//! cargo bench -p sgm-train --bench latency                          # ndarray, all N
+//! cargo bench -p sgm-train --bench latency                          # cpu (flex), all N
 //! cargo bench -p sgm-train --bench latency -- --agents 1,10,50 --repeats 9
-//! cargo bench -p sgm-train --features flex --bench latency -- --device flex
+//! cargo bench -p sgm-train --bench latency -- --device ndarray
 //! ```
 //!
 //! Batch 1, K 20, T_obs 8, T_pred 12, eval mode (no autodiff), random straight walkers; each
@@ -31,8 +31,9 @@ use sgm_train::{LossScale, StepConfig, TrainFile, train_step};
 
 #[derive(Debug, Parser)]
 struct Args {
-    /// Backend: ndarray, flex or wgpu (built with its feature).
-    #[arg(long, default_value = "ndarray")]
+    /// Backend: cpu (flex in the default build; SGM_CPU_BACKEND picks), ndarray, flex, wgpu or
+    /// cuda (built with its feature).
+    #[arg(long, default_value = sgm_core::DEFAULT_DEVICE)]
     device: String,
     /// Agent counts.
     #[arg(
@@ -193,9 +194,13 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let device = sgm_core::device(&args.device)?;
     device.seed(0);
+    let label = match args.device.as_str() {
+        "cpu" => format!("cpu ({})", sgm_core::cpu_backend()?),
+        other => other.to_string(),
+    };
     println!(
         "device {}, batch 1, K 20, T_obs 8, {} timed calls per N; matmul [400x256]x[256x1024]: {:.1} GFLOP/s",
-        args.device,
+        label,
         args.repeats,
         matmul_rate(&device)?
     );

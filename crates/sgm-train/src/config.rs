@@ -216,7 +216,7 @@ impl Default for TrainConfig {
             bucket_by_agents: true,
             max_train_windows: 0,
             max_val_windows: 0,
-            device: "ndarray".into(),
+            device: sgm_core::DEFAULT_DEVICE.into(),
             shards: 2,
             precision: crate::step::Precision::F32,
             evaluate_test: false,

@@ -1,5 +1,5 @@
-//! `sgm-train --config configs/eth.toml [--data-dir DIR] [--device ndarray|flex|wgpu] [--out DIR]
-//! [--precision f32|mixed_f16] [--epochs N] [--seed S] [--resume]`
+//! `sgm-train --config configs/eth.toml [--data-dir DIR] [--device cpu|ndarray|flex|wgpu|cuda]
+//! [--out DIR] [--precision f32|mixed_f16] [--epochs N] [--seed S] [--resume]`
 
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -23,7 +23,7 @@ struct Args {
     /// Data directory (default: $SGM_DATA_DIR, else datasets/).
     #[arg(long)]
     data_dir: Option<PathBuf>,
-    /// Backend: ndarray, flex or wgpu (overrides train.device).
+    /// Backend: cpu, ndarray, flex, wgpu or cuda (overrides train.device).
     #[arg(long)]
     device: Option<String>,
     /// Arithmetic: f32 or mixed_f16 (overrides train.precision; mixed_f16 needs wgpu/f16).

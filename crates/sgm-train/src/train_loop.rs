@@ -334,7 +334,13 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         (model, optimizer(tc)?, state, Vec::new())
     };
 
-    let shard_count = if tc.device == "wgpu" { 1 } else { tc.shards };
+    // Data-parallel shards on the CPU backends; a GPU device runs one.
+    let on_host = sgm_model::mamba::host_kernels_available(&device);
+    let shard_count = if on_host { tc.shards } else { 1 };
+    let device_label = match tc.device.as_str() {
+        "cpu" => format!("cpu ({})", sgm_core::cpu_backend()?),
+        other => other.to_string(),
+    };
     let progress = Progress::new(tc.epochs, state.epochs_done, opts.quiet);
     progress.note(&format!(
         "{}: {} train / {} val windows, {} parameters, {} steps per epoch, device {} ({} shard{} per batch)",
@@ -343,7 +349,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
         val_windows.len(),
         model.num_params(),
         steps_per_epoch,
-        tc.device,
+        device_label,
         shard_count,
         if shard_count == 1 { "" } else { "s" }
     ));

@@ -1,6 +1,7 @@
-//! The wgpu path against the CPU reference (run with `--features wgpu`; CI uses Mesa's lavapipe,
-//! a Vulkan device on the CPU). The same weights, saved on ndarray and loaded on wgpu, give, in
-//! f32 on both sides:
+//! Every other backend against ndarray, the CPU reference: flex (the binaries' CPU default, in
+//! the default build) and the GPU (`--features wgpu`, where CI uses Mesa's lavapipe, a Vulkan
+//! device on the CPU; or `cuda` with `SGM_TEST_GPU=cuda`). The same weights, saved on ndarray
+//! and loaded on the other backend, give, in f32 on both sides:
 //!
 //! | quantity                                   | tolerance                                    |
 //! |--------------------------------------------|----------------------------------------------|
@@ -9,8 +10,8 @@
 //! | each parameter's gradient                  | \|a − b\| ≤ 1e-3·max\|g\| of that tensor + 1e-7 |
 //! | each weight after one AdamW step (lr 1e-3) | 1e-6 + 1e-6 where \|g\| > 1% of its tensor's max; 2·lr + 1e-6 elsewhere |
 //!
-//! The differences come from the order of floating-point sums (GPU reductions, matmul tiling)
-//! and the shader's `exp`/`log`. AdamW's first step moves each weight by about lr·sign(g), so a
+//! The differences come from the order of floating-point sums (GPU reductions, matmul tiling,
+//! flex's and ndarray's GEMMs) and the shader's `exp`/`log`. AdamW's first step moves each weight by about lr·sign(g), so a
 //! weight whose gradient is at rounding level may move in opposite directions on the two
 //! backends: hence the two bounds of the last row. Seen on lavapipe (Mesa 22.3): forward
 //! within 0.2 % of its tolerance, weights after the step within 1.2e-7.
@@ -19,14 +20,15 @@
 //! weights stays within 1e-3·max|trajectory| of the f32 reference, and eight mixed steps keep
 //! f32 weights, finite gradients, and lower the loss of their batch.
 
-#![cfg(feature = "wgpu")]
-
 mod common;
 
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::prelude::*;
-use burn::tensor::{DType, DeviceType};
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+use burn::tensor::DType;
+#[cfg(feature = "wgpu")]
+use burn::tensor::DeviceType;
 use common::{flat, grads_by_param, max_abs_diff, model_config, params, windows, worst};
 use sgm_data::SceneBatch;
 use sgm_model::{Sgm, SgmInput, load_model, save_model};
@@ -34,9 +36,35 @@ use sgm_train::step::{batch_loss, flat_losses, model_input};
 use sgm_train::train_loop::optimizer;
 use sgm_train::{LossScale, Precision, StepConfig, TrainConfig, train_step};
 
+/// The GPU backend under test: `cuda` where `SGM_TEST_GPU=cuda`, else `wgpu`.
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+fn gpu_name() -> &'static str {
+    if std::env::var("SGM_TEST_GPU").as_deref() == Ok("cuda") {
+        "cuda"
+    } else {
+        "wgpu"
+    }
+}
+
 /// The wgpu device, or `None` (the test says SKIPPED) where the machine has no adapter, unless
 /// `SGM_REQUIRE_WGPU` is set: `.ci/run` sets it after installing lavapipe, so CI cannot skip.
+///
+/// With `SGM_TEST_GPU=cuda` (a build with the `cuda` feature; `scripts/gpu_check.sh` sets it) the
+/// same tests run on CUDA's first GPU instead.
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
 fn wgpu() -> Option<Device> {
+    if std::env::var("SGM_TEST_GPU").as_deref() == Ok("cuda") {
+        #[cfg(feature = "cuda")]
+        return Some(Device::cuda(0));
+        #[cfg(not(feature = "cuda"))]
+        panic!("SGM_TEST_GPU=cuda in a build without the `cuda` feature");
+    }
+    #[cfg(not(feature = "wgpu"))]
+    {
+        println!("SKIPPED: SGM_TEST_GPU is not `cuda` and wgpu is not built");
+        return None;
+    }
+    #[cfg(feature = "wgpu")]
     if Device::enumerate(DeviceType::Wgpu).into_vec().is_empty() {
         assert!(
             std::env::var_os("SGM_REQUIRE_WGPU").is_none(),
@@ -47,13 +75,15 @@ fn wgpu() -> Option<Device> {
         );
         return None;
     }
+    #[cfg(feature = "wgpu")]
     Some(Device::wgpu(DeviceKind::DefaultDevice))
 }
 
 /// [`wgpu`] where its adapter has f16 (lavapipe does), else `None` with SKIPPED.
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
 fn wgpu_f16() -> Option<Device> {
     let gpu = wgpu()?;
-    if let Err(e) = Precision::MixedF16.check(&gpu, "wgpu") {
+    if let Err(e) = Precision::MixedF16.check(&gpu, gpu_name()) {
         assert!(std::env::var_os("SGM_REQUIRE_WGPU").is_none(), "{e}");
         println!("SKIPPED: this wgpu adapter has no f16 ({e})");
         return None;
@@ -81,11 +111,24 @@ fn gradients(model: &Sgm, device: &Device) -> (Vec<f32>, Vec<Vec<f32>>) {
     (losses, grads_by_param(model, &grads))
 }
 
+#[cfg(feature = "flex")]
 #[test]
-fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
+fn ndarray_and_flex_agree_on_forward_gradients_and_one_training_step() {
+    agree(Device::flex(), "flex");
+}
+
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
+#[test]
+fn ndarray_and_the_gpu_agree_on_forward_gradients_and_one_training_step() {
+    let Some(gpu) = wgpu() else { return };
+    agree(gpu, gpu_name());
+}
+
+/// Forward, loss terms, every gradient and one AdamW step on ndarray and on `gpu` (called
+/// `name`), from the same saved weights, within the tolerances of the table above.
+fn agree(gpu: Device, name: &str) {
     let cfg = model_config();
     let cpu = ndarray();
-    let Some(gpu) = wgpu() else { return };
     cpu.seed(11);
     let ad = cpu.clone().autodiff();
     let reference = common::off_init(cfg.init(&ad), &ad);
@@ -114,7 +157,7 @@ fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
     // Loss and gradients (training mode).
     let (loss_c, grads_c) = gradients(&reference, &cpu.clone().autodiff());
     let (loss_g, grads_g) = gradients(&on_gpu, &gpu.clone().autodiff());
-    println!("loss terms: ndarray {loss_c:?}, wgpu {loss_g:?}");
+    println!("loss terms: ndarray {loss_c:?}, {name} {loss_g:?}");
     assert!(worst(&loss_g, &loss_c, 1e-6, 1e-3) <= 1.0, "losses differ");
     let names = params(&reference);
     let mut nonzero = 0;
@@ -157,7 +200,7 @@ fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
     let (after_c, stats_c) = run(reference, &cpu.clone().autodiff());
     let (after_g, stats_g) = run(on_gpu, &gpu.clone().autodiff());
     println!(
-        "step: grad norm ndarray {:.6} wgpu {:.6}",
+        "step: grad norm ndarray {:.6} {name} {:.6}",
         stats_c.grad_norm, stats_g.grad_norm
     );
     assert!(
@@ -186,6 +229,7 @@ fn ndarray_and_wgpu_agree_on_forward_gradients_and_one_training_step() {
     println!("step: weights with a clear gradient differ by at most {worst_clear:.2e}");
 }
 
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
 #[test]
 fn mixed_f16_matches_f32_and_trains() {
     let cfg = model_config();
@@ -271,8 +315,9 @@ fn mixed_f16_matches_f32_and_trains() {
     );
 }
 
+#[cfg(any(feature = "wgpu", feature = "cuda"))]
 #[test]
-fn a_mixed_precision_run_on_wgpu_validates_and_saves_f32_checkpoints() {
+fn a_mixed_precision_run_on_the_gpu_validates_and_saves_f32_checkpoints() {
     if wgpu_f16().is_none() {
         return;
     }
@@ -280,7 +325,10 @@ fn a_mixed_precision_run_on_wgpu_validates_and_saves_f32_checkpoints() {
     let _serial = common::serial();
     let cfg = common::config(
         data.path(),
-        "epochs = 2\ndevice = \"wgpu\"\nprecision = \"mixed_f16\"",
+        &format!(
+            "epochs = 2\ndevice = \"{}\"\nprecision = \"mixed_f16\"",
+            gpu_name()
+        ),
     );
     let out = tempfile::tempdir().unwrap();
     let summary = sgm_train::train(common::options(&cfg, data.path(), out.path())).unwrap();

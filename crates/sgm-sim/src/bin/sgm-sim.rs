@@ -66,8 +66,9 @@ struct NavigateArgs {
     /// Seed of the crowds (salted: never the same crowds as `generate --seed`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Backend of the model.
-    #[arg(long, default_value = "ndarray")]
+    /// Backend of the model: cpu (the fastest CPU backend built in), ndarray, flex, wgpu or
+    /// cuda.
+    #[arg(long, default_value = sgm_core::DEFAULT_DEVICE)]
     device: String,
     /// Draw one trial (every controller side by side) to this PNG.
     #[arg(long)]

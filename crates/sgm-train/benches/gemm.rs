@@ -1,0 +1,152 @@
+//! The host mixer's GEMM candidates on the shapes it runs: the `gemm` crate (through
+//! `sgm_model::mamba::host_mixer::gemm_rows`, what the mixer calls), `matrixmultiply` (NdArray's
+//! GEMM) and Burn's own `matmul` on each CPU backend, each single-threaded on one block of rows.
+//!
+//! ```text
+//! cargo bench -p sgm-train --bench gemm
+//! cargo bench -p sgm-train --bench gemm -- --agents 200 --repeats 50
+//! ```
+//!
+//! Shapes: the four projections of one block of the paper preset (d 256, i 512, n 16, rank 16)
+//! at N agents, as the mixer splits its rows on two threads (at most 256 tokens a block): a
+//! triplet layer's block holds ⌈N / 2⌉ sequences of T_obs + 1 = 9 tokens (its cycle 18), the
+//! global scan's half of its 8 sequences (one per observed step) of N agents. GFLOP/s is
+//! 2·m·k·n over the best of `--repeats` calls (each after one untimed call) on the same inputs:
+//! a rate in cache, an upper bound of what the mixer sees. Burn's matmul includes reading the
+//! product back to the host.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use burn::prelude::*;
+use clap::Parser;
+use sgm_model::mamba::host_mixer::gemm_rows;
+
+#[derive(Debug, Parser)]
+struct Args {
+    /// Agents in the scene the shapes come from.
+    #[arg(long, default_value_t = 50)]
+    agents: usize,
+    /// Timed calls per shape and candidate (the best counts).
+    #[arg(long, default_value_t = 20)]
+    repeats: usize,
+    /// Passed by `cargo bench`.
+    #[arg(long, hide = true)]
+    bench: bool,
+}
+
+/// Best seconds of `repeats` calls of `f`, after one untimed call.
+fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    (0..repeats.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+fn values(len: usize, salt: usize) -> Vec<f32> {
+    (0..len)
+        .map(|v| ((v * 7 + salt * 13) % 97) as f32 / 97.0 - 0.5)
+        .collect()
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let (d, i, n, q) = (256, 512, 16, 16);
+    let p = q + 2 * n;
+    let rows = |seqs: usize, len: usize| {
+        let per_block = seqs.div_ceil(2).min(256usize.div_ceil(len)).max(1);
+        per_block * len
+    };
+    let (tokens, cycle) = (rows(args.agents, 9), 2 * rows(args.agents, 9));
+    let global = rows(8, args.agents);
+    let shapes = [
+        ("triplet in_proj", tokens, d, 2 * i),
+        ("triplet x_proj", cycle, i, p),
+        ("triplet dt_proj", cycle, q, i),
+        ("triplet out_proj", tokens, i, d),
+        ("global in_proj", global, d, 2 * i),
+        ("global out_proj", global, i, d),
+    ];
+    // One thread for every candidate, as a block of the mixer runs: matrixmultiply reads
+    // MATMUL_NUM_THREADS at its first call, Burn's backends use rayon's global pool.
+    // SAFETY: no other thread exists yet to read the environment concurrently.
+    #[allow(unsafe_code)]
+    unsafe {
+        std::env::set_var("MATMUL_NUM_THREADS", "1")
+    };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build_global()
+        .ok();
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    println!(
+        "GEMM GFLOP/s, one thread, best of {} calls, paper preset shapes at N = {}; {cpu}",
+        args.repeats, args.agents
+    );
+    println!(
+        "| projection | m × k × n | gemm (kept) | matrixmultiply | burn ndarray | burn flex |"
+    );
+    println!("|---|---|---|---|---|---|");
+    #[allow(deprecated)]
+    let devices = [Device::ndarray(), Device::flex()];
+    for (name, m, k, nn) in shapes {
+        let (a, w) = (values(m * k, 1), values(k * nn, 2));
+        let mut out = vec![0.0f32; m * nn];
+        let flops = 2.0 * (m * k * nn) as f64 / 1e9;
+        let ours = best(args.repeats, || {
+            gemm_rows(m, k, nn, &a, k, &w, None, &mut out);
+        });
+        let mm = best(args.repeats, || {
+            // SAFETY: a, w and out are m·k, k·n and m·n floats, row-major with the strides
+            // given, and out is borrowed mutably (no alias).
+            #[allow(unsafe_code)]
+            unsafe {
+                matrixmultiply::sgemm(
+                    m,
+                    k,
+                    nn,
+                    1.0,
+                    a.as_ptr(),
+                    k as isize,
+                    1,
+                    w.as_ptr(),
+                    nn as isize,
+                    1,
+                    0.0,
+                    out.as_mut_ptr(),
+                    nn as isize,
+                    1,
+                )
+            }
+        });
+        let burn: Vec<f64> = devices
+            .iter()
+            .map(|device| {
+                let at = Tensor::<2>::from_data(TensorData::new(a.clone(), [m, k]), device);
+                let wt = Tensor::<2>::from_data(TensorData::new(w.clone(), [k, nn]), device);
+                best(args.repeats, || {
+                    let _ = at.clone().matmul(wt.clone()).into_data();
+                })
+            })
+            .collect();
+        println!(
+            "| {name} | {m} × {k} × {nn} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            flops / ours,
+            flops / mm,
+            flops / burn[0],
+            flops / burn[1]
+        );
+    }
+    Ok(())
+}
