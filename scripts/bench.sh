@@ -6,7 +6,7 @@
 # configs/quick/eth.toml timed with /usr/bin/time: wall seconds, CPU seconds, the cores it kept
 # busy ((user + sys) / wall) and its peak memory.
 #
-#   scripts/bench.sh                       # cpu: the binaries' default (flex)
+#   scripts/bench.sh                       # cpu: the binaries' default (ndarray)
 #   DEVICES="ndarray flex" scripts/bench.sh  # one table per backend, in one go
 #   DEVICES=wgpu scripts/bench.sh          # on a GPU (DEVICES=cuda on NVIDIA)
 #   BENCH_ARGS="--agents 1,10,50 --repeats 9" scripts/bench.sh

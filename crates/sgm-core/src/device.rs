@@ -1,9 +1,10 @@
 //! Backend selection by name, for the command-line tools.
 //!
-//! `cpu`, the default, is the fastest CPU backend this binary was built with: Flex (pure Rust;
-//! measured against NdArray in docs/results/performance.md), else NdArray; the environment
-//! variable `SGM_CPU_BACKEND` (`ndarray` or `flex`) picks another, and `.ci/run` sets it to
-//! `ndarray`, the backend the project's tests run on. The binaries build both by default.
+//! `cpu`, the default, is NdArray where the binary has it, else Flex; the environment variable
+//! `SGM_CPU_BACKEND` (`ndarray` or `flex`) picks the other. With each Mamba mixer of a forward
+//! as one host pass the two are about as fast (docs/results/performance.md), and the shipped
+//! models' tables were measured on NdArray: Flex's other rounding flips a few near-tied
+//! choices of the model and moves some scores in the third decimal. The binaries build both.
 //! `wgpu` (GPUs, or lavapipe on a CPU) and `cuda` (NVIDIA) are cargo features.
 
 use anyhow::{Result, bail};
@@ -15,14 +16,14 @@ pub const DEVICE_NAMES: [&str; 5] = ["cpu", "ndarray", "flex", "wgpu", "cuda"];
 /// The default `--device`.
 pub const DEFAULT_DEVICE: &str = "cpu";
 
-/// The backend `cpu` stands for: `SGM_CPU_BACKEND` where it is set, else flex where this
-/// binary was built with it, else ndarray.
+/// The backend `cpu` stands for: `SGM_CPU_BACKEND` where it is set, else ndarray where this
+/// binary was built with it, else flex.
 pub fn cpu_backend() -> Result<String> {
     match std::env::var("SGM_CPU_BACKEND") {
         Ok(name) if name == "ndarray" || name == "flex" => Ok(name),
         Ok(other) => bail!("SGM_CPU_BACKEND={other}: expected ndarray or flex"),
-        Err(_) if cfg!(feature = "flex") => Ok("flex".into()),
-        Err(_) => Ok("ndarray".into()),
+        Err(_) if cfg!(feature = "ndarray") => Ok("ndarray".into()),
+        Err(_) => Ok("flex".into()),
     }
 }
 

@@ -3,9 +3,9 @@
 //! with attention over the agents in place of the global scan.
 //!
 //! ```text
-//! cargo bench -p sgm-train --bench latency                          # cpu (flex), all N
+//! cargo bench -p sgm-train --bench latency                          # cpu (ndarray), all N
 //! cargo bench -p sgm-train --bench latency -- --agents 1,10,50 --repeats 9
-//! cargo bench -p sgm-train --bench latency -- --device ndarray
+//! cargo bench -p sgm-train --bench latency -- --device flex
 //! ```
 //!
 //! Batch 1, K 20, T_obs 8, T_pred 12, eval mode (no autodiff), random straight walkers; each
@@ -31,8 +31,8 @@ use sgm_train::{LossScale, StepConfig, TrainFile, train_step};
 
 #[derive(Debug, Parser)]
 struct Args {
-    /// Backend: cpu (flex in the default build; SGM_CPU_BACKEND picks), ndarray, flex, wgpu or
-    /// cuda (built with its feature).
+    /// Backend: cpu (ndarray in the default build; SGM_CPU_BACKEND picks), ndarray, flex, wgpu
+    /// or cuda (built with its feature).
     #[arg(long, default_value = sgm_core::DEFAULT_DEVICE)]
     device: String,
     /// Agent counts.

@@ -72,7 +72,7 @@ class Predictor:
     Args:
         model: a model directory (``runs/hotel/best``, ``models/zara1``) or a shipped
             model's name (``"hotel"``, ``"sdd"``, ``"sim"``, ...; see :func:`shipped_models`).
-        device: ``"cpu"`` (the default: flex where built), ``"ndarray"``, ``"flex"``,
+        device: ``"cpu"`` (the default: ndarray where built), ``"ndarray"``, ``"flex"``,
             ``"wgpu"`` or ``"cuda"`` where the package was built with it.
         robot: the robot's id, forecast with everyone and used as the ego of the model's
             frame; ``None``: the most central person is.
