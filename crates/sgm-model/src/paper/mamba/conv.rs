@@ -35,9 +35,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::fused::{HostWriter, host_kernels_available, read_f32};
-#[cfg(target_arch = "x86_64")]
-use super::kernel::{avx2_fma, avx512};
-use super::kernel::{sigmoid_fast as sigmoid, sigmoid_poly, transpose};
+use super::kernel::{sigmoid_fast as sigmoid, sigmoid_poly, simd_dispatch, transpose};
 
 /// Sizes of one conv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -151,28 +149,13 @@ fn forward_row(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &
             *v *= sigmoid_poly::<FMA>(*v);
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    if avx512() {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        fn avx512(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32]) {
-            body::<true>(inp, s, w_ki, row, u)
-        }
-        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
-        // above.
-        #[allow(unsafe_code)]
-        return unsafe { avx512(inp, s, w_ki, row, u) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2_fma() {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32]) {
-            body::<true>(inp, s, w_ki, row, u)
-        }
-        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
-        #[allow(unsafe_code)]
-        return unsafe { avx2(inp, s, w_ki, row, u) };
-    }
-    body::<false>(inp, s, w_ki, row, u)
+    simd_dispatch!(body(
+        inp: &ConvSlices<'_>,
+        s: ConvDims,
+        w_ki: &[f32],
+        row: usize,
+        u: &mut [f32],
+    ))
 }
 
 /// Gradients of [`conv_silu_forward`]'s inputs.

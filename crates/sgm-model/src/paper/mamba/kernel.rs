@@ -33,6 +33,41 @@
 
 use rayon::prelude::*;
 
+/// Calls `$body::<true>(args…)` compiled for AVX-512 (16 lanes) where the CPU has it, else for
+/// AVX2 + FMA where it has those, else `$body::<false>(args…)` for the portable x86-64 baseline
+/// (4-wide SSE, no FMA): `$body` is an `#[inline(always)]` function generic over `FMA`, and
+/// each build is a `#[target_feature]` wrapper that inlines it. Returns from the caller.
+macro_rules! simd_dispatch {
+    ($body:ident($($arg:ident: $ty:ty),* $(,)?)) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            if $crate::paper::mamba::kernel::avx512() {
+                #[target_feature(enable = "avx512f,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx512($($arg: $ty),*) {
+                    $body::<true>($($arg),*)
+                }
+                // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected
+                // just above.
+                #[allow(unsafe_code)]
+                return unsafe { avx512($($arg),*) };
+            }
+            if $crate::paper::mamba::kernel::avx2_fma() {
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                fn avx2($($arg: $ty),*) {
+                    $body::<true>($($arg),*)
+                }
+                // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+                #[allow(unsafe_code)]
+                return unsafe { avx2($($arg),*) };
+            }
+        }
+        $body::<false>($($arg),*)
+    }};
+}
+pub(crate) use simd_dispatch;
+
 /// Sizes of one scan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ScanDims {
@@ -152,28 +187,7 @@ pub(crate) fn gate_in_place(y: &mut [f32], z: &[f32]) {
             *y *= z * sigmoid_poly::<FMA>(z);
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    if avx512() {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        fn avx512(y: &mut [f32], z: &[f32]) {
-            body::<true>(y, z)
-        }
-        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
-        // above.
-        #[allow(unsafe_code)]
-        return unsafe { avx512(y, z) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2_fma() {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(y: &mut [f32], z: &[f32]) {
-            body::<true>(y, z)
-        }
-        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
-        #[allow(unsafe_code)]
-        return unsafe { avx2(y, z) };
-    }
-    body::<false>(y, z)
+    simd_dispatch!(body(y: &mut [f32], z: &[f32]))
 }
 
 /// `σ(x) = 1 / (1 + e⁻ˣ)` on [`exp_fast`].
@@ -194,28 +208,7 @@ fn softplus_into(raw: &[f32], out: &mut [f32]) {
             *o = v.max(0.0) + ln_1p_unit(exp_poly::<FMA>(-v.abs()));
         }
     }
-    #[cfg(target_arch = "x86_64")]
-    if avx512() {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        fn avx512(raw: &[f32], out: &mut [f32]) {
-            body::<true>(raw, out)
-        }
-        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
-        // above.
-        #[allow(unsafe_code)]
-        return unsafe { avx512(raw, out) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2_fma() {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(raw: &[f32], out: &mut [f32]) {
-            body::<true>(raw, out)
-        }
-        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
-        #[allow(unsafe_code)]
-        return unsafe { avx2(raw, out) };
-    }
-    body::<false>(raw, out)
+    simd_dispatch!(body(raw: &[f32], out: &mut [f32]))
 }
 
 /// `ln(1 + u)` for `u ∈ [0, 1]` without a libm call: `2 atanh(s)` with `s = u / (2 + u) ≤ 1/3`
@@ -356,48 +349,16 @@ fn forward_row(
     y: &mut [f32],
     states: RowStates<'_>,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if avx512() {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        #[allow(clippy::too_many_arguments)]
-        fn avx512(
-            s: ScanDims,
-            inp: &ScanSlices<'_>,
-            a_ni: &[f32],
-            delta: &[f32],
-            row: usize,
-            h: &mut [f32],
-            y: &mut [f32],
-            states: RowStates<'_>,
-        ) {
-            forward_row_impl::<true>(s, inp, a_ni, delta, row, h, y, states)
-        }
-        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
-        // above.
-        #[allow(unsafe_code)]
-        return unsafe { avx512(s, inp, a_ni, delta, row, h, y, states) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2_fma() {
-        #[target_feature(enable = "avx2,fma")]
-        #[allow(clippy::too_many_arguments)]
-        fn avx2(
-            s: ScanDims,
-            inp: &ScanSlices<'_>,
-            a_ni: &[f32],
-            delta: &[f32],
-            row: usize,
-            h: &mut [f32],
-            y: &mut [f32],
-            states: RowStates<'_>,
-        ) {
-            forward_row_impl::<true>(s, inp, a_ni, delta, row, h, y, states)
-        }
-        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
-        #[allow(unsafe_code)]
-        return unsafe { avx2(s, inp, a_ni, delta, row, h, y, states) };
-    }
-    forward_row_impl::<false>(s, inp, a_ni, delta, row, h, y, states)
+    simd_dispatch!(forward_row_impl(
+        s: ScanDims,
+        inp: &ScanSlices<'_>,
+        a_ni: &[f32],
+        delta: &[f32],
+        row: usize,
+        h: &mut [f32],
+        y: &mut [f32],
+        states: RowStates<'_>,
+    ))
 }
 
 /// One batch row, state-major: the loops run over the i channels (long, vectorised, no
@@ -659,44 +620,15 @@ fn backward_row(
     out: RowOut<'_>,
     st: &mut BlockState,
 ) {
-    #[cfg(target_arch = "x86_64")]
-    if avx512() {
-        #[target_feature(enable = "avx512f,avx2,fma")]
-        fn avx512(
-            s: ScanDims,
-            inp: &ScanSlices<'_>,
-            a_ni: &[f32],
-            row: usize,
-            up: Upstream<'_>,
-            out: RowOut<'_>,
-            st: &mut BlockState,
-        ) {
-            backward_row_impl::<true>(s, inp, a_ni, row, up, out, st)
-        }
-        // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected just
-        // above.
-        #[allow(unsafe_code)]
-        return unsafe { avx512(s, inp, a_ni, row, up, out, st) };
-    }
-    #[cfg(target_arch = "x86_64")]
-    if avx2_fma() {
-        #[target_feature(enable = "avx2,fma")]
-        fn avx2(
-            s: ScanDims,
-            inp: &ScanSlices<'_>,
-            a_ni: &[f32],
-            row: usize,
-            up: Upstream<'_>,
-            out: RowOut<'_>,
-            st: &mut BlockState,
-        ) {
-            backward_row_impl::<true>(s, inp, a_ni, row, up, out, st)
-        }
-        // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
-        #[allow(unsafe_code)]
-        return unsafe { avx2(s, inp, a_ni, row, up, out, st) };
-    }
-    backward_row_impl::<false>(s, inp, a_ni, row, up, out, st)
+    simd_dispatch!(backward_row_impl(
+        s: ScanDims,
+        inp: &ScanSlices<'_>,
+        a_ni: &[f32],
+        row: usize,
+        up: Upstream<'_>,
+        out: RowOut<'_>,
+        st: &mut BlockState,
+    ))
 }
 
 /// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state
