@@ -4,8 +4,8 @@
 # at N = 10, 50, 100, 200 for the paper and sgm presets on each backend beside the CPU default,
 # and one short training run on the GPU; then one table of what passed and what it measured.
 #
-#   scripts/gpu_check.sh                         # build here (cargo), then run: wgpu and cuda
-#   GPU_CHECK_BACKENDS=wgpu scripts/gpu_check.sh # the wgpu half alone (lavapipe on a CPU box)
+#   scripts/gpu_check.sh                         # build here (cargo), then run on wgpu
+#   GPU_CHECK_BACKENDS="wgpu cuda" scripts/gpu_check.sh  # and on CUDA (its build downloads LLVM)
 #   scripts/gpu_check.sh --pack DIR              # build, copy the executables to DIR, stop
 #   scripts/gpu_check.sh --prebuilt DIR          # run executables packed earlier (no cargo)
 #
@@ -13,12 +13,15 @@
 # with the same features, carry DIR (a few tens of MB) over, run there. The release profile
 # builds everything, so the tests, the bench and the trainer share one Burn build.
 #
-# Environment: GPU_CHECK_BACKENDS (default "wgpu cuda"), GPU_CHECK_AGENTS (default
+# The cuda feature's build downloads an LLVM bundle (tracel-llvm-bundler, for CubeCL's CUDA
+# runtime): it fails on a machine without a network connection, where only wgpu can be checked.
+#
+# Environment: GPU_CHECK_BACKENDS (default "wgpu"), GPU_CHECK_AGENTS (default
 # 10,50,100,200), GPU_CHECK_OUT (where the logs and the table go; default bench/gpu_check).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-backends=(${GPU_CHECK_BACKENDS:-wgpu cuda})
+backends=(${GPU_CHECK_BACKENDS:-wgpu})
 agents="${GPU_CHECK_AGENTS:-10,50,100,200}"
 out="${GPU_CHECK_OUT:-bench/gpu_check}"
 mode=build
