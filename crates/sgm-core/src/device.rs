@@ -27,6 +27,14 @@ pub fn cpu_backend() -> Result<String> {
     }
 }
 
+/// `name` as the tools print it: `cpu` with the backend it stands for, e.g. `cpu (ndarray)`.
+pub fn device_label(name: &str) -> Result<String> {
+    Ok(match name {
+        "cpu" => format!("cpu ({})", cpu_backend()?),
+        other => other.to_string(),
+    })
+}
+
 /// The device called `name`, or an error saying which feature builds it.
 pub fn device(name: &str) -> Result<Device> {
     match name {

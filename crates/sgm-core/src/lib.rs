@@ -27,7 +27,7 @@ pub mod run;
 pub mod score;
 
 pub use baselines::ConstantVelocity;
-pub use device::{DEFAULT_DEVICE, DEVICE_NAMES, cpu_backend, device};
+pub use device::{DEFAULT_DEVICE, DEVICE_NAMES, cpu_backend, device, device_label};
 pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
 pub use metrics::{AgentErrors, MetricSums, Metrics};
 pub use report::{Report, SceneResult};

@@ -194,10 +194,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
     let device = sgm_core::device(&args.device)?;
     device.seed(0);
-    let label = match args.device.as_str() {
-        "cpu" => format!("cpu ({})", sgm_core::cpu_backend()?),
-        other => other.to_string(),
-    };
+    let label = sgm_core::device_label(&args.device)?;
     println!(
         "device {}, batch 1, K 20, T_obs 8, {} timed calls per N; matmul [400x256]x[256x1024]: {:.1} GFLOP/s",
         label,

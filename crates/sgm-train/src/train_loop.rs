@@ -337,10 +337,7 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     // Data-parallel shards on the CPU backends; a GPU device runs one.
     let on_host = sgm_model::mamba::host_kernels_available(&device);
     let shard_count = if on_host { tc.shards } else { 1 };
-    let device_label = match tc.device.as_str() {
-        "cpu" => format!("cpu ({})", sgm_core::cpu_backend()?),
-        other => other.to_string(),
-    };
+    let device_label = sgm_core::device_label(&tc.device)?;
     let progress = Progress::new(tc.epochs, state.epochs_done, opts.quiet);
     progress.note(&format!(
         "{}: {} train / {} val windows, {} parameters, {} steps per epoch, device {} ({} shard{} per batch)",

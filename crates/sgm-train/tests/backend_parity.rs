@@ -52,7 +52,7 @@ fn gpu_name() -> &'static str {
 /// With `SGM_TEST_GPU=cuda` (a build with the `cuda` feature; `scripts/gpu_check.sh` sets it) the
 /// same tests run on CUDA's first GPU instead.
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
-fn wgpu() -> Option<Device> {
+fn gpu() -> Option<Device> {
     if std::env::var("SGM_TEST_GPU").as_deref() == Ok("cuda") {
         #[cfg(feature = "cuda")]
         return Some(Device::cuda(0));
@@ -79,10 +79,10 @@ fn wgpu() -> Option<Device> {
     Some(Device::wgpu(DeviceKind::DefaultDevice))
 }
 
-/// [`wgpu`] where its adapter has f16 (lavapipe does), else `None` with SKIPPED.
+/// [`gpu`] where its adapter has f16 (lavapipe does), else `None` with SKIPPED.
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
-fn wgpu_f16() -> Option<Device> {
-    let gpu = wgpu()?;
+fn gpu_f16() -> Option<Device> {
+    let gpu = gpu()?;
     if let Err(e) = Precision::MixedF16.check(&gpu, gpu_name()) {
         assert!(std::env::var_os("SGM_REQUIRE_WGPU").is_none(), "{e}");
         println!("SKIPPED: this wgpu adapter has no f16 ({e})");
@@ -120,7 +120,7 @@ fn ndarray_and_flex_agree_on_forward_gradients_and_one_training_step() {
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
 #[test]
 fn ndarray_and_the_gpu_agree_on_forward_gradients_and_one_training_step() {
-    let Some(gpu) = wgpu() else { return };
+    let Some(gpu) = gpu() else { return };
     agree(gpu, gpu_name());
 }
 
@@ -234,7 +234,7 @@ fn agree(gpu: Device, name: &str) {
 fn mixed_f16_matches_f32_and_trains() {
     let cfg = model_config();
     let cpu = ndarray();
-    let Some(gpu) = wgpu_f16() else { return };
+    let Some(gpu) = gpu_f16() else { return };
     cpu.seed(5);
     // Off its initialisation: at it the trajectories are the motion prior alone (the heads'
     // last layer is zero), so f16 and f32 would agree whatever the Mamba blocks computed.
@@ -318,7 +318,7 @@ fn mixed_f16_matches_f32_and_trains() {
 #[cfg(any(feature = "wgpu", feature = "cuda"))]
 #[test]
 fn a_mixed_precision_run_on_the_gpu_validates_and_saves_f32_checkpoints() {
-    if wgpu_f16().is_none() {
+    if gpu_f16().is_none() {
         return;
     }
     let data = tempfile::tempdir().unwrap();

@@ -205,24 +205,10 @@ mod tests {
                     m.d.grad(&grads).unwrap().into_data(),
                 ];
                 if bias {
-                    flat.push(
-                        m.out_proj
-                            .bias
-                            .as_ref()
-                            .unwrap()
-                            .grad(&grads)
-                            .unwrap()
-                            .into_data(),
-                    );
-                    flat.push(
-                        m.in_proj
-                            .bias
-                            .as_ref()
-                            .unwrap()
-                            .grad(&grads)
-                            .unwrap()
-                            .into_data(),
-                    );
+                    for linear in [&m.out_proj, &m.in_proj] {
+                        let b = linear.bias.as_ref().unwrap();
+                        flat.push(b.grad(&grads).unwrap().into_data());
+                    }
                 }
                 flat
             };
