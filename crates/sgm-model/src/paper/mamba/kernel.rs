@@ -27,7 +27,8 @@
 //! backward recomputes the forward states of its row first (`[l+1, n, i]`, a few hundred kB)
 //! rather than keeping them from the forward, so a training step holds no `[b, l, i, n]`
 //! tensor at all. `exp` is a branch-free polynomial ([`exp_fast`], relative error < 2·10⁻⁷)
-//! so that those loops vectorise.
+//! so that those loops vectorise; the decays are `2^(Δ · a log₂e)` ([`exp2_poly`]), which
+//! needs no ln 2 reduction.
 //!
 //! Dimension legend: b batch, l length, i channels (d_inner), n state size.
 
@@ -263,25 +264,42 @@ fn exp_poly<const FMA: bool>(x: f32) -> f32 {
     p * scale
 }
 
-/// `⟨a, b⟩` with eight independent partial sums, so that it vectorises (a single running sum
-/// is a serial dependency the compiler may not reorder).
+/// `2ˣ` as [`exp_poly`] takes `eˣ`, for the scan's decays, whose rates carry the `log₂e`
+/// ([`decay_rates`]): `x = k + r` with `|r| ≤ 1/2` is exact (no ln 2 to split), a degree-6
+/// minimax polynomial for `2ʳ` (its own error < 2·10⁻⁹ relative; the result is within f32
+/// rounding, < 2·10⁻⁷), `2ᵏ` in the exponent bits: 6 multiply-adds per state element where
+/// `exp_poly` takes 10. Inputs are clamped to [−125, 127], so the result never is a subnormal
+/// or infinite.
 #[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
-    let tail: f32 = ca
-        .remainder()
-        .iter()
-        .zip(cb.remainder())
-        .map(|(x, y)| x * y)
-        .sum();
-    let mut acc = [0.0f32; 8];
-    for (x, y) in ca.zip(cb) {
-        for k in 0..8 {
-            acc[k] += x[k] * y[k];
-        }
+fn exp2_poly<const FMA: bool>(x: f32) -> f32 {
+    // 1.5·2²³: adding it rounds to an integer and leaves that integer in the low mantissa bits.
+    const SHIFTER: f32 = 12_582_912.0;
+    let x = x.clamp(-125.0, 127.0);
+    let shifted = x + SHIFTER;
+    let k = shifted - SHIFTER;
+    let r = x - k;
+    let mut p: f32 = EXP2_MINIMAX[0];
+    for &coef in &EXP2_MINIMAX[1..] {
+        p = madd::<FMA>(p, r, coef);
     }
-    acc.iter().sum::<f32>() + tail
+    // shifted's bits are SHIFTER's plus k; SHIFTER's shifted by 23 vanish (mod 2³²), leaving k
+    // in the exponent field.
+    let scale = f32::from_bits((shifted.to_bits() << 23).wrapping_add(127 << 23));
+    p * scale
 }
+
+/// `2ʳ ≈ Σ cⱼ rʲ` on `[−1/2, 1/2]`, highest degree first: the minimax (Remez) polynomial of
+/// degree 6 for the relative error (its linear coefficient, 0.693 147 206, rounds to ln 2 in
+/// f32).
+const EXP2_MINIMAX: [f32; 7] = [
+    1.534_581_2e-4,
+    1.339_993_1e-3,
+    9.618_489e-3,
+    5.550_328_8e-2,
+    0.240_226_47,
+    std::f32::consts::LN_2,
+    1.0,
+];
 
 /// Forward scan: writes `y` `[b, l, i]` and, when given, the last states `h_last`
 /// `[b, i, n]`.
@@ -296,25 +314,28 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Opt
         }
         None => (0..b).map(|_| None).collect(),
     };
-    let a_ni = transpose(inp.a, i, n);
+    let a2_ni = decay_rates(inp.a, i, n);
     y.par_chunks_mut(l * i)
         .zip(h_rows)
         .enumerate()
-        .for_each(|(row, (y, h))| {
-            let mut delta = vec![0.0; l * i];
-            inp.row_delta_into(s, row, &mut delta);
-            let mut h_ni = vec![0.0; n * i];
-            if let Some(h0) = inp.h0 {
-                state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, &mut h_ni);
-            }
-            forward_row(s, &inp, &a_ni, &delta, row, &mut h_ni, y, None);
-            if let Some(h) = h {
-                transpose_into(&h_ni, n, i, h);
-            }
-            if let Some(z) = inp.z {
-                gate_in_place(y, &z[rows_of(s, row)]);
-            }
-        });
+        .for_each_init(
+            // Δ and the state of a row, reused by the rows one rayon job runs.
+            || (vec![0.0; l * i], vec![0.0; n * i]),
+            |(delta, h_ni), (row, (y, h))| {
+                inp.row_delta_into(s, row, delta);
+                match inp.h0 {
+                    Some(h0) => state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, h_ni),
+                    None => h_ni.fill(0.0),
+                }
+                forward_row(s, &inp, &a2_ni, delta, row, h_ni, y, None);
+                if let Some(h) = h {
+                    transpose_into(h_ni, n, i, h);
+                }
+                if let Some(z) = inp.z {
+                    gate_in_place(y, &z[rows_of(s, row)]);
+                }
+            },
+        );
 }
 
 /// Whether this CPU runs the kernels' AVX-512 builds (16 lanes; std caches the detection).
@@ -342,7 +363,7 @@ type RowStates<'a> = Option<(&'a mut [f32], &'a mut [f32])>;
 fn forward_row(
     s: ScanDims,
     inp: &ScanSlices<'_>,
-    a_ni: &[f32],
+    a2_ni: &[f32],
     delta: &[f32],
     row: usize,
     h: &mut [f32],
@@ -352,7 +373,7 @@ fn forward_row(
     simd_dispatch!(forward_row_impl(
         s: ScanDims,
         inp: &ScanSlices<'_>,
-        a_ni: &[f32],
+        a2_ni: &[f32],
         delta: &[f32],
         row: usize,
         h: &mut [f32],
@@ -363,16 +384,16 @@ fn forward_row(
 
 /// One batch row, state-major: the loops run over the i channels (long, vectorised, no
 /// horizontal sums) with B_t and C_t broadcast, rather than over the n = 16 states of each
-/// channel. Δ is the row's `[l, i]` (after softplus where that applies), `a_ni` is Aᵀ `[n, i]`,
-/// the output is the one before the gate: `h` `[n, i]` holds h₀ on entry and h_{l−1} on exit;
-/// when `states` is given it receives `[h₀, h₁, …, h_{l−1}]` `[l+1, n, i]` and the decays
-/// `[l, n, i]` for the backward.
+/// channel. Δ is the row's `[l, i]` (after softplus where that applies), `a2_ni` is Aᵀ·log₂e
+/// `[n, i]` ([`decay_rates`]), the output is the one before the gate: `h` `[n, i]` holds h₀
+/// on entry and h_{l−1} on exit; when `states` is given it receives `[h₀, h₁, …, h_{l−1}]`
+/// `[l+1, n, i]` and the decays `[l, n, i]` for the backward.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn forward_row_impl<const FMA: bool>(
     s: ScanDims,
     inp: &ScanSlices<'_>,
-    a_ni: &[f32],
+    a2_ni: &[f32],
     delta: &[f32],
     row: usize,
     h: &mut [f32],
@@ -401,7 +422,7 @@ fn forward_row_impl<const FMA: bool>(
         }
         for k in 0..n {
             let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
-            let a_k = &a_ni[k * i..(k + 1) * i];
+            let a_k = &a2_ni[k * i..(k + 1) * i];
             let h_k = &mut h[k * i..(k + 1) * i];
             match states.as_mut() {
                 None => {
@@ -412,7 +433,7 @@ fn forward_row_impl<const FMA: bool>(
                         .zip(dt_t)
                         .zip(&drive)
                     {
-                        *h = madd::<FMA>(exp_poly::<FMA>(dt * a), *h, dr * bk);
+                        *h = madd::<FMA>(exp2_poly::<FMA>(dt * a), *h, dr * bk);
                         *yv = madd::<FMA>(*h, ck, *yv);
                     }
                 }
@@ -427,7 +448,7 @@ fn forward_row_impl<const FMA: bool>(
                         .zip(dt_t)
                         .zip(&drive)
                     {
-                        *e = exp_poly::<FMA>(dt * a);
+                        *e = exp2_poly::<FMA>(dt * a);
                         *h = madd::<FMA>(*e, *h, dr * bk);
                         *yv = madd::<FMA>(*h, ck, *yv);
                     }
@@ -436,6 +457,16 @@ fn forward_row_impl<const FMA: bool>(
             }
         }
     }
+}
+
+/// Aᵀ·log₂e `[n, i]` from A `[i, n]`: the forward scan takes `e = exp(Δ a) = 2^(Δ · a log₂e)`
+/// ([`exp2_poly`]), with the `log₂e` paid once per rate rather than once per state element.
+fn decay_rates(a: &[f32], i: usize, n: usize) -> Vec<f32> {
+    let mut a2 = transpose(a, i, n);
+    for v in &mut a2 {
+        *v = (*v as f64 * std::f64::consts::LOG2_E) as f32;
+    }
+    a2
 }
 
 /// `v` `[rows, cols]` row-major as `[cols, rows]`.
@@ -473,6 +504,14 @@ fn rows_per_block(b: usize) -> usize {
     b.div_ceil(64).max(1)
 }
 
+/// A, state-major `[n, i]`, for the backward's ∂Δ and ∂A, and its [`decay_rates`] for the
+/// recompute.
+#[derive(Clone, Copy)]
+struct Rates<'a> {
+    a: &'a [f32],
+    a2: &'a [f32],
+}
+
 /// One row's part of the backward's outputs.
 struct RowOut<'a> {
     x: &'a mut [f32],
@@ -492,6 +531,7 @@ struct Upstream<'a> {
 }
 
 /// A block's scratch, reused by its rows, and its partial sums of ∂A (state-major) and ∂D.
+#[derive(Default)]
 struct BlockState {
     /// States `[l+1, n, i]` and decays `[l, n, i]` of the row's recompute.
     hs: Vec<f32>,
@@ -513,23 +553,40 @@ struct BlockState {
 }
 
 impl BlockState {
-    fn new(s: ScanDims) -> Self {
+    /// This thread's block buffers sized for `s`, with ∂A and ∂D zeroed: the large ones (the
+    /// recompute's states and decays, `[l+1, n, i]` and `[l, n, i]`, over 600 kB at the paper
+    /// preset's cycle) are kept per thread between calls rather than allocated and zeroed per
+    /// block, since every element of them is written before it is read.
+    fn take(s: ScanDims) -> Self {
         let ScanDims { l, i, n, .. } = s;
-        Self {
-            hs: vec![0.0; (l + 1) * n * i],
-            es: vec![0.0; l * n * i],
-            h: vec![0.0; n * i],
-            g: vec![0.0; n * i],
-            delta: vec![0.0; l * i],
-            y: vec![0.0; l * i],
-            dy_pre: vec![0.0; l * i],
-            dtx: vec![0.0; i],
-            qa: vec![0.0; i],
-            gb: vec![0.0; i],
-            da_ni: vec![0.0; n * i],
-            dd: vec![0.0; i],
+        let mut st = BLOCK_STATE.take().unwrap_or_default();
+        for (buf, len) in [
+            (&mut st.hs, (l + 1) * n * i),
+            (&mut st.es, l * n * i),
+            (&mut st.h, n * i),
+            (&mut st.g, n * i),
+            (&mut st.delta, l * i),
+            (&mut st.y, l * i),
+            (&mut st.dy_pre, l * i),
+            (&mut st.dtx, i),
+            (&mut st.qa, i),
+            (&mut st.gb, i),
+        ] {
+            buf.resize(len, 0.0);
         }
+        st.da_ni = vec![0.0; n * i];
+        st.dd = vec![0.0; i];
+        st
     }
+
+    /// Hands the buffers back to this thread, less the partial sums (moved out).
+    fn give_back(self) {
+        BLOCK_STATE.set(Some(self));
+    }
+}
+
+thread_local! {
+    static BLOCK_STATE: std::cell::Cell<Option<BlockState>> = const { std::cell::Cell::new(None) };
 }
 
 /// Backward scan: the gradients of every input given `dy` `[b, l, i]` and `dh_last` `[b, i, n]`
@@ -549,6 +606,11 @@ pub fn scan_backward(
         assert_eq!(dh.len(), b * i * n, "fused scan: dh_last");
     }
     let a_ni = transpose(inp.a, i, n);
+    let a2_ni = decay_rates(inp.a, i, n);
+    let rates = Rates {
+        a: &a_ni,
+        a2: &a2_ni,
+    };
     let up = Upstream { dy, dh_last };
     let mut grads = ScanGrads {
         x: vec![0.0; b * l * i],
@@ -588,11 +650,13 @@ pub fn scan_backward(
         .into_par_iter()
         .enumerate()
         .map(|(block, rows)| {
-            let mut st = BlockState::new(s);
+            let mut st = BlockState::take(s);
             for (k, out) in rows.into_iter().enumerate() {
-                backward_row(s, &inp, &a_ni, block * per + k, up, out, &mut st);
+                backward_row(s, &inp, rates, block * per + k, up, out, &mut st);
             }
-            (st.da_ni, st.dd)
+            let partial = (std::mem::take(&mut st.da_ni), std::mem::take(&mut st.dd));
+            st.give_back();
+            partial
         })
         .collect();
     let mut da_ni = vec![0.0; n * i];
@@ -614,7 +678,7 @@ pub fn scan_backward(
 fn backward_row(
     s: ScanDims,
     inp: &ScanSlices<'_>,
-    a_ni: &[f32],
+    rates: Rates<'_>,
     row: usize,
     up: Upstream<'_>,
     out: RowOut<'_>,
@@ -623,7 +687,7 @@ fn backward_row(
     simd_dispatch!(backward_row_impl(
         s: ScanDims,
         inp: &ScanSlices<'_>,
-        a_ni: &[f32],
+        rates: Rates<'_>,
         row: usize,
         up: Upstream<'_>,
         out: RowOut<'_>,
@@ -632,14 +696,15 @@ fn backward_row(
 }
 
 /// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state
-/// k one vectorised pass over the channels, and the two sums over channels (∂B_t, ∂C_t) as dot
-/// products. Writes the row's ∂x, ∂Δ, ∂B, ∂C, ∂h₀ (and ∂z) into `out` and adds its ∂A, ∂D to
-/// the block's.
+/// k one vectorised pass over the channels, in groups of [`LANES`], that also takes the two
+/// sums over channels (∂B_t, ∂C_t) in as many partial sums and carries g back through the
+/// decay (one pass where there were four, each reading g again). Writes the row's ∂x, ∂Δ,
+/// ∂B, ∂C, ∂h₀ (and ∂z) into `out` and adds its ∂A, ∂D to the block's.
 #[inline(always)]
 fn backward_row_impl<const FMA: bool>(
     s: ScanDims,
     inp: &ScanSlices<'_>,
-    a_ni: &[f32],
+    rates: Rates<'_>,
     row: usize,
     up: Upstream<'_>,
     out: RowOut<'_>,
@@ -666,7 +731,8 @@ fn backward_row_impl<const FMA: bool>(
         Some(h0) => state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, h),
         None => h.fill(0.0),
     }
-    forward_row_impl::<FMA>(s, inp, a_ni, delta, row, h, y, Some((hs, es)));
+    forward_row_impl::<FMA>(s, inp, rates.a2, delta, row, h, y, Some((hs, es)));
+    let a_ni = rates.a;
     // Through the gate: ∂y_pre and ∂z.
     let rows = rows_of(s, row);
     let dy: &[f32] = match (inp.z, out.z) {
@@ -711,29 +777,59 @@ fn backward_row_impl<const FMA: bool>(
             let a_k = &a_ni[k * i..(k + 1) * i];
             let g_k = &mut g[k * i..(k + 1) * i];
             let da_k = &mut da_ni[k * i..(k + 1) * i];
-            // g ← ∂L/∂h_t; q = g ⊙ e_t ⊙ h_{t−1}; the per-channel accumulations.
-            for (((((((g, da), qa), gb), &dyv), &e), &hp), (&a, &dt)) in g_k
-                .iter_mut()
-                .zip(da_k.iter_mut())
-                .zip(qa.iter_mut())
-                .zip(gb.iter_mut())
-                .zip(dy_t)
-                .zip(e_k)
-                .zip(h_prev)
-                .zip(a_k.iter().zip(dt_t))
-            {
-                let gv = madd::<FMA>(dyv, ck, *g);
-                *g = gv;
-                let q = gv * e * hp;
-                *da = madd::<FMA>(dt, q, *da);
-                *qa = madd::<FMA>(q, a, *qa);
-                *gb = madd::<FMA>(gv, bk, *gb);
+            // One pass over the channels: g ← ∂L/∂h_t; q = g ⊙ e_t ⊙ h_{t−1}; the per-channel
+            // accumulations; the two sums over channels, ∂B_t = ⟨Δx, g⟩ and ∂C_t = ⟨∂y, h_t⟩,
+            // in [`LANES`] partial sums; and g ← g ⊙ e_t (∂L/∂h_{t−1}).
+            let mut sum_b = [0.0f32; LANES];
+            let mut sum_c = [0.0f32; LANES];
+            let groups = i / LANES;
+            for group in 0..groups {
+                let at = group * LANES..(group + 1) * LANES;
+                // The written streams as local arrays, so that the compiler sees no aliasing
+                // and vectorises the group.
+                let mut g = lanes(&g_k[at.clone()]);
+                let mut da = lanes(&da_k[at.clone()]);
+                let mut q_a = lanes(&qa[at.clone()]);
+                let mut g_b = lanes(&gb[at.clone()]);
+                let (dyv, e, hp, ht) = (
+                    lanes(&dy_t[at.clone()]),
+                    lanes(&e_k[at.clone()]),
+                    lanes(&h_prev[at.clone()]),
+                    lanes(&h_t[at.clone()]),
+                );
+                let (a, dt, dx) = (
+                    lanes(&a_k[at.clone()]),
+                    lanes(&dt_t[at.clone()]),
+                    lanes(&dtx[at.clone()]),
+                );
+                for j in 0..LANES {
+                    let gv = madd::<FMA>(dyv[j], ck, g[j]);
+                    let q = gv * e[j] * hp[j];
+                    da[j] = madd::<FMA>(dt[j], q, da[j]);
+                    q_a[j] = madd::<FMA>(q, a[j], q_a[j]);
+                    g_b[j] = madd::<FMA>(gv, bk, g_b[j]);
+                    sum_b[j] = madd::<FMA>(dx[j], gv, sum_b[j]);
+                    sum_c[j] = madd::<FMA>(dyv[j], ht[j], sum_c[j]);
+                    g[j] = gv * e[j];
+                }
+                g_k[at.clone()].copy_from_slice(&g);
+                da_k[at.clone()].copy_from_slice(&da);
+                qa[at.clone()].copy_from_slice(&q_a);
+                gb[at].copy_from_slice(&g_b);
             }
-            out.b[t * n + k] = dot(dtx, g_k);
-            out.c[t * n + k] = dot(dy_t, h_t);
-            for (g, &e) in g_k.iter_mut().zip(e_k) {
-                *g *= e;
+            let (mut tail_b, mut tail_c) = (0.0f32, 0.0f32);
+            for c in groups * LANES..i {
+                let gv = madd::<FMA>(dy_t[c], ck, g_k[c]);
+                let q = gv * e_k[c] * h_prev[c];
+                da_k[c] = madd::<FMA>(dt_t[c], q, da_k[c]);
+                qa[c] = madd::<FMA>(q, a_k[c], qa[c]);
+                gb[c] = madd::<FMA>(gv, bk, gb[c]);
+                tail_b = madd::<FMA>(dtx[c], gv, tail_b);
+                tail_c = madd::<FMA>(dy_t[c], h_t[c], tail_c);
+                g_k[c] = gv * e_k[c];
             }
+            out.b[t * n + k] = sum_b.iter().sum::<f32>() + tail_b;
+            out.c[t * n + k] = sum_c.iter().sum::<f32>() + tail_c;
         }
         for c in 0..i {
             out.delta[at + c] = x_t[c] * gb[c] + qa[c];
@@ -750,6 +846,18 @@ fn backward_row_impl<const FMA: bool>(
     if let Some(dh0) = out.h0 {
         transpose_into(g, n, i, dh0);
     }
+}
+
+/// Channels per group of the backward's fused pass: one AVX-512 register, two AVX2 ones; as
+/// many partial sums of ∂B_t and ∂C_t.
+const LANES: usize = 16;
+
+/// A group of [`LANES`] channels as an array.
+#[inline(always)]
+fn lanes(v: &[f32]) -> [f32; LANES] {
+    let mut out = [0.0; LANES];
+    out.copy_from_slice(v);
+    out
 }
 
 /// The element range of batch row `row` in a `[b, l, i]` tensor.
@@ -904,6 +1012,34 @@ mod tests {
     }
 
     #[test]
+    fn exp2_poly_matches_std() {
+        let mut worst = 0.0f64;
+        for k in 0..=200_000 {
+            let x = -125.0 + 252.0 * k as f32 / 200_000.0;
+            for got in [exp2_poly::<false>(x), exp2_fma(x)] {
+                let want = (x as f64).exp2();
+                worst = worst.max(((got as f64 - want) / want).abs());
+            }
+        }
+        assert!(worst < 2e-7, "worst relative error {worst:e}");
+        assert_eq!(exp2_poly::<false>(0.0), 1.0);
+        assert_eq!(exp2_poly::<false>(-3.0), 0.125);
+        assert_eq!(exp2_poly::<false>(-1000.0), exp2_poly::<false>(-125.0));
+        assert!(exp2_poly::<false>(-125.0) > 0.0 && exp2_poly::<false>(1000.0).is_finite());
+    }
+
+    /// [`exp2_poly`] with FMA where the CPU has it (the build the scan runs), else without.
+    fn exp2_fma(x: f32) -> f32 {
+        #[inline(always)]
+        fn body<const FMA: bool>(x: &mut f32) {
+            *x = exp2_poly::<FMA>(*x);
+        }
+        let mut v = x;
+        (|v: &mut f32| simd_dispatch!(body(v: &mut f32)))(&mut v);
+        v
+    }
+
+    #[test]
     fn forward_matches_an_f64_recurrence() {
         for s in [
             ScanDims {
@@ -976,6 +1112,46 @@ mod tests {
             );
             assert!(y.iter().any(|v| *v != 0.0));
         }
+    }
+
+    /// The backward keeps its large buffers per thread between calls: a call that finds them
+    /// longer than it needs and full of another call's values gives exactly what a call on a
+    /// fresh thread gives.
+    #[test]
+    fn the_backward_s_reused_buffers_leave_no_trace() {
+        let small = ScanDims {
+            b: 2,
+            l: 5,
+            i: 33,
+            n: 4,
+        };
+        let large = ScanDims {
+            b: 3,
+            l: 9,
+            i: 40,
+            n: 16,
+        };
+        let run = |s: ScanDims| {
+            let own = Owned::gated(s);
+            let dy = values(s.b * s.l * s.i, 9, -1.0, 1.0);
+            let dh = values(s.b * s.i * s.n, 10, -1.0, 1.0);
+            scan_backward(s, own.slices(), &dy, Some(&dh))
+        };
+        // One worker per pool, so that every block of a call runs on that pool's one thread.
+        let pool = || {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(1)
+                .build()
+                .expect("a rayon pool")
+        };
+        let fresh = pool().install(|| run(small));
+        let reused = pool().install(|| {
+            let first = run(large);
+            assert!(first.x.iter().any(|v| *v != 0.0));
+            run(small)
+        });
+        assert_eq!(reused, fresh);
+        assert!(fresh.delta.iter().any(|v| *v != 0.0));
     }
 
     /// Every gradient against central differences of the f64 recurrence, for the loss
