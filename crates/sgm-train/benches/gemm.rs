@@ -15,52 +15,19 @@
 //! a rate in cache, an upper bound of what the mixer sees. Burn's matmul includes reading the
 //! product back to the host.
 
-use std::time::Instant;
+mod common;
 
 use anyhow::Result;
 use burn::prelude::*;
 use clap::Parser;
+use common::{Args, best, block_rows, cpu_name, values};
 use sgm_model::mamba::host_mixer::gemm_rows;
-
-#[derive(Debug, Parser)]
-struct Args {
-    /// Agents in the scene the shapes come from.
-    #[arg(long, default_value_t = 50)]
-    agents: usize,
-    /// Timed calls per shape and candidate (the best counts).
-    #[arg(long, default_value_t = 20)]
-    repeats: usize,
-    /// Passed by `cargo bench`.
-    #[arg(long, hide = true)]
-    bench: bool,
-}
-
-/// Best seconds of `repeats` calls of `f`, after one untimed call.
-fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    (0..repeats.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
-fn values(len: usize, salt: usize) -> Vec<f32> {
-    (0..len)
-        .map(|v| ((v * 7 + salt * 13) % 97) as f32 / 97.0 - 0.5)
-        .collect()
-}
 
 fn main() -> Result<()> {
     let args = Args::parse();
     let (d, i, n, q) = (256, 512, 16, 16);
     let p = q + 2 * n;
-    let rows = |seqs: usize, len: usize| {
-        let per_block = seqs.div_ceil(2).min(256usize.div_ceil(len)).max(1);
-        per_block * len
-    };
+    let rows = |seqs: usize, len: usize| block_rows(seqs, len) * len;
     let (tokens, cycle) = (rows(args.agents, 9), 2 * rows(args.agents, 9));
     let global = rows(8, args.agents);
     let shapes = [
@@ -82,14 +49,7 @@ fn main() -> Result<()> {
         .num_threads(1)
         .build_global()
         .ok();
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
+    let cpu = cpu_name();
     println!(
         "GEMM GFLOP/s, one thread, best of {} calls, paper preset shapes at N = {}; {cpu}",
         args.repeats, args.agents
@@ -101,7 +61,7 @@ fn main() -> Result<()> {
     #[allow(deprecated)]
     let devices = [Device::ndarray(), Device::flex()];
     for (name, m, k, nn) in shapes {
-        let (a, w) = (values(m * k, 1), values(k * nn, 2));
+        let (a, w) = (values(m * k, 1, -0.5, 0.5), values(k * nn, 2, -0.5, 0.5));
         let mut out = vec![0.0f32; m * nn];
         let flops = 2.0 * (m * k * nn) as f64 / 1e9;
         let ours = best(args.repeats, || {

@@ -12,64 +12,25 @@
 //! global scan's block half of its 8 sequences of N agents; i 512, n 16. The time is the best
 //! of `--repeats` calls (each after one untimed call) over the block's b·l·i·n state elements.
 
-use std::time::Instant;
+mod common;
 
 use anyhow::Result;
 use clap::Parser;
+use common::{Args, best, block_rows, cpu_name, values};
 use sgm_model::mamba::kernel::{ScanDims, ScanSlices, scan_backward, scan_forward};
-
-#[derive(Debug, Parser)]
-struct Args {
-    /// Agents in the scene the shapes come from.
-    #[arg(long, default_value_t = 50)]
-    agents: usize,
-    /// Timed calls per shape (the best counts).
-    #[arg(long, default_value_t = 20)]
-    repeats: usize,
-    /// Passed by `cargo bench`.
-    #[arg(long, hide = true)]
-    bench: bool,
-}
-
-/// Best seconds of `repeats` calls of `f`, after one untimed call.
-fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
-    f();
-    (0..repeats.max(1))
-        .map(|_| {
-            let start = Instant::now();
-            f();
-            start.elapsed().as_secs_f64()
-        })
-        .fold(f64::INFINITY, f64::min)
-}
-
-/// `len` values in `[lo, hi)`, deterministic.
-fn values(len: usize, salt: usize, lo: f32, hi: f32) -> Vec<f32> {
-    (0..len)
-        .map(|v| lo + (hi - lo) * ((v * 7 + salt * 13) % 97) as f32 / 97.0)
-        .collect()
-}
 
 fn main() -> Result<()> {
     let args = Args::parse();
     let (i, n) = (512, 16);
-    let half = |seqs: usize, len: usize| seqs.div_ceil(2).min(256usize.div_ceil(len)).max(1);
     let shapes = [
-        ("triplet cycle", half(args.agents, 9), 18),
-        ("global scan", half(8, args.agents), args.agents),
+        ("triplet cycle", block_rows(args.agents, 9), 18),
+        ("global scan", block_rows(8, args.agents), args.agents),
     ];
     rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build_global()
         .ok();
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|c| {
-            c.lines()
-                .find(|l| l.starts_with("model name"))
-                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown CPU".into());
+    let cpu = cpu_name();
     println!(
         "Fused scan, one thread, best of {} calls, paper preset blocks at N = {}; {cpu}",
         args.repeats, args.agents

@@ -386,9 +386,10 @@ fn sized(buf: &mut Vec<f32>, len: usize) -> &mut [f32] {
     &mut buf[..len]
 }
 
-/// Rows per block: about [`BLOCK_TOKENS`] tokens, and at least one block per thread while
-/// there are rows to split.
-fn rows_per_block(b: usize, l: usize, threads: usize) -> usize {
+/// Rows per block of [`HostMixer::forward`] over `b` sequences of `l` tokens on `threads`
+/// threads: about [`BLOCK_TOKENS`] tokens, and at least one block per thread while there are
+/// rows to split (the benches size their shapes by it).
+pub fn rows_per_block(b: usize, l: usize, threads: usize) -> usize {
     let by_cache = BLOCK_TOKENS.div_ceil(l).max(1);
     let by_threads = b.div_ceil(threads.max(1)).max(1);
     by_cache.min(by_threads)

@@ -1,0 +1,57 @@
+//! What the kernel benches (`gemm`, `scan`) share: their arguments, the timing, the inputs,
+//! the CPU's name, and the block the host mixer hands one thread.
+
+use std::time::Instant;
+
+use clap::Parser;
+
+/// The kernel benches' arguments.
+#[derive(Debug, Parser)]
+pub struct Args {
+    /// Agents in the scene the shapes come from.
+    #[arg(long, default_value_t = 50)]
+    pub agents: usize,
+    /// Timed calls per shape and candidate (the best counts).
+    #[arg(long, default_value_t = 20)]
+    pub repeats: usize,
+    /// Passed by `cargo bench`.
+    #[arg(long, hide = true)]
+    pub bench: bool,
+}
+
+/// Best seconds of `repeats` calls of `f`, after one untimed call.
+pub fn best(repeats: usize, mut f: impl FnMut()) -> f64 {
+    f();
+    (0..repeats.max(1))
+        .map(|_| {
+            let start = Instant::now();
+            f();
+            start.elapsed().as_secs_f64()
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// `len` values in `[lo, hi)`, deterministic.
+pub fn values(len: usize, salt: usize, lo: f32, hi: f32) -> Vec<f32> {
+    (0..len)
+        .map(|v| lo + (hi - lo) * ((v * 7 + salt * 13) % 97) as f32 / 97.0)
+        .collect()
+}
+
+/// The CPU's model name, from `/proc/cpuinfo`.
+pub fn cpu_name() -> String {
+    std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|c| {
+            c.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Sequences per block when the host mixer splits `seqs` sequences of `len` tokens on the
+/// two threads these benches model.
+pub fn block_rows(seqs: usize, len: usize) -> usize {
+    sgm_model::mamba::host_mixer::rows_per_block(seqs, len, 2)
+}
