@@ -177,6 +177,11 @@ pub struct SgmConfig {
     /// Scan evaluation inside every Mamba block.
     #[config(default = "ScanKind::Fused")]
     pub scan: ScanKind,
+    /// Training on the CPU backends runs each Mamba mixer as one op with its own backward
+    /// (`MambaConfig::fused_mixer`); false: autodiff over the mixer's ops, the reference path.
+    /// Changes no value beyond float rounding.
+    #[config(default = true)]
+    pub fused_mixer: bool,
     /// Edge-weight constants.
     #[config(default = "InteractionGraphConfig::new()")]
     pub graph: InteractionGraphConfig,
@@ -282,6 +287,7 @@ impl SgmConfig {
             .with_d_conv(self.d_conv)
             .with_expand(self.expand)
             .with_scan(self.scan)
+            .with_fused_mixer(self.fused_mixer)
     }
 
     /// Whether the model mixes agents at every step with `g` (`global_scan` on and

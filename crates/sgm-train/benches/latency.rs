@@ -13,10 +13,13 @@
 //! untimed warm-up call per (preset, N). Prints median and p95 per N, the analytic FLOPs of the
 //! Mamba mixers in that forward (`SgmConfig::mixer_flops`, the bulk of the arithmetic) and the
 //! rate they imply, the log-log slope between N = 50 and the largest N, and a matmul rate
-//! measured in the same run. Then training throughput: full steps (forward, loss, backward,
-//! global-norm clip, AdamW) of `configs/quick/eth.toml`'s model and optimiser (cpu preset, 32
-//! scenes per batch) on synthetic scenes of `--train-agents` walkers, in agent-windows per
-//! second (one agent-window = one agent's observed-plus-future window in a batch).
+//! measured in the same run. Then training throughput per preset (`--train-presets`): full
+//! steps (forward, loss, backward, global-norm clip, AdamW) of `configs/eth.toml`'s optimiser
+//! and batch of 64 scenes for the paper-sized presets (`sgm`, the file's own, and `paper`), and
+//! of `configs/quick/eth.toml`'s (32 scenes) for `cpu`, on synthetic scenes of
+//! `--train-agents` walkers, in agent-windows per second (one agent-window = one agent's
+//! observed-plus-future window in a batch), with each Mamba mixer as one training op and, with
+//! `--train-reference`, beside Burn's autodiff over its ops (`fused_mixer = false`).
 
 use std::time::Instant;
 
@@ -54,6 +57,12 @@ struct Args {
     /// Timed training steps (after one untimed); 0 skips the training rows.
     #[arg(long, default_value_t = 5)]
     train_steps: usize,
+    /// Presets of the training rows: paper, sgm (configs/eth.toml), cpu (configs/quick/eth.toml).
+    #[arg(long, value_delimiter = ',', default_value = "paper,sgm,cpu")]
+    train_presets: Vec<String>,
+    /// Also time each training row with autodiff over the mixers' ops (`fused_mixer = false`).
+    #[arg(long)]
+    train_reference: bool,
     /// Data-parallel shards of the training batch (default: the config's `train.shards`).
     #[arg(long)]
     train_shards: Option<usize>,
@@ -118,19 +127,39 @@ fn synthetic_batch(
     }
 }
 
-/// Training throughput of the quick eth config: (agent-windows per second, ms per step, scenes
-/// per batch, shards).
-fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize, usize)> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs/quick/eth.toml");
-    let file = TrainFile::load(std::path::Path::new(path))?;
+/// One training row: (agent-windows per second, ms per step, scenes per batch, shards).
+struct TrainRow {
+    rate: f64,
+    ms: f64,
+    scenes: usize,
+    shards: usize,
+    params: usize,
+}
+
+/// Training throughput of `preset` with the optimiser and batch of its config file
+/// (`configs/eth.toml` for the paper-sized presets, `configs/quick/eth.toml` for `cpu`), each
+/// mixer as one training op when `fused_mixer`.
+fn train_throughput(
+    args: &Args,
+    preset: &str,
+    fused_mixer: bool,
+    device: &Device,
+) -> Result<TrainRow> {
+    let (path, file) = train_file(preset)?;
     let sgm_data::dataset::DatasetConfig::EthUcy(data) = &file.data else {
         anyhow::bail!("{path}: expected an eth_ucy config");
     };
     let spec = data.window_spec();
     let (t_obs, t_pred) = (spec.t_obs, spec.t_pred);
-    let cfg = file.model.resolve(t_obs, t_pred, data.dt as f64)?;
+    let mut model_file = file.model.clone();
+    model_file.preset = preset.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let cfg = model_file
+        .resolve(t_obs, t_pred, data.dt as f64)?
+        .with_fused_mixer(fused_mixer);
     let device = device.clone().autodiff();
+    device.seed(0);
     let mut model = cfg.init(&device);
+    let params = model.num_params();
     let mut optim = sgm_train::train_loop::optimizer(&file.train)?;
     let step_cfg = StepConfig {
         loss: file.train.loss(),
@@ -161,12 +190,27 @@ fn train_throughput(args: &Args, device: &Device) -> Result<(f64, f64, usize, us
     let secs = start.elapsed().as_secs_f64();
     drop(model);
     let windows = (scenes * args.train_agents * args.train_steps) as f64;
-    Ok((
-        windows / secs,
-        secs * 1000.0 / args.train_steps as f64,
+    Ok(TrainRow {
+        rate: windows / secs,
+        ms: secs * 1000.0 / args.train_steps as f64,
         scenes,
         shards,
-    ))
+        params,
+    })
+}
+
+/// The config file a preset's training row takes its optimiser and batch from, and its path
+/// relative to the repository.
+fn train_file(preset: &str) -> Result<(&'static str, TrainFile)> {
+    let rel = match preset {
+        "cpu" => "configs/quick/eth.toml",
+        "sgm" | "paper" => "configs/eth.toml",
+        other => anyhow::bail!("--train-presets: unknown preset {other:?} (paper, sgm, cpu)"),
+    };
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .join(rel);
+    Ok((rel, TrainFile::load(&path)?))
 }
 
 fn quantile(sorted: &[f64], q: f64) -> f64 {
@@ -237,12 +281,35 @@ fn main() -> Result<()> {
     if !slopes.is_empty() {
         println!("\nlog-log slope of the median: {}", slopes.join("; "));
     }
-    if args.train_steps > 0 {
-        let (rate, ms, scenes, shards) = train_throughput(&args, &device)?;
+    if args.train_steps > 0 && !args.train_presets.is_empty() {
         println!(
-            "\ntraining, configs/quick/eth.toml (cpu preset), {scenes} scenes x {} agents per batch in {shards} shard(s), {} timed steps: {ms:.0} ms per step, {rate:.0} agent-windows/s",
+            "\ntraining steps (forward, loss, backward, clip, AdamW), {} agents per scene, {} timed steps after one untimed",
             args.train_agents, args.train_steps
         );
+        println!(
+            "| preset | config | params | mixer | scenes | shards | ms per step | agent-windows/s |"
+        );
+        println!("|---|---|---|---|---|---|---|---|");
+        let routes: &[bool] = if args.train_reference {
+            &[true, false]
+        } else {
+            &[true]
+        };
+        for preset in &args.train_presets {
+            for &fused in routes {
+                let row = train_throughput(&args, preset, fused, &device)?;
+                println!(
+                    "| {preset} | {} | {} | {} | {} | {} | {:.0} | {:.0} |",
+                    train_file(preset)?.0,
+                    row.params,
+                    if fused { "one op" } else { "autodiff ops" },
+                    row.scenes,
+                    row.shards,
+                    row.ms,
+                    row.rate
+                );
+            }
+        }
     }
     Ok(())
 }

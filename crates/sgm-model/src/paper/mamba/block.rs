@@ -31,7 +31,7 @@ use super::conv::causal_conv_silu;
 use super::cycle::combine_halves;
 use super::fused::{
     fused_scan_available, host_inference_available, host_kernels_available,
-    selective_scan_fused_gated, selective_scan_fused_gated_stateless,
+    host_training_available, selective_scan_fused_gated, selective_scan_fused_gated_stateless,
 };
 use super::host_mixer::HostMixerOps;
 use super::scan::{ScanInput, selective_scan, selective_scan_naive};
@@ -91,6 +91,12 @@ pub struct MambaConfig {
     /// Scan evaluation.
     #[config(default = "ScanKind::Fused")]
     pub scan: ScanKind,
+    /// With the fused scan, training on the CPU backends runs the whole mixer as one op with
+    /// a hand-written backward ([`super::train_mixer`]); false: Burn's autodiff over the
+    /// mixer's ops (the fused scan and conv among Burn's), the reference it is tested against.
+    /// Inference is one host pass either way.
+    #[config(default = true)]
+    pub fused_mixer: bool,
 }
 
 impl MambaConfig {
@@ -188,6 +194,7 @@ impl MambaConfig {
             d_state: n,
             dt_rank: r,
             scan: self.scan,
+            fused_mixer: self.fused_mixer,
         }
     }
 }
@@ -216,6 +223,9 @@ pub struct MambaBlock {
     /// Scan evaluation (not a parameter: not saved in records).
     #[module(skip)]
     pub scan: ScanKind,
+    /// Training runs the mixer as one op ([`MambaConfig::fused_mixer`]; not saved in records).
+    #[module(skip)]
+    pub fused_mixer: bool,
 }
 
 /// Recurrent state of a [`MambaBlock`] between calls: what `step` needs to continue a sequence.
@@ -344,12 +354,15 @@ impl MambaBlock {
         (self.out_proj.forward(y_bli).cast(io), state)
     }
 
-    /// Whether a forward of `x` from the zero state runs as one host pass
-    /// ([`HostMixer`](super::host_mixer::HostMixer)): with
-    /// the fused scan, on a plain (non-autodiff) CPU backend with the host kernels, in f32.
-    fn host_route(&self, x: &Tensor<3>) -> bool {
+    /// Whether a forward of `x` from the zero state runs as one host op
+    /// ([`HostMixer`](super::host_mixer::HostMixer)): with the fused scan, in f32, on a plain
+    /// (non-autodiff) CPU backend with the host kernels, or under autodiff over one with
+    /// [`fused_mixer`](Self::fused_mixer) ([`super::train_mixer`]).
+    pub(crate) fn host_route(&self, x: &Tensor<3>) -> bool {
+        let device = x.device();
         self.scan == ScanKind::Fused
-            && host_inference_available(&x.device())
+            && (host_inference_available(&device)
+                || (self.fused_mixer && host_training_available(&device)))
             && [x.dtype(), self.proj_dtype(), self.scan_dtype()] == [DType::F32; 3]
     }
 
@@ -598,8 +611,9 @@ mod tests {
         MambaConfig::new(8).with_d_state(4).with_d_conv(3)
     }
 
-    /// The host pass ([`HostMixer`](super::super::host_mixer::HostMixer)) on a plain device (ndarray, and flex where it is built) equals the tensor route (the same
-    /// parameters under autodiff, which never takes it), for a plain forward and a cycle, with
+    /// The host pass ([`HostMixer`](super::super::host_mixer::HostMixer)) on a plain device
+    /// (ndarray, and flex where it is built) equals the tensor route (the same parameters
+    /// under autodiff with `fused_mixer` off), for a plain forward and a cycle, with
     /// and without the projections' and the conv's biases, across block splits.
     #[test]
     fn the_host_pass_equals_the_tensor_route() {
@@ -623,7 +637,8 @@ mod tests {
                 .with_d_state(4)
                 .with_bias(bias)
                 .with_conv_bias(conv_bias);
-            let tensors = cfg.init(&device.clone().autodiff());
+            let mut tensors = cfg.init(&device.clone().autodiff());
+            tensors.fused_mixer = false;
             let host = tensors.valid();
             let x = Tensor::<3>::random([b, l, 16], Distribution::Normal(0.0, 1.0), &device);
             let x_ad = Tensor::<3>::from_data(x.to_data(), &device.clone().autodiff());

@@ -501,6 +501,12 @@ pub fn host_inference_available(device: &Device) -> bool {
     !matches!(device.as_dispatch(), DispatchDevice::Autodiff(_)) && host_kernels_available(device)
 }
 
+/// Whether `device` is autodiff over a CPU backend with the host kernels in this build: where
+/// a mixer's training forward runs as one op with its own backward ([`super::train_mixer`]).
+pub fn host_training_available(device: &Device) -> bool {
+    matches!(device.as_dispatch(), DispatchDevice::Autodiff(_)) && host_kernels_available(device)
+}
+
 fn host_route(device: &DispatchDevice) -> bool {
     #[allow(unreachable_patterns)]
     match device {

@@ -31,12 +31,15 @@
 // NdArray, the CI backend, is deprecated in Burn 0.22 (the route names it).
 #![allow(deprecated)]
 
+use std::borrow::Cow;
+
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Backend, TensorMetadata, backend_extension};
 use rayon::prelude::*;
 
 use super::conv::{ConvDims, ConvSlices, conv_silu_forward_into};
 use super::fused::{HostWriter, host_slice};
+use super::gemm::{Mat, gemm};
 use super::kernel::{ScanDims, ScanSlices, scan_forward};
 
 /// Sizes of one mixer.
@@ -98,15 +101,56 @@ pub enum Sequence {
     },
 }
 
+impl Sequence {
+    /// The scanned length of a sequence of `l` tokens: l, or 2l for the cycle.
+    pub fn len(self, l: usize) -> usize {
+        match self {
+            Sequence::Plain => l,
+            Sequence::Cycle { .. } => 2 * l,
+        }
+    }
+
+    /// The token read at step `t` of the scan over `l` tokens: step t of the cycle is token
+    /// l − 1 − t (the flipped half), then t − l.
+    pub fn token(self, l: usize, t: usize) -> usize {
+        match self {
+            Sequence::Plain => t,
+            Sequence::Cycle { .. } if t < l => l - 1 - t,
+            Sequence::Cycle { .. } => t - l,
+        }
+    }
+}
+
+/// Eq. 10 over `rows` rows of the gated scan output `y` `[rows, 2l, i]`:
+/// `out [rows, l, i] = g·y[l + t] + (1 − g)·y[l − 1 − t]`.
+pub(crate) fn combine_cycle(y: &[f32], rows: usize, l: usize, i: usize, g: f32, out: &mut [f32]) {
+    let s = 2 * l;
+    for row in 0..rows {
+        for t in 0..l {
+            let fwd = &y[(row * s + l + t) * i..][..i];
+            let bwd = &y[(row * s + l - 1 - t) * i..][..i];
+            let c_t = &mut out[(row * l + t) * i..][..i];
+            for ((c, &f), &b) in c_t.iter_mut().zip(fwd).zip(bwd) {
+                *c = f * g + b * (1.0 - g);
+            }
+        }
+    }
+}
+
+/// The number of tensor inputs of [`HostMixerOps::host_mixer_forward`].
+pub(crate) const MIXER_INPUTS: usize = 13;
+
 /// The host pass as a Burn backend-extension op on the CPU backends, so that it reads the
 /// parameters in place: NdArray's generic `into_data` copies a shared array (a module's
-/// parameter) element by element, which cost more than the mixer itself.
-#[backend_extension(NdArray: cfg(feature = "ndarray"), Flex: cfg(feature = "flex"))]
+/// parameter) element by element, which cost more than the mixer itself. Under autodiff
+/// (`Autodiff` over NdArray or Flex) the same op records its own backward node
+/// ([`super::train_mixer`]), so that training runs the whole mixer as one op too.
+#[backend_extension(NdArray: cfg(feature = "ndarray"), Flex: cfg(feature = "flex"), Autodiff)]
 pub trait HostMixerOps: Backend {
     /// [`HostMixer::forward`] on the parameters of a [`MambaBlock`](super::MambaBlock):
     /// `in_b` and `out_b` are read only with `proj_bias`, `theta` (σ(θ) is the forward half's
     /// weight, Eq. 10) only with `cycle`; without them any tensor will do (Burn's extension
-    /// routing takes tensors, not optional ones).
+    /// routing takes tensors, not optional ones) and gets no gradient.
     ///
     /// # Shapes
     /// - `x`: `[b, l, d]`; `in_w` `[d, 2i]`, `in_b` `[2i]`, `conv_w` `[i, 1, k]`, `conv_b` `[i]`,
@@ -131,13 +175,63 @@ pub trait HostMixerOps: Backend {
         proj_bias: bool,
         cycle: bool,
     ) -> FloatTensor<Self> {
+        let inputs = [
+            x, in_w, in_b, conv_w, conv_b, x_w, dt_w, dt_b, a_log, d, out_w, out_b, theta,
+        ];
+        let host = MixerInputs::read::<Self>(&inputs, proj_bias, cycle);
+        let y = host.mixer().forward(&host.x, host.b, host.l, host.sequence);
+        let shape = [host.b, host.l, host.dims.d];
+        drop(host);
+        HostWriter::<Self>::like(&inputs[0]).write(y, shape)
+    }
+}
+
+/// The op's tensors on the host (borrowed in place where contiguous), with their sizes.
+pub(crate) struct MixerInputs<'t> {
+    /// x `[b, l, d]`.
+    pub(crate) x: Cow<'t, [f32]>,
+    /// Batch rows and length.
+    pub(crate) b: usize,
+    pub(crate) l: usize,
+    /// The mixer's sizes.
+    pub(crate) dims: MixerDims,
+    /// The scanned sequence.
+    pub(crate) sequence: Sequence,
+    params: [Cow<'t, [f32]>; 8],
+    in_b: Option<Cow<'t, [f32]>>,
+    out_b: Option<Cow<'t, [f32]>>,
+    a: Vec<f32>,
+}
+
+impl<'t> MixerInputs<'t> {
+    /// Reads the [`MIXER_INPUTS`] tensors of [`HostMixerOps::host_mixer_forward`], in its
+    /// argument order.
+    pub(crate) fn read<B: Backend>(
+        t: &'t [FloatTensor<B>; MIXER_INPUTS],
+        proj_bias: bool,
+        cycle: bool,
+    ) -> Self {
+        let [
+            x,
+            in_w,
+            in_b,
+            conv_w,
+            conv_b,
+            x_w,
+            dt_w,
+            dt_b,
+            a_log,
+            d,
+            out_w,
+            out_b,
+            theta,
+        ] = t;
         let shape = x.shape();
         assert_eq!(
             shape.num_dims(),
             3,
             "host mixer: x must be [b, l, d], got {shape:?}"
         );
-        let (b, l) = (shape[0], shape[1]);
         let [i, n] = [a_log.shape()[0], a_log.shape()[1]];
         let dims = MixerDims {
             d: shape[2],
@@ -146,12 +240,9 @@ pub trait HostMixerOps: Backend {
             q: dt_w.shape()[0],
             k: conv_w.shape().num_elements() / i.max(1),
         };
-        let a: Vec<f32> = host_slice::<Self>(&a_log)
-            .iter()
-            .map(|v| -v.exp())
-            .collect();
+        let a = host_slice::<B>(a_log).iter().map(|v| -v.exp()).collect();
         let sequence = if cycle {
-            let theta = host_slice::<Self>(&theta)[0];
+            let theta = host_slice::<B>(theta)[0];
             Sequence::Cycle {
                 weight_fwd: 1.0 / (1.0 + (-theta).exp()),
             }
@@ -159,30 +250,39 @@ pub trait HostMixerOps: Backend {
             Sequence::Plain
         };
         let (in_b, out_b) = match proj_bias {
-            true => (
-                Some(host_slice::<Self>(&in_b)),
-                Some(host_slice::<Self>(&out_b)),
-            ),
+            true => (Some(host_slice::<B>(in_b)), Some(host_slice::<B>(out_b))),
             false => (None, None),
         };
-        let [x_host, in_w, conv_w, conv_b, x_w, dt_w, dt_b, d, out_w] =
-            [&x, &in_w, &conv_w, &conv_b, &x_w, &dt_w, &dt_b, &d, &out_w].map(host_slice::<Self>);
-        let mixer = HostMixer {
+        Self {
+            x: host_slice::<B>(x),
+            b: shape[0],
+            l: shape[1],
             dims,
-            in_w: &in_w,
-            in_b: in_b.as_deref(),
-            conv_w: &conv_w,
-            conv_b: &conv_b,
-            x_w: &x_w,
-            dt_w: &dt_w,
-            dt_b: &dt_b,
-            a: &a,
-            d_skip: &d,
-            out_w: &out_w,
-            out_b: out_b.as_deref(),
-        };
-        let y = mixer.forward(&x_host, b, l, sequence);
-        HostWriter::<Self>::like(&x).write(y, [b, l, dims.d])
+            sequence,
+            params: [in_w, conv_w, conv_b, x_w, dt_w, dt_b, d, out_w].map(host_slice::<B>),
+            in_b,
+            out_b,
+            a,
+        }
+    }
+
+    /// The mixer over these parameters.
+    pub(crate) fn mixer(&self) -> HostMixer<'_> {
+        let [in_w, conv_w, conv_b, x_w, dt_w, dt_b, d, out_w] = &self.params;
+        HostMixer {
+            dims: self.dims,
+            in_w,
+            in_b: self.in_b.as_deref(),
+            conv_w,
+            conv_b,
+            x_w,
+            dt_w,
+            dt_b,
+            a: &self.a,
+            d_skip: d,
+            out_w,
+            out_b: self.out_b.as_deref(),
+        }
     }
 }
 
@@ -198,7 +298,7 @@ const BLOCK_TOKENS: usize = 256;
 
 impl HostMixer<'_> {
     /// Checks that every parameter has its size.
-    fn check(&self) {
+    pub(crate) fn check(&self) {
         let MixerDims { d, i, n, q, k } = self.dims;
         let lens = [
             ("in_proj.weight", self.in_w.len(), d * 2 * i),
@@ -248,10 +348,7 @@ impl HostMixer<'_> {
     /// One block of `r` rows, `x` and `out` `[r, l, d]`.
     fn block(&self, x: &[f32], r: usize, l: usize, sequence: Sequence, out: &mut [f32]) {
         let MixerDims { d, i, n, q, k } = self.dims;
-        let s = match sequence {
-            Sequence::Plain => l,
-            Sequence::Cycle { .. } => 2 * l,
-        };
+        let s = sequence.len(l);
         let p = q + 2 * n;
         // This thread's buffers, taken for the block: a nested rayon call inside the conv or
         // the scan may run another block on this thread, which then finds none and allocates.
@@ -276,12 +373,7 @@ impl HostMixer<'_> {
         let (x_in, z) = (sized(x_in, r * s * i), sized(z, r * s * i));
         for row in 0..r {
             for t in 0..s {
-                let token = match sequence {
-                    Sequence::Plain => t,
-                    Sequence::Cycle { .. } if t < l => l - 1 - t,
-                    Sequence::Cycle { .. } => t - l,
-                };
-                let from = (row * l + token) * 2 * i;
+                let from = (row * l + sequence.token(l, t)) * 2 * i;
                 let to = (row * s + t) * i;
                 x_in[to..to + i].copy_from_slice(&xz[from..from + i]);
                 z[to..to + i].copy_from_slice(&xz[from + i..from + 2 * i]);
@@ -338,16 +430,7 @@ impl HostMixer<'_> {
             Sequence::Plain => y,
             Sequence::Cycle { weight_fwd: g } => {
                 let c = sized(combined, r * l * i);
-                for row in 0..r {
-                    for t in 0..l {
-                        let fwd = &y[(row * s + l + t) * i..][..i];
-                        let bwd = &y[(row * s + l - 1 - t) * i..][..i];
-                        let c_t = &mut c[(row * l + t) * i..][..i];
-                        for ((c, &f), &b) in c_t.iter_mut().zip(fwd).zip(bwd) {
-                            *c = f * g + b * (1.0 - g);
-                        }
-                    }
-                }
+                combine_cycle(y, r, l, i, g, c);
                 c
             }
         };
@@ -413,60 +496,10 @@ pub fn gemm_rows(
     out: &mut [f32],
 ) {
     assert!(a_stride >= k, "gemm: row stride {a_stride} < k = {k}");
-    assert!(
-        m == 0 || a.len() >= (m - 1) * a_stride + k,
-        "gemm: a has {} elements, [{m}, {k}] at stride {a_stride} needs more",
-        a.len()
-    );
     assert_eq!(w.len(), k * n, "gemm: w must be [{k}, {n}]");
     assert_eq!(out.len(), m * n, "gemm: out must be [{m}, {n}]");
-    if m == 0 || n == 0 {
-        return;
-    }
-    let read_dst = match bias {
-        Some(bias) => {
-            assert_eq!(bias.len(), n, "gemm: bias must be [{n}]");
-            for row in out.chunks_exact_mut(n) {
-                row.copy_from_slice(bias);
-            }
-            true
-        }
-        None => false,
-    };
-    if k == 0 {
-        if !read_dst {
-            out.fill(0.0);
-        }
-        return;
-    }
-    // SAFETY: the asserts above bound every index the call makes: `a` is read at
-    // t·a_stride + j for t < m, j < k, `w` at j·n + c for j < k, c < n, and `out` written at
-    // t·n + c, all within the slices' lengths; `out` is borrowed mutably, so it aliases neither
-    // input. With `read_dst` the result is added to `out`'s current values (the bias).
-    #[allow(unsafe_code)]
-    unsafe {
-        gemm::gemm(
-            m,
-            n,
-            k,
-            out.as_mut_ptr(),
-            1,
-            n as isize,
-            read_dst,
-            a.as_ptr(),
-            1,
-            a_stride as isize,
-            w.as_ptr(),
-            1,
-            n as isize,
-            1.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
+    let (a, w) = (Mat::strided(a, m, k, a_stride), Mat::new(w, k, n));
+    gemm(out, n, a, w, bias, false);
 }
 
 #[cfg(test)]

@@ -12,6 +12,9 @@
 //! - [`host_mixer`]: the whole mixer (and Cycle Mamba's, with Eq. 10) as one host pass for
 //!   inference on the CPU backends: GEMMs through the `gemm` crate, the conv and scan kernels,
 //!   block by block of rows in each core's cache.
+//! - [`train_mixer`]: the same mixer as one training op under autodiff on the CPU backends:
+//!   a host forward that keeps its activations and a hand-written backward.
+//! - [`gemm`]: the host mixers' strided matrix products (transposes as strides).
 //! - [`cycle`]: one scan over `[flip(x), x]` mixed by a learned `σ(θ)` per layer.
 
 pub mod block;
@@ -20,14 +23,17 @@ pub mod conv;
 mod cube;
 pub mod cycle;
 pub mod fused;
+pub mod gemm;
 pub mod host_mixer;
 pub mod kernel;
 pub mod scan;
+pub mod train_mixer;
 
 pub use block::{MambaBlock, MambaConfig, MambaLayer, MambaState, ScanKind};
 pub use conv::{CausalConvSiluOps, causal_conv_silu};
 pub use cycle::{CycleMamba, CycleMambaConfig, CycleMambaLayer};
 pub use fused::{
     SelectiveScanOps, fused_scan_available, host_inference_available, host_kernels_available,
-    selective_scan_fused, selective_scan_fused_gated, selective_scan_fused_gated_stateless,
+    host_training_available, selective_scan_fused, selective_scan_fused_gated,
+    selective_scan_fused_gated_stateless,
 };
