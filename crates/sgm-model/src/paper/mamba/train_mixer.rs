@@ -743,14 +743,14 @@ mod tests {
                     continue;
                 }
                 assert_eq!(grad.len(), own.p[field].len(), "∂{name} length");
-                for k in 0..grad.len() {
+                for (k, &analytic) in grad.iter().enumerate() {
                     let base = own.p[field][k];
                     own.p[field][k] = base + eps;
                     let up = loss(&own, &x, sequence);
                     own.p[field][k] = base - eps;
                     let down = loss(&own, &x, sequence);
                     own.p[field][k] = base;
-                    check(name, k, grad[k], up, down, eps);
+                    check(name, k, analytic, up, down, eps);
                 }
             }
             match sequence {
