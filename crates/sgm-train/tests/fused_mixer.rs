@@ -7,20 +7,11 @@
 mod common;
 
 use burn::prelude::*;
-use common::{config, grads_by_param, model_config, off_init, options, serial, windows, worst};
+use common::{
+    config, grads_by_param, model_config, off_init, options, serial, step_config, windows, worst,
+};
 use sgm_train::step::{gradients, shard_batches};
-use sgm_train::{Precision, StepConfig, TrainConfig, train};
-
-fn step_config() -> StepConfig {
-    let tc = TrainConfig::default();
-    StepConfig {
-        loss: tc.loss(),
-        lr: 1e-3,
-        clip_norm: tc.clip_norm,
-        precision: Precision::F32,
-        seed: 3,
-    }
-}
+use sgm_train::train;
 
 fn devices() -> Vec<Device> {
     #[allow(deprecated)]
@@ -39,7 +30,7 @@ fn the_whole_models_gradients_equal_the_reference_paths_on_both_cpu_backends() {
             ad.seed(11);
             let model = off_init(model_config().with_fused_mixer(fused).init(&ad), &ad);
             let batches = shard_batches(&windows(), 1, &ad).unwrap();
-            let (losses, grads) = gradients(&model, &batches, &step_config(), 1.0).unwrap();
+            let (losses, grads) = gradients(&model, &batches, &step_config(3), 1.0).unwrap();
             (losses, grads_by_param(&model, &grads))
         };
         let (fused, reference) = (run(true), run(false));

@@ -6,11 +6,10 @@
 mod common;
 
 use burn::prelude::*;
-use common::{grads_by_param, max_abs_diff, model_config, params, windows};
+use common::{grads_by_param, max_abs_diff, model_config, params, step_config, windows};
 use sgm_data::Window;
 use sgm_model::Sgm;
 use sgm_train::step::{gradients, shard_batches};
-use sgm_train::{Precision, StepConfig, TrainConfig};
 
 fn ndarray() -> Device {
     #[allow(deprecated)]
@@ -35,17 +34,6 @@ fn scenes() -> Vec<Window> {
         out.push(w);
     }
     out
-}
-
-fn step_config(seed: u64) -> StepConfig {
-    let tc = TrainConfig::default();
-    StepConfig {
-        loss: tc.loss(),
-        lr: 1e-3,
-        clip_norm: tc.clip_norm,
-        precision: Precision::F32,
-        seed,
-    }
 }
 
 fn run(model: &Sgm, shards: usize, seed: u64, device: &Device) -> ([f32; 4], Vec<Vec<f32>>) {

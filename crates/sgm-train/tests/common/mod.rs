@@ -11,7 +11,7 @@ use burn::optim::GradientsParams;
 use burn::prelude::*;
 use sgm_data::{AgentInfo, CoordScale, Unit, Window};
 use sgm_model::SgmConfig;
-use sgm_train::{TrainFile, TrainOptions};
+use sgm_train::{Precision, StepConfig, TrainConfig, TrainFile, TrainOptions};
 
 /// Six walkers on gently curving paths, `frames` frames, written as a tracks CSV.
 pub fn write_tracks(path: &Path, frames: usize, phase: f32, scale: f32) {
@@ -104,6 +104,19 @@ pub fn model_config() -> SgmConfig {
         .with_t_pred(12)
         .with_dt(0.4)
         .with_perm_noise(0.0)
+}
+
+/// A step of the default losses and clip at lr 1e-3 in f32, its permutation noise seeded by
+/// `seed`.
+pub fn step_config(seed: u64) -> StepConfig {
+    let tc = TrainConfig::default();
+    StepConfig {
+        loss: tc.loss(),
+        lr: 1e-3,
+        clip_norm: tc.clip_norm,
+        precision: Precision::F32,
+        seed,
+    }
 }
 
 /// `model` moved off its initialisation: the motion prior's zero-initialised layers (the mode

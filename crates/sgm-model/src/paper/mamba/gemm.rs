@@ -115,12 +115,7 @@ pub fn gemm(
     if m == 0 || n == 0 {
         return;
     }
-    assert!(
-        out.len() > (m - 1) * out_rs + (n - 1),
-        "gemm: out [{m} x {n}] at row stride {out_rs} needs {} elements, has {}",
-        (m - 1) * out_rs + n,
-        out.len()
-    );
+    check_out(out, m, n, out_rs);
     let read_dst = match bias {
         Some(bias) => {
             assert_eq!(bias.len(), n, "gemm: bias must be [{n}]");
@@ -192,12 +187,7 @@ pub fn gemm_par(
     if m <= rows || n == 0 {
         return gemm(out, out_rs, a, b, bias, accumulate);
     }
-    let need = (m - 1) * out_rs + n;
-    assert!(
-        out.len() >= need,
-        "gemm: out [{m} x {n}] at row stride {out_rs} needs {need} elements, has {}",
-        out.len()
-    );
+    let need = check_out(out, m, n, out_rs);
     out[..need]
         .par_chunks_mut(rows * out_rs)
         .enumerate()
@@ -206,6 +196,42 @@ pub fn gemm_par(
             let a = a.row_block(from, rows.min(m - from));
             gemm(out, out_rs, a, b, bias, accumulate);
         });
+}
+
+/// `out [m, n] = a [m, k] · w [k, n] (+ bias [n] on every row)`, all row-major; row t of `a`
+/// starts at `t · a_stride` (≥ k: a leading column block of a wider matrix). One thread: the
+/// callers run blocks in parallel.
+///
+/// # Panics
+/// When a slice is shorter than its shape needs.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_rows(
+    m: usize,
+    k: usize,
+    n: usize,
+    a: &[f32],
+    a_stride: usize,
+    w: &[f32],
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+) {
+    assert!(a_stride >= k, "gemm: row stride {a_stride} < k = {k}");
+    assert_eq!(w.len(), k * n, "gemm: w must be [{k}, {n}]");
+    assert_eq!(out.len(), m * n, "gemm: out must be [{m}, {n}]");
+    let (a, w) = (Mat::strided(a, m, k, a_stride), Mat::new(w, k, n));
+    gemm(out, n, a, w, bias, false);
+}
+
+/// The elements an `[m, n]` output at row stride `out_rs` spans (m, n > 0); panics when `out`
+/// is shorter.
+fn check_out(out: &[f32], m: usize, n: usize, out_rs: usize) -> usize {
+    let need = (m - 1) * out_rs + n;
+    assert!(
+        out.len() >= need,
+        "gemm: out [{m} x {n}] at row stride {out_rs} needs {need} elements, has {}",
+        out.len()
+    );
+    need
 }
 
 /// Column sums of a row-major `[rows, cols]` matrix, added to `acc` `[cols]`, rows in order.
@@ -279,6 +305,28 @@ mod tests {
                         }
                     }
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn gemm_rows_equals_the_triple_loop_with_strides_and_bias() {
+        for (m, k, n, stride) in [(1, 1, 1, 1), (7, 5, 3, 5), (130, 64, 9, 70)] {
+            let a = values((m - 1) * stride + k, 1);
+            let w = values(k * n, 2);
+            let bias = values(n, 3);
+            let want = naive(Mat::strided(&a, m, k, stride), Mat::new(&w, k, n));
+            let mut out = vec![f32::NAN; m * n];
+            gemm_rows(m, k, n, &a, stride, &w, Some(&bias), &mut out);
+            for (t, (got, want)) in out.iter().zip(&want).enumerate() {
+                assert!(
+                    (got - (want + bias[t % n])).abs() < 1e-4,
+                    "[{m},{k},{n}] at {t}"
+                );
+            }
+            gemm_rows(m, k, n, &a, stride, &w, None, &mut out);
+            for (got, want) in out.iter().zip(&want) {
+                assert!((got - want).abs() < 1e-4);
             }
         }
     }

@@ -39,7 +39,7 @@ use rayon::prelude::*;
 
 use super::conv::{ConvDims, ConvSlices, conv_silu_forward_into};
 use super::fused::{HostWriter, host_slice};
-use super::gemm::{Mat, gemm};
+use super::gemm::gemm_rows;
 use super::kernel::{ScanDims, ScanSlices, scan_forward};
 
 /// Sizes of one mixer.
@@ -478,79 +478,9 @@ pub fn rows_per_block(b: usize, l: usize, threads: usize) -> usize {
     by_cache.min(by_threads)
 }
 
-/// `out [m, n] = a [m, k] · w [k, n] (+ bias [n] on every row)`, all row-major; row t of `a`
-/// starts at `t · a_stride` (≥ k: a leading column block of a wider matrix). One thread: the
-/// callers run blocks in parallel.
-///
-/// # Panics
-/// When a slice is shorter than its shape needs.
-#[allow(clippy::too_many_arguments)]
-pub fn gemm_rows(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    a_stride: usize,
-    w: &[f32],
-    bias: Option<&[f32]>,
-    out: &mut [f32],
-) {
-    assert!(a_stride >= k, "gemm: row stride {a_stride} < k = {k}");
-    assert_eq!(w.len(), k * n, "gemm: w must be [{k}, {n}]");
-    assert_eq!(out.len(), m * n, "gemm: out must be [{m}, {n}]");
-    let (a, w) = (Mat::strided(a, m, k, a_stride), Mat::new(w, k, n));
-    gemm(out, n, a, w, bias, false);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The plain triple loop.
-    fn naive(m: usize, k: usize, n: usize, a: &[f32], stride: usize, w: &[f32]) -> Vec<f32> {
-        let mut out = vec![0.0; m * n];
-        for t in 0..m {
-            for c in 0..n {
-                out[t * n + c] = (0..k).map(|j| a[t * stride + j] * w[j * n + c]).sum();
-            }
-        }
-        out
-    }
-
-    fn values(len: usize, seed: u32) -> Vec<f32> {
-        (0..len)
-            .map(|x| (((x as u32).wrapping_mul(2_654_435_761) ^ seed) % 1000) as f32 / 500.0 - 1.0)
-            .collect()
-    }
-
-    #[test]
-    fn gemm_equals_the_triple_loop_with_strides_and_bias() {
-        for (m, k, n, stride) in [
-            (1, 1, 1, 1),
-            (7, 5, 3, 5),
-            (33, 17, 48, 20),
-            (130, 64, 9, 70),
-        ] {
-            let a = values((m - 1) * stride + k, 1);
-            let w = values(k * n, 2);
-            let bias = values(n, 3);
-            let mut out = vec![f32::NAN; m * n];
-            gemm_rows(m, k, n, &a, stride, &w, Some(&bias), &mut out);
-            let want = naive(m, k, n, &a, stride, &w);
-            for (t, (got, want)) in out.iter().zip(&want).enumerate() {
-                let want = want + bias[t % n];
-                assert!(
-                    (got - want).abs() < 1e-4,
-                    "[{m},{k},{n}] at {t}: {got} vs {want}"
-                );
-            }
-            let mut plain = vec![f32::NAN; m * n];
-            gemm_rows(m, k, n, &a, stride, &w, None, &mut plain);
-            for (got, want) in plain.iter().zip(&want) {
-                assert!((got - want).abs() < 1e-4);
-            }
-        }
-    }
 
     #[test]
     fn blocks_cover_the_rows_with_one_per_thread_at_least() {
