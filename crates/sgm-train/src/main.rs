@@ -49,7 +49,30 @@ struct Args {
 
 /// Errors are one `error: a: b: c` line and a failure status ([`sgm_data::cli::exit_code`]).
 fn main() -> std::process::ExitCode {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    keep_freed_memory();
     sgm_data::cli::exit_code(run())
+}
+
+/// glibc's malloc serves each allocation above its mmap threshold with fresh pages and returns
+/// them to the system when freed, so a training step's large tensors are faulted in anew every
+/// step (a sixth of a paper-sized step's time on a 2-core EPYC). A 32 MB threshold, no trimming
+/// and 256 MB of top pad keep them for the next step: 8 % faster over 10 batches of
+/// `configs/eth.toml`, for 0.1 GB more peak memory (docs/results/performance.md). Where
+/// `GLIBC_TUNABLES` is set, it decides.
+#[cfg(all(target_os = "linux", target_env = "gnu"))]
+fn keep_freed_memory() {
+    if std::env::var_os("GLIBC_TUNABLES").is_some() {
+        return;
+    }
+    // SAFETY: mallopt only sets malloc's parameters, and this runs before any other thread
+    // starts; a value it refuses leaves that parameter as it was.
+    #[allow(unsafe_code)]
+    unsafe {
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 32 << 20);
+        libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+        libc::mallopt(libc::M_TOP_PAD, 256 << 20);
+    }
 }
 
 fn run() -> Result<()> {
