@@ -119,6 +119,35 @@ impl Sequence {
             Sequence::Cycle { .. } => t - l,
         }
     }
+
+    /// One row's in_proj output `xz` `[l, 2i]` (branch, then gate) laid out in scan order:
+    /// `x_in` and `z` `[s, i]` each.
+    pub(crate) fn scan_order(
+        self,
+        xz: &[f32],
+        l: usize,
+        i: usize,
+        x_in: &mut [f32],
+        z: &mut [f32],
+    ) {
+        for t in 0..self.len(l) {
+            let from = self.token(l, t) * 2 * i;
+            x_in[t * i..][..i].copy_from_slice(&xz[from..from + i]);
+            z[t * i..][..i].copy_from_slice(&xz[from + i..from + 2 * i]);
+        }
+    }
+}
+
+/// B and C `[tokens, n]` each out of x_proj's output `dbc` `[tokens, q + 2n]`.
+pub(crate) fn split_bc(dbc: &[f32], q: usize, n: usize, bs: &mut [f32], cs: &mut [f32]) {
+    for ((token, b), c) in dbc
+        .chunks_exact(q + 2 * n)
+        .zip(bs.chunks_exact_mut(n))
+        .zip(cs.chunks_exact_mut(n))
+    {
+        b.copy_from_slice(&token[q..q + n]);
+        c.copy_from_slice(&token[q + n..]);
+    }
 }
 
 /// Eq. 10 over `rows` rows of the gated scan output `y` `[rows, 2l, i]`:
@@ -368,16 +397,14 @@ impl HostMixer<'_> {
         let xz = sized(xz, r * l * 2 * i);
         gemm_rows(r * l, d, 2 * i, x, d, self.in_w, self.in_b, xz);
 
-        // The scanned sequence of the branch and of the gate, [r, s, i] each: step t of the
-        // cycle is token l − 1 − t (the flipped half), then t − l.
+        // The scanned sequence of the branch and of the gate, [r, s, i] each.
         let (x_in, z) = (sized(x_in, r * s * i), sized(z, r * s * i));
-        for row in 0..r {
-            for t in 0..s {
-                let from = (row * l + sequence.token(l, t)) * 2 * i;
-                let to = (row * s + t) * i;
-                x_in[to..to + i].copy_from_slice(&xz[from..from + i]);
-                z[to..to + i].copy_from_slice(&xz[from + i..from + 2 * i]);
-            }
+        for ((xz, x_in), z) in xz
+            .chunks_exact(l * 2 * i)
+            .zip(x_in.chunks_exact_mut(s * i))
+            .zip(z.chunks_exact_mut(s * i))
+        {
+            sequence.scan_order(xz, l, i, x_in, z);
         }
 
         let history = sized(history, r * (k - 1) * i);
@@ -399,14 +426,7 @@ impl HostMixer<'_> {
         let delta_raw = sized(delta_raw, r * s * i);
         gemm_rows(r * s, q, i, dbc, p, self.dt_w, Some(self.dt_b), delta_raw);
         let (bs, cs) = (sized(bs, r * s * n), sized(cs, r * s * n));
-        for ((token, b), c) in dbc
-            .chunks_exact(p)
-            .zip(bs.chunks_exact_mut(n))
-            .zip(cs.chunks_exact_mut(n))
-        {
-            b.copy_from_slice(&token[q..q + n]);
-            c.copy_from_slice(&token[q + n..]);
-        }
+        split_bc(dbc, q, n, bs, cs);
 
         let y = x_in; // reused: the conv has read it
         scan_forward(

@@ -55,6 +55,7 @@ use super::fused::{HostWriter, read_f32};
 use super::gemm::{Mat, add_column_sums, gemm_par};
 use super::host_mixer::{
     HostMixer, HostMixerOps, MIXER_INPUTS, MixerDims, MixerInputs, Sequence, combine_cycle,
+    split_bc,
 };
 use super::kernel::{ScanDims, ScanSlices, scan_backward, scan_forward};
 
@@ -154,13 +155,7 @@ impl HostMixer<'_> {
             x_in.par_chunks_mut(s * i)
                 .zip(z.par_chunks_mut(s * i))
                 .zip(xz.par_chunks(l * 2 * i))
-                .for_each(|((x_in, z), xz)| {
-                    for t in 0..s {
-                        let from = sequence.token(l, t) * 2 * i;
-                        x_in[t * i..][..i].copy_from_slice(&xz[from..from + i]);
-                        z[t * i..][..i].copy_from_slice(&xz[from + i..from + 2 * i]);
-                    }
-                });
+                .for_each(|((x_in, z), xz)| sequence.scan_order(xz, l, i, x_in, z));
         }
         drop(xz);
 
@@ -187,14 +182,7 @@ impl HostMixer<'_> {
             false,
         );
         let (mut bs, mut cs) = (vec![0.0; ts * n], vec![0.0; ts * n]);
-        for ((token, b), c) in dbc
-            .chunks_exact(p)
-            .zip(bs.chunks_exact_mut(n))
-            .zip(cs.chunks_exact_mut(n))
-        {
-            b.copy_from_slice(&token[q..q + n]);
-            c.copy_from_slice(&token[q + n..]);
-        }
+        split_bc(&dbc, q, n, &mut bs, &mut cs);
 
         let mut y = vec![0.0; ts * i];
         let scan = ScanDims { b, l: s, i, n };
