@@ -11,6 +11,7 @@ use burn::prelude::*;
 use sgm_data::{SceneBatch, Window};
 use sgm_model::{Sgm, SgmInput};
 
+use crate::collision::CollisionCounts;
 use crate::community::{CommunityScores, CommunitySums};
 use crate::metrics::{AgentErrors, MetricSums, Metrics};
 
@@ -147,6 +148,29 @@ pub fn future(window: &Window, i: usize) -> &[[f32; 2]] {
     &window.track(i)[window.t_obs..]
 }
 
+/// The collision counts of one window's most probable modes and ground truth, in model
+/// coordinates (meters; [`crate::collision`]).
+pub fn window_collisions(
+    window: &Window,
+    forecast: &WindowForecast,
+    errors: &[AgentErrors],
+) -> CollisionCounts {
+    let meters = |path: &[[f32; 2]]| -> Vec<[f32; 2]> {
+        path.iter()
+            .map(|&p| window.coord_scale.to_model(p))
+            .collect()
+    };
+    let top: Vec<Vec<[f32; 2]>> = errors
+        .iter()
+        .enumerate()
+        .map(|(i, e)| meters(&forecast.modes[i][e.top_mode()]))
+        .collect();
+    let truth: Vec<Vec<[f32; 2]>> = (0..window.num_agents())
+        .map(|i| meters(future(window, i)))
+        .collect();
+    CollisionCounts::of_window(&top, &truth)
+}
+
 /// Scores of one window, for picking examples to plot.
 #[derive(Debug, Clone, PartialEq)]
 pub struct WindowScore {
@@ -198,6 +222,7 @@ pub fn evaluate(
                 .map(|i| AgentErrors::new(&f.modes[i], &f.probs[i], future(w, i)))
                 .collect();
             sums.add_window(&errors);
+            sums.add_collisions(window_collisions(w, f, &errors));
             communities.add(w, f.assignments.as_deref());
             let mean = errors.iter().map(|e| e.min_ade()).sum::<f32>() / errors.len().max(1) as f32;
             scores.push(WindowScore {
@@ -213,4 +238,81 @@ pub fn evaluate(
         ms_per_window: seconds * 1000.0 / windows.len().max(1) as f64,
         community: communities.finish(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use sgm_data::{AgentInfo, CoordScale, Unit};
+
+    use super::*;
+    use crate::baselines::ConstantVelocity;
+
+    /// Two people walking head-on along y = 0, 0.5 per step, who both step aside by `aside`
+    /// (one up, one down) as the prediction starts: constant velocity walks them into each
+    /// other 8 steps into the prediction, the truth passes `2 · aside` apart.
+    fn head_on(aside: f32) -> Window {
+        let (t_obs, t_pred) = (2, 12);
+        let mut positions = Vec::new();
+        for (x0, vx, side) in [(-4.5f32, 0.5f32, 1.0f32), (4.5, -0.5, -1.0)] {
+            for t in 0..t_obs + t_pred {
+                let y = if t < t_obs { 0.0 } else { side * aside };
+                positions.push([x0 + vx * t as f32, y]);
+            }
+        }
+        let agents = (0..2).map(AgentInfo::pedestrian).collect();
+        Window::synthetic("head-on", t_obs, t_pred, 0.4, agents, positions)
+    }
+
+    fn rates(windows: &[Window]) -> crate::collision::CollisionRates {
+        let eval = evaluate(
+            &mut ConstantVelocity::new(),
+            windows,
+            8,
+            |_, _, _, _| Ok(()),
+        )
+        .expect("evaluated");
+        eval.metrics.collisions.expect("two agents per window")
+    }
+
+    #[test]
+    fn constant_velocity_walks_a_head_on_pair_into_each_other() {
+        // 1 m apart in truth: the forecasts collide (both agents), the truth does not, and each
+        // forecast stays 0.5 m off the other's true path.
+        let r = rates(&[head_on(0.5)]);
+        assert_eq!((r.col_i, r.col_ii, r.truth, r.agents), (1.0, 0.0, 0.0, 2));
+        // 0.1 m apart in truth: the truth collides too, and so does each forecast with the
+        // other's true path.
+        let r = rates(&[head_on(0.05)]);
+        assert_eq!((r.col_i, r.col_ii, r.truth), (1.0, 1.0, 1.0));
+        // Averaged over windows by agent: one colliding pair of truths out of two pairs.
+        let r = rates(&[head_on(0.5), head_on(0.05)]);
+        assert_eq!((r.truth, r.agents), (0.5, 4));
+    }
+
+    #[test]
+    fn collisions_are_measured_in_meters_whatever_the_native_unit() {
+        // In pixels at 0.05 m per pixel, the truths 3 px apart are 0.15 m apart: a collision,
+        // which the same numbers read as meters are not.
+        let mut pixels = head_on(1.5);
+        pixels.unit = Unit::Pixels;
+        pixels.coord_scale = CoordScale(0.05);
+        assert_eq!(rates(&[pixels]).truth, 1.0);
+        assert_eq!(rates(&[head_on(1.5)]).truth, 0.0);
+    }
+
+    #[test]
+    fn a_window_of_one_agent_has_no_collision_rate() {
+        let w = head_on(0.5);
+        let one = Window::synthetic(
+            "alone",
+            w.t_obs,
+            w.t_pred,
+            w.dt,
+            vec![AgentInfo::pedestrian(0)],
+            w.track(0).to_vec(),
+        );
+        let eval = evaluate(&mut ConstantVelocity::new(), &[one], 8, |_, _, _, _| Ok(()))
+            .expect("evaluated");
+        assert_eq!(eval.metrics.collisions, None);
+    }
 }

@@ -8,8 +8,9 @@
 //! - the one scoring path from forecasters to a table, baselines beside the model
 //!   ([`score`]), and a run's best checkpoint scored ([`score_run`]);
 //! - one evaluation loop for the model and the baselines ([`forecast`]), the protocol's pure
-//!   metric functions ([`metrics`], design §10), constant velocity and CVM-S ([`baselines`]),
-//!   and community recovery against true groups ([`community`]);
+//!   metric functions ([`metrics`], design §10), TrajNet++'s collision rates ([`collision`]),
+//!   constant velocity and CVM-S ([`baselines`]), and community recovery against true groups
+//!   ([`community`]);
 //! - the anchors of the motion prior and their CV + anchors baseline ([`anchors`]);
 //! - backend selection by name ([`device`]);
 //! - tables with the paper's rows ([`report`]) and the figures' drawing primitives
@@ -17,6 +18,7 @@
 
 pub mod anchors;
 pub mod baselines;
+pub mod collision;
 pub mod community;
 pub mod device;
 pub mod figure;
@@ -27,6 +29,7 @@ pub mod run;
 pub mod score;
 
 pub use baselines::ConstantVelocity;
+pub use collision::CollisionRates;
 pub use device::{DEFAULT_DEVICE, DEVICE_NAMES, cpu_backend, device, device_label};
 pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, evaluate};
 pub use metrics::{AgentErrors, MetricSums, Metrics};

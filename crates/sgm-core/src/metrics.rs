@@ -11,10 +11,14 @@
 //! joint: one k per window, k_J = argmin_k mean_i ADE_{i,k} (FDE likewise), scored per agent
 //! ```
 //!
+//! Collision rates (Col-I, Col-II and the truth's own) are [`crate::collision`]'s.
+//!
 //! Split means are over agent-windows; the ETH/UCY "Average" is the unweighted mean of the five
 //! scenes. Everything here is in the dataset's native unit (meters or pixels).
 
 use serde::{Deserialize, Serialize};
+
+use crate::collision::{CollisionCounts, CollisionRates};
 
 /// ADE and FDE of one predicted trajectory against the ground truth.
 ///
@@ -146,6 +150,7 @@ pub struct MetricSums {
     joint_fde: f64,
     agents: usize,
     windows: usize,
+    collisions: CollisionCounts,
 }
 
 impl MetricSums {
@@ -167,6 +172,11 @@ impl MetricSums {
         self.windows += 1;
     }
 
+    /// Adds one window's collision counts ([`CollisionCounts::of_window`]).
+    pub fn add_collisions(&mut self, counts: CollisionCounts) {
+        self.collisions.add(counts);
+    }
+
     /// The means.
     pub fn finish(&self) -> Metrics {
         let n = self.agents.max(1) as f64;
@@ -181,6 +191,7 @@ impl MetricSums {
             joint_min_fde: self.joint_fde / n,
             windows: self.windows,
             agents: self.agents,
+            collisions: self.collisions.rates(),
         }
     }
 }
@@ -210,6 +221,10 @@ pub struct Metrics {
     pub windows: usize,
     /// Agent-windows scored.
     pub agents: usize,
+    /// Collision rates; `None` where no window had two agents, and in files written before
+    /// they existed.
+    #[serde(default)]
+    pub collisions: Option<CollisionRates>,
 }
 
 impl Metrics {
@@ -228,6 +243,9 @@ impl Metrics {
             joint_min_fde: mean(|m| m.joint_min_fde),
             windows: all.iter().map(|m| m.windows).sum(),
             agents: all.iter().map(|m| m.agents).sum(),
+            collisions: CollisionRates::average(
+                &all.iter().map(|m| m.collisions).collect::<Vec<_>>(),
+            ),
         }
     }
 }
@@ -247,6 +265,7 @@ impl Metrics {
             joint_min_fde: v,
             windows,
             agents,
+            collisions: None,
         }
     }
 }

@@ -3,6 +3,7 @@
 
 use serde_json::{Map, Value, json};
 
+use crate::collision::CollisionRates;
 use crate::community::CommunityScores;
 use crate::metrics::Metrics;
 
@@ -120,6 +121,9 @@ impl Report {
             format!("medoid FDE ({u})"),
             format!("joint minADE_{k}"),
             format!("joint minFDE_{k}"),
+            "Col-I %".into(),
+            "Col-II %".into(),
+            "truth col %".into(),
             "windows".into(),
             "agents".into(),
             "ms/window".into(),
@@ -147,6 +151,9 @@ impl Report {
                     format!("{:.3}", m.medoid_fde),
                     format!("{:.3}", m.joint_min_ade),
                     format!("{:.3}", m.joint_min_fde),
+                    percent(m.collisions, |c| c.col_i),
+                    percent(m.collisions, |c| c.col_ii),
+                    percent(m.collisions, |c| c.truth),
                     m.windows.to_string(),
                     m.agents.to_string(),
                     format!("{ms:.2}"),
@@ -204,6 +211,8 @@ impl Report {
             format!("minFDE_K ({u})"),
             format!("ADE ({u})"),
             format!("FDE ({u})"),
+            "Col-I %".into(),
+            "Col-II %".into(),
         ]
     }
 
@@ -229,6 +238,8 @@ impl Report {
                         format!("{:.3}", m.min_fde),
                         format!("{:.3}", m.ade),
                         format!("{:.3}", m.fde),
+                        percent(m.collisions, |c| c.col_i),
+                        percent(m.collisions, |c| c.col_ii),
                     ]);
                 }
             }
@@ -280,6 +291,7 @@ impl Report {
                 "min_ade": m.min_ade, "min_fde": m.min_fde, "ade": m.ade, "fde": m.fde,
                 "medoid_ade": m.medoid_ade, "medoid_fde": m.medoid_fde,
                 "joint_min_ade": m.joint_min_ade, "joint_min_fde": m.joint_min_fde,
+                "collisions": m.collisions,
                 "windows": m.windows, "agents": m.agents, "ms_per_window": ms,
             })
         };
@@ -305,6 +317,11 @@ impl Report {
             "scenes": scenes, "average": average, "baselines": baselines,
         })
     }
+}
+
+/// A collision rate as a percentage with one decimal, `-` where there is none.
+fn percent(c: Option<CollisionRates>, rate: fn(&CollisionRates) -> f64) -> String {
+    c.map_or("-".into(), |c| format!("{:.1}", 100.0 * rate(&c)))
 }
 
 /// [`markdown_table`] or [`text_table`] of the same cells.
@@ -418,6 +435,42 @@ mod tests {
         assert_eq!(v["scenes"]["hotel"]["community"]["model"]["nmi"], 0.75);
         assert_eq!(v["scenes"]["hotel"]["community"]["baseline"]["ari"], 0.25);
         assert!(v["scenes"]["eth"].get("community").is_none());
+    }
+
+    #[test]
+    fn collision_rates_are_percentages_in_the_tables_and_fractions_in_json() {
+        let mut r = report();
+        let rates = |col_i: f64| CollisionRates {
+            col_i,
+            col_ii: 0.25,
+            truth: 0.0,
+            agents: 8,
+        };
+        r.scenes[0].metrics.collisions = Some(rates(0.125));
+        r.scenes[1].metrics.collisions = Some(rates(0.375));
+        let mut cvm = report();
+        cvm.method = "base".into();
+        r.baselines.push(cvm);
+        let md = r.markdown();
+        // Col-I, Col-II and the truth's rate after the joint columns; the average of 12.5 % and
+        // 37.5 % is 25.0 %.
+        assert!(md.contains("| Col-I % | Col-II % | truth col % |"), "{md}");
+        assert!(
+            md.contains("| 3.000 | 3.000 | 37.5 | 25.0 | 0.0 | 3 | 7 |"),
+            "{md}"
+        );
+        assert!(md.contains("| 25.0 | 25.0 | 0.0 | 6 | 14 |"), "{md}");
+        // The baseline has none: a dash, in its row beside the model's too.
+        assert!(md.contains("| eth | CVM | 20 | 1.000 | 2.000 | 1.000 | 1.000 | 12.5 | 25.0 |"));
+        assert!(md.contains("| eth | base | 20 | 1.000 | 2.000 | 1.000 | 1.000 | - | - |"));
+        let v = r.json();
+        assert_eq!(v["scenes"]["eth"]["collisions"]["col_i"], 0.125);
+        assert_eq!(v["average"]["collisions"]["col_i"], 0.25);
+        assert_eq!(v["average"]["collisions"]["agents"], 16);
+        assert_eq!(
+            v["baselines"][0]["scenes"]["eth"]["collisions"],
+            Value::Null
+        );
     }
 
     #[test]

@@ -290,6 +290,7 @@ impl AblationTables {
                 format!("minFDE_{max_k} ({unit})"),
                 format!("ADE ({unit})"),
                 format!("FDE ({unit})"),
+                "Col-I %".into(),
                 "community ARI".into(),
                 "community NMI".into(),
                 "communities".into(),
@@ -312,6 +313,7 @@ impl AblationTables {
                         row.stat(|r| Some(metrics(r).min_fde)),
                         row.stat(|r| Some(metrics(r).ade)),
                         row.stat(|r| Some(metrics(r).fde)),
+                        row.stat(|r| metrics(r).collisions.map(|c| 100.0 * c.col_i)),
                         row.stat(|r| recovery(r).map(|m| m.ari)),
                         row.stat(|r| recovery(r).map(|m| m.nmi)),
                         row.stat(|r| r.report.scenes[0].community.and_then(|c| c.model_groups)),
@@ -459,6 +461,12 @@ mod tests {
                         joint_min_fde: ade,
                         windows: 1,
                         agents: 1,
+                        collisions: Some(sgm_core::CollisionRates {
+                            col_i: ade / 2.0,
+                            col_ii: ade,
+                            truth: 0.0,
+                            agents: 1,
+                        }),
                     },
                     ms_per_window: 1.0,
                     community: None,
@@ -482,7 +490,8 @@ mod tests {
         assert_eq!(names, ["c_full", "d_no_triplet", "a_minimal"]);
         assert_eq!(&t.modules.1[1][2..5], ["✓", "✓", "✗"]);
         assert_eq!(t.modules.1[0][6], "0.200");
-        assert_eq!(t.modules.1[0][14], "12");
+        assert_eq!(t.modules.1[0][10], "10.000", "Col-I, percent");
+        assert_eq!(t.modules.1[0][15], "12");
         let ks: Vec<&str> = t.modes.1.iter().map(|r| r[2].as_str()).collect();
         assert_eq!(ks, ["1", "5", "20"]);
         let md = t.render(true);
@@ -536,7 +545,7 @@ mod tests {
         assert_eq!(t.modules.1[0][1], "3");
         assert_eq!(t.modules.1[0][6], "0.1200 ± 0.0200");
         assert_eq!(t.modules.1[0][7], "0.2400 ± 0.0400");
-        assert_eq!(t.modules.1[0][14], "13", "mean of 12.4, 12.4, 15.4");
+        assert_eq!(t.modules.1[0][15], "13", "mean of 12.4, 12.4, 15.4");
         assert_eq!(t.modules.1[2][6], "0.2000 ± 0.0000");
         assert_eq!(t.modules.1[1][6], "0.300");
         assert_eq!(base_name("full_seed42"), "full");

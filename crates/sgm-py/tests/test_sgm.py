@@ -211,6 +211,29 @@ def test_two_predictors_in_two_threads_match_one_thread():
     assert errors == []
 
 
+def collision_rates(top, truth, mask):
+    """TrajNet++'s Col-I, Col-II and the truth's own rate, written again in numpy from its
+    definition: two paths collide when, at the two ends or the middle of some step, they are
+    within 0.2 m; each agent of a window with two or more agents counts once."""
+    f32 = np.float32
+
+    def collide(a, b):  # a [W, N, T, 2], b [W, N, T, 2] -> [W, N, N]: a_i against b_j
+        gap = a[:, :, None] - b[:, None, :]  # [W, N, N, T, 2]
+        start, end = gap[..., :-1, :], gap[..., 1:, :]
+        near = np.zeros(gap.shape[:3], dtype=bool)
+        for part in (f32(0.0), f32(0.5), f32(1.0)):
+            p = start + part * (end - start)
+            d2 = p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1]
+            near |= (d2 <= f32(0.2) * f32(0.2)).any(axis=-1)
+        return near
+
+    n = mask.shape[1]
+    others = mask[:, :, None] & mask[:, None, :] & ~np.eye(n, dtype=bool)[None]
+    counted = mask & (mask.sum(axis=1, keepdims=True) >= 2)
+    rate = lambda a, b: (collide(a, b) & others).any(axis=2)[counted].mean()
+    return rate(top, top), rate(top, truth), rate(truth, truth), int(counted.sum())
+
+
 def test_batch_predict_scores_as_sgm_eval_on_hotel():
     data = data_dir()
     if data is None:
@@ -228,6 +251,17 @@ def test_batch_predict_scores_as_sgm_eval_on_hotel():
     assert scores["scenes"]["hotel"]["agents"] == int(mask.sum())
     assert [b["method"] for b in scores["baselines"]] == ["CVM", f"CVM-S (K={k})"]
     print(f"hotel test: batch predict minADE {min_ade:.9f}, sgm.evaluate {want:.9f}")
+    # The collision rates, from the same forecasts' most probable modes.
+    w, n = mask.shape
+    top = paths[np.arange(w)[:, None], np.arange(n)[None], probs.argmax(axis=-1)]
+    col_i, col_ii, col_truth, agents = collision_rates(top, truth.astype(np.float32), mask)
+    got = scores["scenes"]["hotel"]["collisions"]
+    assert got["agents"] == agents, (got, agents)
+    for name, mine in [("col_i", col_i), ("col_ii", col_ii), ("truth", col_truth)]:
+        # One agent of difference at most: a forecast within float rounding of 0.2 m.
+        assert abs(got[name] - mine) <= 1.0 / agents, (name, got[name], mine)
+    assert 0.0 < col_truth < col_ii, (col_truth, col_ii)
+    print(f"hotel test collisions: numpy {col_i:.4f} {col_ii:.4f} {col_truth:.4f}, sgm {got}")
 
 
 def test_the_readme_snippet_runs():
