@@ -8,6 +8,7 @@
 //! Col-II  of agent i: collide(ŷ_i, y_j)  for some other agent j
 //! truth   of agent i: collide(y_i, y_j)  for some other agent j
 //! rate = (agents that collide) / (agents with at least one other agent in their window)
+//! Col-I within groups: Col-I counting only the others of agent i's own true group
 //! ```
 //!
 //! ŷ is an agent's most probable mode, y its ground truth, both over the T' predicted steps;
@@ -61,6 +62,11 @@ pub struct CollisionCounts {
     pub agents: usize,
     /// Col-I: most probable mode against the others' most probable modes.
     pub predicted: usize,
+    /// Col-I against the members of the agent's own true group only (where the data has
+    /// groups: the simulated crowd).
+    pub predicted_groupmates: usize,
+    /// Whether some agent counted had a true group id.
+    pub grouped: bool,
     /// Col-II: most probable mode against the others' ground truth.
     pub against_truth: usize,
     /// Ground truth against ground truth.
@@ -69,30 +75,40 @@ pub struct CollisionCounts {
 
 impl CollisionCounts {
     /// The counts of one window: `top[i]` is agent i's most probable mode and `truth[i]` its
-    /// ground truth, T' points each, meters.
+    /// ground truth, T' points each, meters; `groups[i]` its true group id, where known.
     ///
     /// # Panics
-    /// When `top` and `truth` name different numbers of agents.
-    pub fn of_window<P: AsRef<[[f32; 2]]>>(top: &[P], truth: &[P]) -> Self {
+    /// When `top`, `truth` and `groups` name different numbers of agents.
+    pub fn of_window<P: AsRef<[[f32; 2]]>>(top: &[P], truth: &[P], groups: &[Option<i64>]) -> Self {
         assert_eq!(top.len(), truth.len(), "one forecast per agent");
+        assert_eq!(top.len(), groups.len(), "one group id (or none) per agent");
         let n = top.len();
         if n < 2 {
             return Self::default();
         }
+        let pair_collides = |i: usize, j: usize, mine: &[P], theirs: &[P]| {
+            paths_collide(
+                mine[i].as_ref(),
+                theirs[j].as_ref(),
+                PERSON_RADIUS,
+                INTER_PARTS,
+            )
+        };
+        let groupmates = |i: usize, j: usize| groups[i].is_some() && groups[i] == groups[j];
         let collides = |i: usize, mine: &[P], theirs: &[P]| {
-            (0..n).filter(|&j| j != i).any(|j| {
-                paths_collide(
-                    mine[i].as_ref(),
-                    theirs[j].as_ref(),
-                    PERSON_RADIUS,
-                    INTER_PARTS,
-                )
-            })
+            (0..n).any(|j| j != i && pair_collides(i, j, mine, theirs))
         };
         let count = |mine, theirs| (0..n).filter(|&i| collides(i, mine, theirs)).count();
+        let predicted_groupmates = (0..n)
+            .filter(|&i| {
+                (0..n).any(|j| j != i && groupmates(i, j) && pair_collides(i, j, top, top))
+            })
+            .count();
         Self {
             agents: n,
             predicted: count(top, top),
+            predicted_groupmates,
+            grouped: groups.iter().any(Option::is_some),
             against_truth: count(top, truth),
             truth: count(truth, truth),
         }
@@ -102,6 +118,8 @@ impl CollisionCounts {
     pub fn add(&mut self, other: CollisionCounts) {
         self.agents += other.agents;
         self.predicted += other.predicted;
+        self.predicted_groupmates += other.predicted_groupmates;
+        self.grouped |= other.grouped;
         self.against_truth += other.against_truth;
         self.truth += other.truth;
     }
@@ -112,6 +130,7 @@ impl CollisionCounts {
             let n = self.agents as f64;
             CollisionRates {
                 col_i: self.predicted as f64 / n,
+                col_i_groupmates: self.grouped.then(|| self.predicted_groupmates as f64 / n),
                 col_ii: self.against_truth as f64 / n,
                 truth: self.truth as f64 / n,
                 agents: self.agents,
@@ -125,6 +144,10 @@ impl CollisionCounts {
 pub struct CollisionRates {
     /// Col-I: most probable mode against the others' most probable modes.
     pub col_i: f64,
+    /// The part of Col-I within true groups: agents whose most probable mode collides with a
+    /// group-mate's (`None` where the data has no groups, and in files written before it).
+    #[serde(default)]
+    pub col_i_groupmates: Option<f64>,
     /// Col-II: most probable mode against the others' ground truth.
     pub col_ii: f64,
     /// The ground truth's own rate.
@@ -143,8 +166,10 @@ impl CollisionRates {
         }
         let n = all.len() as f64;
         let mean = |f: fn(&CollisionRates) -> f64| all.iter().map(f).sum::<f64>() / n;
+        let groupmates: Option<Vec<f64>> = all.iter().map(|c| c.col_i_groupmates).collect();
         Some(CollisionRates {
             col_i: mean(|c| c.col_i),
+            col_i_groupmates: groupmates.map(|g| g.iter().sum::<f64>() / n),
             col_ii: mean(|c| c.col_ii),
             truth: mean(|c| c.truth),
             agents: all.iter().map(|c| c.agents).sum(),
@@ -228,7 +253,7 @@ mod tests {
             walk([0.0, 1.0], [0.5, 0.0], 12),
             walk([0.0, 10.0], [0.5, 0.0], 12),
         ];
-        let c = CollisionCounts::of_window(&top, &truth);
+        let c = CollisionCounts::of_window(&top, &truth, &[None; 3]);
         // Col-I: 0 hits 1's forecast and 1 is hit by 0's (the relation is symmetric).
         // Col-II: 0's forecast hits 1's truth; 1's forecast (its truth) meets 0's truth only
         // 1 m away; 2 is alone. The truth: no one.
@@ -237,14 +262,24 @@ mod tests {
             CollisionCounts {
                 agents: 3,
                 predicted: 2,
+                predicted_groupmates: 0,
+                grouped: false,
                 against_truth: 1,
                 truth: 0,
             }
         );
         let r = c.rates().expect("agents");
         assert_eq!((r.col_i, r.col_ii, r.truth), (2.0 / 3.0, 1.0 / 3.0, 0.0));
+        assert_eq!(r.col_i_groupmates, None, "no groups in the data");
+        // With groups: 0 and 1 in one group, their collision is within it; with 0 and 2 in a
+        // group instead, it is not.
+        let within = CollisionCounts::of_window(&top, &truth, &[Some(7), Some(7), Some(8)]);
+        assert_eq!((within.predicted, within.predicted_groupmates), (2, 2));
+        let across = CollisionCounts::of_window(&top, &truth, &[Some(7), Some(8), Some(7)]);
+        assert_eq!((across.predicted, across.predicted_groupmates), (2, 0));
+        assert_eq!(across.rates().expect("agents").col_i_groupmates, Some(0.0));
         // One agent alone cannot collide and is not counted.
-        let alone = CollisionCounts::of_window(&top[..1], &truth[..1]);
+        let alone = CollisionCounts::of_window(&top[..1], &truth[..1], &[Some(7)]);
         assert_eq!(alone, CollisionCounts::default());
         assert_eq!(alone.rates(), None);
         let mut sum = c;
@@ -256,6 +291,7 @@ mod tests {
     fn the_average_is_unweighted_and_refuses_a_scene_without_rates() {
         let r = |v: f64, agents| CollisionRates {
             col_i: v,
+            col_i_groupmates: None,
             col_ii: 2.0 * v,
             truth: 0.0,
             agents,

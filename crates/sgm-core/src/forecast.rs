@@ -168,7 +168,8 @@ pub fn window_collisions(
     let truth: Vec<Vec<[f32; 2]>> = (0..window.num_agents())
         .map(|i| meters(future(window, i)))
         .collect();
-    CollisionCounts::of_window(&top, &truth)
+    let groups: Vec<Option<i64>> = window.agents.iter().map(|a| a.group).collect();
+    CollisionCounts::of_window(&top, &truth, &groups)
 }
 
 /// Scores of one window, for picking examples to plot.

@@ -442,6 +442,7 @@ mod tests {
         let mut r = report();
         let rates = |col_i: f64| CollisionRates {
             col_i,
+            col_i_groupmates: None,
             col_ii: 0.25,
             truth: 0.0,
             agents: 8,

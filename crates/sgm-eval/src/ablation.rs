@@ -463,6 +463,7 @@ mod tests {
                         agents: 1,
                         collisions: Some(sgm_core::CollisionRates {
                             col_i: ade / 2.0,
+                            col_i_groupmates: None,
                             col_ii: ade,
                             truth: 0.0,
                             agents: 1,

@@ -159,6 +159,12 @@ pub struct TrainConfig {
     /// arg-max-π mode), which trains the forecast a robot takes as a point forecast. 0 (the
     /// paper, and the default): only the best-of-K winner is regressed.
     pub lambda_top: f64,
+    /// λ_col: weight of the collision term, which pushes two agents' most probable modes apart
+    /// where they come within `col_distance` of each other, but never beyond the distance
+    /// their ground truths keep. 0 (the paper, and the default): off.
+    pub lambda_col: f64,
+    /// d of the collision term, in model units (≈ m). Default 0.3.
+    pub col_distance: f64,
     /// Checkpoint selection on val: `best/` is the epoch with the lowest
     /// (minADE + minFDE)/2 + w·(ADE + FDE)/2, w this weight on the most probable mode
     /// (0: minADE/minFDE only).
@@ -211,6 +217,8 @@ impl Default for TrainConfig {
             prob_target: ProbTarget::Soft,
             prob_temperature: 0.5,
             lambda_top: 0.0,
+            lambda_col: 0.0,
+            col_distance: 0.3,
             select_top1_weight: 0.5,
             epoch_windows: 0,
             bucket_by_agents: true,
@@ -251,6 +259,7 @@ impl TrainConfig {
             ("lambda_prob", self.lambda_prob),
             ("lambda_comm", self.lambda_comm),
             ("lambda_top", self.lambda_top),
+            ("lambda_col", self.lambda_col),
             ("select_top1_weight", self.select_top1_weight),
         ] {
             if !(v.is_finite() && v >= 0.0) {
@@ -262,6 +271,12 @@ impl TrainConfig {
                 "train.min_lr ({}) is above train.lr ({})",
                 self.min_lr,
                 self.lr
+            );
+        }
+        if !(self.col_distance.is_finite() && self.col_distance > 0.0) {
+            bail!(
+                "train.col_distance must be a positive number, found {}",
+                self.col_distance
             );
         }
         if !(self.prob_temperature.is_finite() && self.prob_temperature > 0.0) {
@@ -290,6 +305,8 @@ impl TrainConfig {
             .with_prob_target(self.prob_target)
             .with_prob_temperature(self.prob_temperature)
             .with_lambda_top(self.lambda_top)
+            .with_lambda_col(self.lambda_col)
+            .with_col_distance(self.col_distance)
     }
 
     /// The checkpoint-selection score of val metrics (lower is better).
