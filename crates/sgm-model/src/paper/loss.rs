@@ -497,6 +497,34 @@ mod tests {
         assert!((hard.into_scalar::<f32>() - log_z).abs() < 1e-5);
     }
 
+    /// The loss terms of `traj` (community loss 0) and the gradient of their total with
+    /// respect to `traj`, flattened.
+    fn loss_and_grad(
+        traj: &Tensor<5>,
+        logits: &Tensor<3>,
+        target: &Tensor<4>,
+        mask: &Tensor<2, Bool>,
+        cfg: &LossConfig,
+    ) -> (LossTerms, Vec<f32>) {
+        let comm = Tensor::<1>::zeros([1], &traj.device());
+        let terms = total_loss(
+            traj.clone(),
+            logits.clone(),
+            comm,
+            target.clone(),
+            mask.clone(),
+            cfg,
+        );
+        let grads = terms.total.backward();
+        let g = traj
+            .grad(&grads)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        (terms, g)
+    }
+
     #[test]
     fn the_top_term_trains_the_most_probable_mode_even_when_another_wins() {
         let device = device().autodiff();
@@ -510,24 +538,9 @@ mod tests {
         let target = Tensor::<4>::zeros([1, 1, 1, 2], &device);
         let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true], [1, 1]), &device);
         let logits = Tensor::<3>::from_data(TensorData::new(vec![0.0f32, 3.0], [1, 1, 2]), &device);
-        let comm = Tensor::<1>::zeros([1], &device);
         let grad_of_mode_1 = |lambda_top: f64| {
             let cfg = LossConfig::new().with_lambda_top(lambda_top);
-            let terms = total_loss(
-                traj.clone(),
-                logits.clone(),
-                comm.clone(),
-                target.clone(),
-                mask.clone(),
-                &cfg,
-            );
-            let grads = terms.total.backward();
-            let g = traj
-                .grad(&grads)
-                .unwrap()
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap();
+            let (terms, g) = loss_and_grad(&traj, &logits, &target, &mask, &cfg);
             (terms.top.into_scalar::<f32>(), g[2..].to_vec())
         };
         // λ_top 0 (the paper): the losing mode gets no gradient.
@@ -675,24 +688,9 @@ mod tests {
             TensorData::new(vec![0.0f32, 3.0, 0.0, 3.0], [1, 2, 2]),
             &device,
         );
-        let comm = Tensor::<1>::zeros([1], &device);
         let grad = |lambda_col: f64| {
             let cfg = LossConfig::new().with_lambda_col(lambda_col);
-            let terms = total_loss(
-                traj.clone(),
-                logits.clone(),
-                comm.clone(),
-                target.clone(),
-                mask.clone(),
-                &cfg,
-            );
-            let full = terms.total.backward();
-            let g = traj
-                .grad(&full)
-                .unwrap()
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap();
+            let (terms, g) = loss_and_grad(&traj, &logits, &target, &mask, &cfg);
             (terms.collision.into_scalar::<f32>(), g)
         };
         let (off, _) = grad(0.0);
