@@ -214,16 +214,12 @@ pub fn on_scored(idx: &[usize], labels: &[i64]) -> Vec<i64> {
     idx.iter().map(|&i| labels[i]).collect()
 }
 
-/// Hard communities: the argmax of each agent's row of S.
+/// Hard communities: the argmax of each agent's row of S ([`crate::metrics::argmax`]: the
+/// first on ties, NaN last).
 pub fn argmax_labels(assignments: &[Vec<f32>]) -> Vec<i64> {
     assignments
         .iter()
-        .map(|row| {
-            row.iter()
-                .enumerate()
-                .max_by(|a, b| a.1.total_cmp(b.1))
-                .map_or(0, |(c, _)| c as i64)
-        })
+        .map(|row| crate::metrics::argmax(row) as i64)
         .collect()
 }
 

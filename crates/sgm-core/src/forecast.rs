@@ -148,6 +148,42 @@ pub fn future(window: &Window, i: usize) -> &[[f32; 2]] {
     &window.track(i)[window.t_obs..]
 }
 
+/// An error naming the forecaster, the window and the agent when a forecast holds a NaN or an
+/// infinity, in a position or a probability: such a forecast would otherwise score as some
+/// arbitrary mode (or a NaN mean) without a word.
+fn check_finite(name: &str, index: usize, w: &Window, f: &WindowForecast) -> Result<()> {
+    anyhow::ensure!(
+        f.modes.len() == w.num_agents() && f.probs.len() == w.num_agents(),
+        "{name}: window {index} ({}, first frame {}) has {} agents but {} forecasts",
+        w.source,
+        w.frames.first().copied().unwrap_or_default(),
+        w.num_agents(),
+        f.modes.len()
+    );
+    for (i, (modes, probs)) in f.modes.iter().zip(&f.probs).enumerate() {
+        let bad_mode = modes
+            .iter()
+            .position(|m| m.iter().flatten().any(|v| !v.is_finite()));
+        let bad_prob = probs.iter().position(|p| !p.is_finite());
+        if let Some(k) = bad_mode.or(bad_prob) {
+            let what = if bad_mode.is_some() {
+                "a position"
+            } else {
+                "the probability"
+            };
+            anyhow::bail!(
+                "{name}: window {index} ({}, first frame {}), agent {} (id {}): mode {k} has {what} \
+                 that is not a finite number",
+                w.source,
+                w.frames.first().copied().unwrap_or_default(),
+                i,
+                w.agents[i].id
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The collision counts of one window's most probable modes and ground truth, in model
 /// coordinates (meters; [`crate::collision`]).
 pub fn window_collisions(
@@ -219,6 +255,7 @@ pub fn evaluate(
         );
         for (j, (w, f)) in chunk.iter().zip(&forecasts).enumerate() {
             let index = c * batch_size.max(1) + j;
+            check_finite(&forecaster.name(), index, w, f)?;
             let errors: Vec<AgentErrors> = (0..w.num_agents())
                 .map(|i| AgentErrors::new(&f.modes[i], &f.probs[i], future(w, i)))
                 .collect();
@@ -234,7 +271,9 @@ pub fn evaluate(
         }
     }
     Ok(Evaluation {
-        metrics: sums.finish(),
+        metrics: sums
+            .finish()
+            .with_context(|| format!("scoring {}", forecaster.name()))?,
         windows: scores,
         ms_per_window: seconds * 1000.0 / windows.len().max(1) as f64,
         community: communities.finish(),
@@ -299,6 +338,65 @@ mod tests {
         pixels.coord_scale = CoordScale(0.05);
         assert_eq!(rates(&[pixels]).truth, 1.0);
         assert_eq!(rates(&[head_on(1.5)]).truth, 0.0);
+    }
+
+    /// A forecaster that returns constant velocity with one value replaced.
+    struct Broken(f32, bool);
+
+    impl Forecaster for Broken {
+        fn name(&self) -> String {
+            "broken".into()
+        }
+
+        fn forecast(&mut self, windows: &[Window]) -> Result<Vec<WindowForecast>> {
+            let mut out = ConstantVelocity::new().forecast(windows)?;
+            match self.1 {
+                true => out[0].modes[1][0][3][1] = self.0,
+                false => out[0].probs[1][0] = self.0,
+            }
+            Ok(out)
+        }
+    }
+
+    #[test]
+    fn a_forecast_that_is_not_finite_is_an_error_naming_window_agent_and_mode() {
+        for (value, in_position) in [(f32::NAN, true), (f32::INFINITY, true), (f32::NAN, false)] {
+            let err = evaluate(
+                &mut Broken(value, in_position),
+                &[head_on(0.5)],
+                8,
+                |_, _, _, _| Ok(()),
+            )
+            .expect_err("not finite");
+            let msg = err.to_string();
+            assert!(
+                msg.contains("broken: window 0 (head-on, first frame 0), agent 1 (id 1): mode 0"),
+                "{msg}"
+            );
+            let what = if in_position {
+                "a position"
+            } else {
+                "the probability"
+            };
+            assert!(msg.contains(what), "{msg}");
+        }
+        // Finite values score.
+        assert!(
+            evaluate(&mut Broken(1.0, true), &[head_on(0.5)], 8, |_, _, _, _| Ok(
+                ()
+            ))
+            .is_ok()
+        );
+    }
+
+    #[test]
+    fn no_windows_is_an_error() {
+        let err = evaluate(&mut ConstantVelocity::new(), &[], 8, |_, _, _, _| Ok(()))
+            .expect_err("nothing to score");
+        assert!(
+            format!("{err:#}").contains("scoring CVM: no agent-windows to score"),
+            "{err:#}"
+        );
     }
 
     #[test]

@@ -36,22 +36,24 @@ pub fn ade_fde(pred: &[[f32; 2]], truth: &[[f32; 2]]) -> (f32, f32) {
     (sum / pred.len() as f32, dist(pred[last], truth[last]))
 }
 
-/// Index of the largest value (first on ties).
+/// Index of the largest value, the first on ties. NaN sorts last: a NaN is never chosen over a
+/// number, and a slice of NaN only (or an empty one) gives 0.
 pub fn argmax(values: &[f32]) -> usize {
-    let mut best = 0;
-    for (k, &v) in values.iter().enumerate() {
-        if v > values[best] {
-            best = k;
-        }
-    }
-    best
+    best_by(values, |v, best| v > best)
 }
 
-/// Index of the smallest value (first on ties).
+/// Index of the smallest value, the first on ties. NaN sorts last, as in [`argmax`].
 pub fn argmin(values: &[f32]) -> usize {
+    best_by(values, |v, best| v < best)
+}
+
+/// The first index whose value beats every earlier one under `beats`, a NaN beaten by any
+/// number and beating none.
+fn best_by(values: &[f32], beats: impl Fn(f32, f32) -> bool) -> usize {
     let mut best = 0;
     for (k, &v) in values.iter().enumerate() {
-        if v < values[best] {
+        let current = values[best];
+        if !v.is_nan() && (current.is_nan() || beats(v, current)) {
             best = k;
         }
     }
@@ -177,10 +179,16 @@ impl MetricSums {
         self.collisions.add(counts);
     }
 
-    /// The means.
-    pub fn finish(&self) -> Metrics {
-        let n = self.agents.max(1) as f64;
-        Metrics {
+    /// The means; an error when no agent was scored (a split with no windows, or windows with
+    /// no agents), rather than a table of zeros.
+    pub fn finish(&self) -> anyhow::Result<Metrics> {
+        anyhow::ensure!(
+            self.agents > 0,
+            "no agent-windows to score ({} windows)",
+            self.windows
+        );
+        let n = self.agents as f64;
+        Ok(Metrics {
             min_ade: self.min_ade / n,
             min_fde: self.min_fde / n,
             ade: self.ade / n,
@@ -192,7 +200,7 @@ impl MetricSums {
             windows: self.windows,
             agents: self.agents,
             collisions: self.collisions.rates(),
-        }
+        })
     }
 }
 
@@ -229,10 +237,14 @@ pub struct Metrics {
 
 impl Metrics {
     /// The unweighted mean of several splits (the ETH/UCY "Average"); counts are summed.
-    pub fn average(all: &[Metrics]) -> Metrics {
-        let n = all.len().max(1) as f64;
+    /// `None` for no splits.
+    pub fn average(all: &[Metrics]) -> Option<Metrics> {
+        if all.is_empty() {
+            return None;
+        }
+        let n = all.len() as f64;
         let mean = |f: fn(&Metrics) -> f64| all.iter().map(f).sum::<f64>() / n;
-        Metrics {
+        Some(Metrics {
             min_ade: mean(|m| m.min_ade),
             min_fde: mean(|m| m.min_fde),
             ade: mean(|m| m.ade),
@@ -246,7 +258,7 @@ impl Metrics {
             collisions: CollisionRates::average(
                 &all.iter().map(|m| m.collisions).collect::<Vec<_>>(),
             ),
-        }
+        })
     }
 }
 
@@ -300,7 +312,7 @@ mod tests {
         assert_eq!(a.top_mode(), 0);
         let mut sums = MetricSums::default();
         sums.add_window(&[a]);
-        let m = sums.finish();
+        let m = sums.finish().expect("agents");
         assert!((m.ade - 1.0).abs() < 1e-6 && (m.fde - 1.0).abs() < 1e-6);
     }
 
@@ -317,7 +329,7 @@ mod tests {
         assert_eq!((a.top_mode(), a.medoid), (0, 1));
         let mut sums = MetricSums::default();
         sums.add_window(&[a]);
-        let m = sums.finish();
+        let m = sums.finish().expect("agents");
         assert!((m.ade - 1.0).abs() < 1e-6 && m.medoid_ade.abs() < 1e-6);
         // One dominant mode is its own medoid, however far the others are.
         let modes = vec![line(0.0), line(5.0), line(-5.0)];
@@ -334,7 +346,7 @@ mod tests {
         let b = AgentErrors::new(&[line(1.0), line(0.0)], &[0.5, 0.5], &truth);
         let mut sums = MetricSums::default();
         sums.add_window(&[a, b]);
-        let m = sums.finish();
+        let m = sums.finish().expect("agents");
         assert!(m.min_ade.abs() < 1e-6);
         assert!((m.joint_min_ade - 0.5).abs() < 1e-6);
         assert!((m.joint_min_fde - 0.5).abs() < 1e-6);
@@ -344,8 +356,37 @@ mod tests {
     #[test]
     fn average_is_unweighted() {
         let m = |v: f64, agents: usize| Metrics::filled(v, 1, agents);
-        let avg = Metrics::average(&[m(1.0, 10), m(3.0, 1000)]);
+        let avg = Metrics::average(&[m(1.0, 10), m(3.0, 1000)]).expect("two");
         assert_eq!(avg.min_ade, 2.0);
         assert_eq!(avg.agents, 1010);
+        assert_eq!(Metrics::average(&[]), None);
+    }
+
+    #[test]
+    fn nan_sorts_last_in_argmax_and_argmin() {
+        let nan = f32::NAN;
+        // A NaN in the first place no longer wins (it did: `v > NaN` is false for every v).
+        assert_eq!(argmax(&[nan, 0.2, 0.7, 0.1]), 2);
+        assert_eq!(argmin(&[nan, 0.2, 0.7, 0.1]), 3);
+        // Nor anywhere else; ties keep the first.
+        assert_eq!(argmax(&[0.5, nan, 0.5]), 0);
+        assert_eq!(argmin(&[0.5, nan, 0.5, nan]), 0);
+        // Infinities are numbers.
+        assert_eq!(argmax(&[nan, f32::NEG_INFINITY]), 1);
+        assert_eq!(argmin(&[nan, f32::INFINITY]), 1);
+        // Nothing but NaN, or nothing: 0.
+        assert_eq!((argmax(&[nan, nan]), argmin(&[nan, nan])), (0, 0));
+        assert_eq!((argmax(&[]), argmin(&[])), (0, 0));
+    }
+
+    #[test]
+    fn a_split_with_no_agents_is_an_error_not_a_row_of_zeros() {
+        let empty = MetricSums::default();
+        let err = empty.finish().expect_err("no agents");
+        assert!(err.to_string().contains("no agent-windows"), "{err}");
+        let mut windows_without_agents = MetricSums::default();
+        windows_without_agents.add_window(&[]);
+        let err = windows_without_agents.finish().expect_err("no agents");
+        assert!(err.to_string().contains("(1 windows)"), "{err}");
     }
 }

@@ -88,12 +88,13 @@ pub struct Report {
 impl Report {
     /// The unweighted mean over scenes, when there are several.
     pub fn average(&self) -> Option<(Metrics, f64)> {
-        (self.scenes.len() > 1).then(|| {
-            let m: Vec<Metrics> = self.scenes.iter().map(|s| s.metrics).collect();
-            let ms =
-                self.scenes.iter().map(|s| s.ms_per_window).sum::<f64>() / self.scenes.len() as f64;
-            (Metrics::average(&m), ms)
-        })
+        if self.scenes.len() < 2 {
+            return None;
+        }
+        let m: Vec<Metrics> = self.scenes.iter().map(|s| s.metrics).collect();
+        let ms =
+            self.scenes.iter().map(|s| s.ms_per_window).sum::<f64>() / self.scenes.len() as f64;
+        Metrics::average(&m).map(|avg| (avg, ms))
     }
 
     fn rows(&self) -> Vec<Row> {

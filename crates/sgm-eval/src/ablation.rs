@@ -497,7 +497,9 @@ mod tests {
         assert_eq!(ks, ["1", "5", "20"]);
         let md = t.render(true);
         assert!(
-            md.contains("| c_full | 1 | ✓ | ✓ | ✓ | ✓ | 0.200 | 0.400 | 0.200 | 0.200 | - | - | - | 10 | 12 |"),
+            md.contains(
+                "| c_full | 1 | ✓ | ✓ | ✓ | ✓ | 0.200 | 0.400 | 0.200 | 0.200 | 10.000 | - | - | - | 10 | 12 |"
+            ),
             "{md}"
         );
         assert!(md.contains("| e_k1 | 1 | 1 | 0.900 | 1.800 |"), "{md}");
