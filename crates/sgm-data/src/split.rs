@@ -23,6 +23,38 @@ use crate::error::{DataError, Result};
 /// Environment variable naming the data directory.
 pub const DATA_DIR_ENV: &str = "SGM_DATA_DIR";
 
+/// Set (to anything) to make [`shared_data_for_tests`] fail where the data is missing, rather
+/// than let the test say SKIPPED and pass. `.ci/run` sets it whenever `../shared/datasets`
+/// exists.
+pub const REQUIRE_DATA_ENV: &str = "SGM_REQUIRE_DATA";
+
+/// For tests: the shared benchmark data, `$SGM_DATA_DIR` or else `../shared/datasets` beside
+/// this checkout, if it holds every one of `needs` (e.g. `["eth_ucy/hotel", "sdd"]`). Where it
+/// does not, `None`, after printing `SKIPPED (...)` for the test's log.
+///
+/// # Panics
+/// Where the data is missing and [`REQUIRE_DATA_ENV`] is set: the test fails instead of
+/// skipping.
+pub fn shared_data_for_tests(needs: &[&str]) -> Option<PathBuf> {
+    let candidates = [
+        std::env::var_os(DATA_DIR_ENV).map(PathBuf::from),
+        Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/datasets")),
+    ];
+    let found = candidates
+        .into_iter()
+        .flatten()
+        .find(|dir| needs.iter().all(|n| dir.join(n).is_dir()));
+    if found.is_none() {
+        let what = format!("no {needs:?} in ${DATA_DIR_ENV} or ../shared/datasets");
+        assert!(
+            std::env::var_os(REQUIRE_DATA_ENV).is_none(),
+            "{what}, and {REQUIRE_DATA_ENV} is set: the data tests must run"
+        );
+        println!("SKIPPED ({what})");
+    }
+    found
+}
+
 /// The data directory: `explicit` if given, else `$SGM_DATA_DIR`, else `datasets`.
 pub fn data_dir(explicit: Option<&Path>) -> PathBuf {
     explicit

@@ -1,8 +1,9 @@
 //! The real ETH/UCY and SDD files, when they are present.
 //!
 //! The data is looked for in `$SGM_DATA_DIR`, then in `../shared/datasets` beside the checkout.
-//! Without it every test here prints `SKIPPED (no shared data ...)` and passes; `.ci/run` points
-//! `SGM_DATA_DIR` at the shared data whenever it exists, so CI runs them.
+//! Without it every test here prints `SKIPPED (...)` and passes, unless `SGM_REQUIRE_DATA` is
+//! set; `.ci/run` points `SGM_DATA_DIR` at the shared data and sets `SGM_REQUIRE_DATA` whenever
+//! it exists, so CI runs them.
 //!
 //! The ETH/UCY reference counts in `tests/fixtures/sgan_counts.json` come from an independent
 //! transcription of the Social-GAN loader:
@@ -16,18 +17,7 @@ use std::path::{Path, PathBuf};
 use sgm_data::{DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, Split, split::recording_name};
 
 fn shared_data() -> Option<PathBuf> {
-    let candidates = [
-        std::env::var_os("SGM_DATA_DIR").map(PathBuf::from),
-        Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/datasets")),
-    ];
-    let found = candidates
-        .into_iter()
-        .flatten()
-        .find(|p| p.join("eth_ucy").is_dir() && p.join("sdd").is_dir());
-    if found.is_none() {
-        eprintln!("SKIPPED (no shared data in $SGM_DATA_DIR or ../shared/datasets)");
-    }
-    found
+    sgm_data::split::shared_data_for_tests(&["eth_ucy", "sdd"])
 }
 
 #[test]

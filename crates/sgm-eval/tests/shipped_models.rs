@@ -3,6 +3,8 @@
 //! sum to one, knows the data it was trained on, and says beside it how it was made (README.md:
 //! command, seed, time, scores); and the default (fused) Mamba path predicts what the tensor-op
 //! reference, the code these checkpoints were trained with before the fused ops, predicts.
+//! With the data present, each one scores on its test split exactly the digits models/README.md
+//! prints for it.
 
 use std::path::{Path, PathBuf};
 
@@ -125,5 +127,104 @@ fn every_shipped_checkpoint_loads_and_predicts_finite_trajectories() {
             "{}",
             dir.display()
         );
+    }
+}
+
+/// The cells of models/README.md's table of test scores, one row per checkpoint:
+/// `[scene, checkpoint, minADE / minFDE, init, top-mode ADE, medoid ADE, CVM ADE, Col-I (CVM)]`.
+fn readme_rows() -> Vec<Vec<String>> {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/README.md");
+    let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let start = text
+        .find("| scene | checkpoint | minADE_20 / minFDE_20 |")
+        .expect("models/README.md: the table of test scores");
+    text[start..]
+        .lines()
+        .skip(2)
+        .take_while(|l| l.starts_with('|'))
+        .map(|l| {
+            l.trim_matches('|')
+                .split('|')
+                .map(|c| c.trim().to_string())
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn every_shipped_checkpoint_scores_the_digits_models_readme_prints() {
+    let rows = readme_rows();
+    assert_eq!(
+        rows.len(),
+        shipped().len(),
+        "one row per shipped checkpoint: {rows:?}"
+    );
+    let Some(shared) = sgm_data::split::shared_data_for_tests(&["eth_ucy", "sdd"]) else {
+        return;
+    };
+    // The simulated data, as `sgm-sim generate --out datasets/sim --scenarios 200 --seed 0`
+    // (and models/sim's [data.generate]) makes it; the real data is linked beside it.
+    let data = tempfile::tempdir().unwrap();
+    for real in ["eth_ucy", "sdd"] {
+        std::os::unix::fs::symlink(shared.join(real), data.path().join(real)).unwrap();
+    }
+    let scenario = sgm_sim::ScenarioConfig::default();
+    sgm_sim::generate(&data.path().join("sim"), 200, 0, &scenario, true).unwrap();
+    #[allow(deprecated)]
+    let device = Device::ndarray();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    for row in rows {
+        let name = row[0].split_whitespace().next().unwrap().to_string();
+        let scored = sgm_core::score_run(
+            &root.join(&name),
+            data.path(),
+            sgm_data::Split::Test,
+            &device,
+            None,
+            64,
+            false,
+        )
+        .unwrap_or_else(|e| panic!("models/{name}: {e:#}"));
+        let m = scored.report.scenes[0].metrics;
+        // CVM, and "init": CV + anchors fitted on the train split, as `sgm-eval --baseline
+        // cv-anchors`, on the same test windows.
+        let dataset = RunDir::open(&root.join(&name))
+            .unwrap()
+            .dataset()
+            .unwrap()
+            .unwrap();
+        let windows = |split| dataset.load(data.path(), split).unwrap().windows;
+        let test = windows(sgm_data::Split::Test);
+        let score = |f: &mut dyn sgm_core::Forecaster| {
+            sgm_core::evaluate(f, &test, 64, |_, _, _, _| Ok(()))
+                .unwrap()
+                .metrics
+        };
+        let cvm = score(&mut sgm_core::ConstantVelocity::new());
+        let train = windows(sgm_data::Split::Train);
+        let init = score(
+            &mut sgm_core::anchors::cv_anchors(&train, 20, sgm_core::anchors::SEED, &device)
+                .unwrap(),
+        );
+        let percent =
+            |c: Option<sgm_core::CollisionRates>| format!("{:.1}", 100.0 * c.unwrap().col_i);
+        let got = [
+            (2, format!("{:.3} / {:.3}", m.min_ade, m.min_fde)),
+            (3, format!("{:.3} / {:.3}", init.min_ade, init.min_fde)),
+            (4, format!("{:.3}", m.ade)),
+            (5, format!("{:.3}", m.medoid_ade)),
+            (6, format!("{:.3}", cvm.ade)),
+            (
+                7,
+                format!("{} ({})", percent(m.collisions), percent(cvm.collisions)),
+            ),
+        ];
+        for (column, value) in got {
+            assert_eq!(
+                row[column], value,
+                "models/README.md, {name}, column {column}"
+            );
+        }
+        println!("models/{name}: {:?}", &row[2..]);
     }
 }

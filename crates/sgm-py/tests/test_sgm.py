@@ -237,6 +237,7 @@ def collision_rates(top, truth, mask):
 def test_batch_predict_scores_as_sgm_eval_on_hotel():
     data = data_dir()
     if data is None:
+        assert not os.environ.get("SGM_REQUIRE_DATA"), "no ETH/UCY data, and SGM_REQUIRE_DATA is set"
         pytest.skip("SKIPPED: no ETH/UCY data (set SGM_DATA_DIR)")
     positions, mask, scale = sgm.windows("hotel", data_dir=data)
     assert (scale == 1.0).all()

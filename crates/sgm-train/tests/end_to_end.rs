@@ -1,18 +1,14 @@
 //! Train a small config on a real leave-one-out scene, then evaluate the run on its test split
 //! through sgm-eval, as `sgm-train` and `sgm-eval --scene hotel` do. Needs the shared data
-//! (SGM_DATA_DIR); says SKIPPED without it.
+//! (SGM_DATA_DIR); says SKIPPED without it, unless SGM_REQUIRE_DATA is set.
 
 use sgm_core::{ConstantVelocity, RunDir, evaluate};
-use sgm_data::{DATA_DIR_ENV, Split};
+use sgm_data::Split;
 use sgm_train::{TrainFile, TrainOptions, train};
 
 #[test]
 fn train_then_evaluate_hotel() {
-    let Some(data) = std::env::var_os(DATA_DIR_ENV)
-        .map(std::path::PathBuf::from)
-        .filter(|d| d.join("eth_ucy/hotel").is_dir())
-    else {
-        println!("SKIPPED: set {DATA_DIR_ENV} to a directory with eth_ucy/hotel to run this test");
+    let Some(data) = sgm_data::split::shared_data_for_tests(&["eth_ucy/hotel"]) else {
         return;
     };
     let cfg = TrainFile::parse(
