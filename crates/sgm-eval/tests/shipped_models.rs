@@ -173,58 +173,64 @@ fn every_shipped_checkpoint_scores_the_digits_models_readme_prints() {
     #[allow(deprecated)]
     let device = Device::ndarray();
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
-    for row in rows {
-        let name = row[0].split_whitespace().next().unwrap().to_string();
-        let scored = sgm_core::score_run(
-            &root.join(&name),
-            data.path(),
-            sgm_data::Split::Test,
-            &device,
-            None,
-            64,
-            false,
-        )
-        .unwrap_or_else(|e| panic!("models/{name}: {e:#}"));
-        let m = scored.report.scenes[0].metrics;
-        // CVM, and "init": CV + anchors fitted on the train split, as `sgm-eval --baseline
-        // cv-anchors`, on the same test windows.
-        let dataset = RunDir::open(&root.join(&name))
-            .unwrap()
-            .dataset()
-            .unwrap()
-            .unwrap();
-        let windows = |split| dataset.load(data.path(), split).unwrap().windows;
-        let test = windows(sgm_data::Split::Test);
-        let score = |f: &mut dyn sgm_core::Forecaster| {
-            sgm_core::evaluate(f, &test, 64, |_, _, _, _| Ok(()))
-                .unwrap()
-                .metrics
-        };
-        let cvm = score(&mut sgm_core::ConstantVelocity::new());
-        let train = windows(sgm_data::Split::Train);
-        let init = score(
-            &mut sgm_core::anchors::cv_anchors(&train, 20, sgm_core::anchors::SEED, &device)
-                .unwrap(),
-        );
-        let percent =
-            |c: Option<sgm_core::CollisionRates>| format!("{:.1}", 100.0 * c.unwrap().col_i);
-        let got = [
-            (2, format!("{:.3} / {:.3}", m.min_ade, m.min_fde)),
-            (3, format!("{:.3} / {:.3}", init.min_ade, init.min_fde)),
-            (4, format!("{:.3}", m.ade)),
-            (5, format!("{:.3}", m.medoid_ade)),
-            (6, format!("{:.3}", cvm.ade)),
-            (
-                7,
-                format!("{} ({})", percent(m.collisions), percent(cvm.collisions)),
-            ),
-        ];
-        for (column, value) in got {
+    // The checkpoints score in parallel threads (each scene's loop is mostly one thread), and
+    // every row's cells are compared once all have scored.
+    let scored: Vec<(Vec<String>, [String; 6])> = std::thread::scope(|scope| {
+        let jobs: Vec<_> = rows
+            .into_iter()
+            .map(|row| {
+                let (root, data, device) = (&root, data.path(), &device);
+                scope.spawn(move || {
+                    let name = row[0].split_whitespace().next().unwrap().to_string();
+                    let cells = score_like_the_readme(&root.join(&name), data, device);
+                    (row, cells)
+                })
+            })
+            .collect();
+        jobs.into_iter().map(|j| j.join().unwrap()).collect()
+    });
+    for (row, cells) in scored {
+        for (column, value) in (2..).zip(cells) {
             assert_eq!(
                 row[column], value,
-                "models/README.md, {name}, column {column}"
+                "models/README.md, {}, column {column}",
+                row[0]
             );
         }
-        println!("models/{name}: {:?}", &row[2..]);
+        println!("{}: {:?}", row[0], &row[2..]);
     }
+}
+
+/// One checkpoint's cells of models/README.md's table, from its test split: minADE / minFDE,
+/// CV + anchors' minADE / minFDE ("init": fitted on the train split, as `sgm-eval --baseline
+/// cv-anchors`), the most probable mode's ADE, the medoid's ADE, CVM's ADE, and Col-I with
+/// CVM's beside it.
+fn score_like_the_readme(dir: &Path, data: &Path, device: &Device) -> [String; 6] {
+    let m = sgm_core::score_run(dir, data, sgm_data::Split::Test, device, None, 64, false)
+        .unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()))
+        .report
+        .scenes[0]
+        .metrics;
+    let dataset = RunDir::open(dir).unwrap().dataset().unwrap().unwrap();
+    let windows = |split| dataset.load(data, split).unwrap().windows;
+    let test = windows(sgm_data::Split::Test);
+    let score = |f: &mut dyn sgm_core::Forecaster| {
+        sgm_core::evaluate(f, &test, 64, |_, _, _, _| Ok(()))
+            .unwrap()
+            .metrics
+    };
+    let cvm = score(&mut sgm_core::ConstantVelocity::new());
+    let train = windows(sgm_data::Split::Train);
+    let init = score(
+        &mut sgm_core::anchors::cv_anchors(&train, 20, sgm_core::anchors::SEED, device).unwrap(),
+    );
+    let percent = |c: Option<sgm_core::CollisionRates>| format!("{:.1}", 100.0 * c.unwrap().col_i);
+    [
+        format!("{:.3} / {:.3}", m.min_ade, m.min_fde),
+        format!("{:.3} / {:.3}", init.min_ade, init.min_fde),
+        format!("{:.3}", m.ade),
+        format!("{:.3}", m.medoid_ade),
+        format!("{:.3}", cvm.ade),
+        format!("{} ({})", percent(m.collisions), percent(cvm.collisions)),
+    ]
 }
