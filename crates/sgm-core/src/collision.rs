@@ -94,23 +94,23 @@ impl CollisionCounts {
                 INTER_PARTS,
             )
         };
+        let anyone = |_: usize, _: usize| true;
         let groupmates = |i: usize, j: usize| groups[i].is_some() && groups[i] == groups[j];
-        let collides = |i: usize, mine: &[P], theirs: &[P]| {
-            (0..n).any(|j| j != i && pair_collides(i, j, mine, theirs))
+        // Agents whose `mine` path collides with the `theirs` path of another agent `among`.
+        let count = |mine: &[P], theirs: &[P], among: &dyn Fn(usize, usize) -> bool| {
+            (0..n)
+                .filter(|&i| {
+                    (0..n).any(|j| j != i && among(i, j) && pair_collides(i, j, mine, theirs))
+                })
+                .count()
         };
-        let count = |mine, theirs| (0..n).filter(|&i| collides(i, mine, theirs)).count();
-        let predicted_groupmates = (0..n)
-            .filter(|&i| {
-                (0..n).any(|j| j != i && groupmates(i, j) && pair_collides(i, j, top, top))
-            })
-            .count();
         Self {
             agents: n,
-            predicted: count(top, top),
-            predicted_groupmates,
+            predicted: count(top, top, &anyone),
+            predicted_groupmates: count(top, top, &groupmates),
             grouped: groups.iter().any(Option::is_some),
-            against_truth: count(top, truth),
-            truth: count(truth, truth),
+            against_truth: count(top, truth, &anyone),
+            truth: count(truth, truth, &anyone),
         }
     }
 

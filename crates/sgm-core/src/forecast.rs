@@ -239,6 +239,7 @@ pub fn evaluate(
     batch_size: usize,
     mut visit: impl FnMut(usize, &Window, &WindowForecast, &[AgentErrors]) -> Result<()>,
 ) -> Result<Evaluation> {
+    let name = forecaster.name();
     let mut sums = MetricSums::default();
     let mut communities = CommunitySums::default();
     let mut scores = Vec::with_capacity(windows.len());
@@ -255,7 +256,7 @@ pub fn evaluate(
         );
         for (j, (w, f)) in chunk.iter().zip(&forecasts).enumerate() {
             let index = c * batch_size.max(1) + j;
-            check_finite(&forecaster.name(), index, w, f)?;
+            check_finite(&name, index, w, f)?;
             let errors: Vec<AgentErrors> = (0..w.num_agents())
                 .map(|i| AgentErrors::new(&f.modes[i], &f.probs[i], future(w, i)))
                 .collect();
@@ -271,9 +272,7 @@ pub fn evaluate(
         }
     }
     Ok(Evaluation {
-        metrics: sums
-            .finish()
-            .with_context(|| format!("scoring {}", forecaster.name()))?,
+        metrics: sums.finish().with_context(|| format!("scoring {name}"))?,
         windows: scores,
         ms_per_window: seconds * 1000.0 / windows.len().max(1) as f64,
         community: communities.finish(),

@@ -244,7 +244,12 @@ impl TrainConfig {
         if self.shards == 0 {
             bail!("train.shards must be at least 1 (1: no data parallelism)");
         }
-        for (name, v) in [("lr", self.lr), ("clip_norm", self.clip_norm)] {
+        for (name, v) in [
+            ("lr", self.lr),
+            ("clip_norm", self.clip_norm),
+            ("prob_temperature", self.prob_temperature),
+            ("col_distance", self.col_distance),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 bail!("train.{name} must be a positive number, found {v}");
             }
@@ -271,18 +276,6 @@ impl TrainConfig {
                 "train.min_lr ({}) is above train.lr ({})",
                 self.min_lr,
                 self.lr
-            );
-        }
-        if !(self.col_distance.is_finite() && self.col_distance > 0.0) {
-            bail!(
-                "train.col_distance must be a positive number, found {}",
-                self.col_distance
-            );
-        }
-        if !(self.prob_temperature.is_finite() && self.prob_temperature > 0.0) {
-            bail!(
-                "train.prob_temperature must be a positive number, found {}",
-                self.prob_temperature
             );
         }
         let [lo, hi] = self.speed_scale;

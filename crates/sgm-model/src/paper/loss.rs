@@ -217,9 +217,12 @@ pub fn collision_loss(
     let reach = pairwise(target.detach()).clamp_max(distance);
     let inside = (reach - pairwise(top)).clamp_min(0.0).powi_scalar(2) / (distance * distance);
     let real = mask.float();
-    let others = real.clone().reshape([b, n, 1]) * real.clone().reshape([b, 1, n])
-        - Tensor::<2>::eye(n, &real.device()).reshape([1, n, n]);
-    let per_agent = (inside.sum_dim(3).reshape([b, n, n]) * others.clamp_min(0.0))
+    // Pairs of two different real agents.
+    let off_diagonal = Tensor::<2>::eye(n, &real.device()).neg() + 1.0;
+    let others = real.clone().reshape([b, n, 1])
+        * real.clone().reshape([b, 1, n])
+        * off_diagonal.reshape([1, n, n]);
+    let per_agent = (inside.sum_dim(3).reshape([b, n, n]) * others)
         .sum_dim(2)
         .reshape([b, n]);
     masked_mean(per_agent, real)
@@ -227,8 +230,7 @@ pub fn collision_loss(
 
 /// L = L_reg + λ_prob·L_prob + λ_top·L_top + λ_col·L_col + λ_comm·L_comm; with `shares` (a, c),
 /// the shard objective a·(L_reg + λ_prob·L_prob + λ_top·L_top + λ_col·L_col) + c·λ_comm·L_comm
-/// of
-/// [`LossTerms::shard_objective`].
+/// of [`LossTerms::shard_objective`].
 fn combine(
     regression: Tensor<1>,
     probability: Tensor<1>,
@@ -250,8 +252,8 @@ fn combine(
 
 impl LossTerms {
     /// This shard's part of the loss of a batch split into shards of scenes, for data-parallel
-    /// gradients: L_reg, L_prob, L_top and L_col are means over the shard's real agents and L_comm a
-    /// mean over its scenes, so with `agent_share` = M_s / M (its real agents over the batch's)
+    /// gradients: L_reg, L_prob, L_top and L_col are means over the shard's real agents and
+    /// L_comm a mean over its scenes, so with `agent_share` = M_s / M (its real agents over the batch's)
     /// and `scene_share` = B_s / B, the shards' objectives sum to the batch's L exactly, and so
     /// do their gradients.
     ///
