@@ -55,12 +55,16 @@ impl RunPaths {
     }
     /// `last/state.json`.
     pub fn state(&self) -> PathBuf {
-        self.last().join("state.json")
+        self.last().join(Self::STATE_FILE)
     }
     /// `last/optim.bpk`.
     pub fn optim(&self) -> PathBuf {
-        self.last().join("optim.bpk")
+        self.last().join(Self::OPTIM_FILE)
     }
+    /// The train state's file in `last/`.
+    pub const STATE_FILE: &str = "state.json";
+    /// The optimiser state's file in `last/`.
+    pub const OPTIM_FILE: &str = "optim.bpk";
 }
 
 /// The `[data]` section of a run's `config.toml` (other sections are the trainer's).

@@ -274,6 +274,42 @@ fn without_a_run_the_shipped_checkpoint_in_models_is_scored_and_named() {
     assert!(!String::from_utf8_lossy(&out.stderr).contains("shipped"));
 }
 
+#[test]
+fn a_checkpoint_without_a_manifest_is_scored_with_a_warning_and_one_that_lists_too_little_is_refused()
+ {
+    let dir = tempfile::tempdir().unwrap();
+    toy_run(dir.path());
+    let run = dir.path().to_str().unwrap();
+    let manifest = dir.path().join("best/SHA256SUMS");
+    let score = || sgm_eval(&["--checkpoint", run, "--data-dir", run, "--no-compare"]);
+    let out = score();
+    assert!(out.status.success());
+    assert!(!String::from_utf8_lossy(&out.stderr).contains("warning"));
+
+    let full = std::fs::read_to_string(&manifest).unwrap();
+    let config_only: String = full.lines().take(1).map(|l| format!("{l}\n")).collect();
+    std::fs::write(&manifest, config_only).unwrap();
+    let out = score();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("best/SHA256SUMS: lists no SHA-256 for model.bpk"),
+        "{stderr}"
+    );
+
+    std::fs::remove_file(&manifest).unwrap();
+    let out = score();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("warning:")
+            && stderr.contains(
+                "best has no SHA256SUMS, so its model_config.json and model.bpk loaded unchecked"
+            ),
+        "{stderr}"
+    );
+}
+
 /// A one-scene ETH/UCY tree (`<dir>/eth_ucy/hotel/test/walk.txt`): three walkers over 20
 /// annotated frames (frame step 10, 2.5 FPS), enough for one T_obs 8 + T_pred 12 window.
 fn write_hotel_test(dir: &Path) {

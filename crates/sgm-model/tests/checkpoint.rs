@@ -3,6 +3,7 @@
 
 use burn::prelude::*;
 use burn::tensor::{Distribution, Tolerance};
+use sgm_model::checkpoint::{Verification, load_model_checked};
 use sgm_model::{SgmConfig, SgmInput, load_model, save_model};
 
 fn device() -> Device {
@@ -192,7 +193,8 @@ fn a_changed_byte_is_caught_by_the_manifest_and_named() {
         .map(|l| l.split_once("  ").unwrap().1)
         .collect();
     assert_eq!(names, ["model_config.json", "model.bpk"]);
-    sgm_model::checkpoint::verify_manifest(dir.path()).unwrap();
+    let checked = sgm_model::checkpoint::verify_manifest(dir.path(), &[]).unwrap();
+    assert_eq!(checked, Verification::Checked);
 
     let weights = dir.path().join("model.bpk");
     let mut bytes = std::fs::read(&weights).unwrap();
@@ -217,12 +219,78 @@ fn a_changed_byte_is_caught_by_the_manifest_and_named() {
         msg.contains("SHA256SUMS:1: the digest is not 64 hex digits"),
         "{msg}"
     );
-    // Without a manifest (an older checkpoint, or one written by other code) it loads
-    // unverified: plain Burn users never need the file.
+    // Without a manifest (an older checkpoint, or one written by other code) it loads, and
+    // says that nothing was checked: plain Burn users never need the file.
     std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
     bytes[at] ^= 0x10;
     std::fs::write(&weights, &bytes).unwrap();
-    load_model(dir.path(), &device).unwrap();
+    let (_, _, checked) = load_model_checked(dir.path(), &device).unwrap();
+    assert_eq!(checked, Verification::NoManifest);
+    let warning = sgm_model::checkpoint::unverified_warning(dir.path());
+    assert!(
+        warning.contains("has no SHA256SUMS") && warning.contains("model.bpk loaded unchecked"),
+        "{warning}"
+    );
+}
+
+#[test]
+fn a_manifest_that_leaves_out_a_file_it_should_check_is_an_error() {
+    // A manifest that verifies less than loading reads is a hole: the unlisted file would load
+    // unchecked. Each damaged manifest must fail, naming what it lacks or its bad line, and a
+    // reordered one (the same entries) still verifies.
+    let device = device();
+    let cfg = config();
+    let dir = tempfile::tempdir().unwrap();
+    save_model(dir.path(), &cfg, &cfg.init(&device)).unwrap();
+    let path = dir.path().join("SHA256SUMS");
+    let full = std::fs::read_to_string(&path).unwrap();
+    let lines: Vec<&str> = full.lines().collect();
+    assert_eq!(lines.len(), 2, "{full}");
+    let (config_line, weights_line) = (lines[0], lines[1]);
+    assert!(weights_line.ends_with("  model.bpk"), "{full}");
+    let load = |manifest: &str| {
+        std::fs::write(&path, manifest).unwrap();
+        load_model_checked(dir.path(), &device).map(|(_, _, v)| v)
+    };
+    let fails_with = |manifest: &str, wanted: &str| {
+        let msg = load(manifest).unwrap_err().to_string();
+        assert!(msg.contains(wanted), "{manifest:?}: {msg}");
+    };
+
+    assert_eq!(
+        load(&format!("{weights_line}\n{config_line}\n")).unwrap(),
+        Verification::Checked,
+        "reordered"
+    );
+    let unlisted = "SHA256SUMS: lists no SHA-256 for";
+    fails_with("", &format!("{unlisted} model_config.json, model.bpk"));
+    fails_with("\n\n", &format!("{unlisted} model_config.json, model.bpk"));
+    fails_with(
+        &format!("{config_line}\n"),
+        &format!("{unlisted} model.bpk,"),
+    );
+    fails_with(
+        &format!("{weights_line}\n"),
+        &format!("{unlisted} model_config.json,"),
+    );
+    // Truncated at a line's end loses the weights' line; inside it, the digest or the name.
+    fails_with(&format!("{config_line}\n"), "would load unchecked");
+    let cut = full.len() - "model.bpk\n".len() - 10;
+    fails_with(&full[..cut], "SHA256SUMS:2: expected `<sha256>  <file>`");
+    fails_with(&full[..full.len() - 4], &format!("{unlisted} model.bpk"));
+    fails_with(&full[..40], "SHA256SUMS:1: expected `<sha256>  <file>`");
+    // A file listed twice, with the same or another digest.
+    fails_with(
+        &format!("{full}{weights_line}\n"),
+        "SHA256SUMS:3: `model.bpk` is listed again (first at line 2)",
+    );
+    let other = format!("{}{}", "0".repeat(64), &weights_line[64..]);
+    fails_with(
+        &format!("{other}\n{full}"),
+        "SHA256SUMS:3: `model.bpk` is listed again (first at line 1)",
+    );
+    // The untouched manifest still verifies, so each failure above was the manifest's.
+    assert_eq!(load(&full).unwrap(), Verification::Checked);
 }
 
 #[test]

@@ -5,7 +5,8 @@
 //!
 //! The properties: nothing panics; a load fails with an error naming the file at fault, or
 //! succeeds with a model whose forecast of a small scene is finite with probabilities summing
-//! to one; with the manifest present, any change to the weights' bytes is caught and named.
+//! to one; an arbitrary manifest is an error naming it; with the true manifest present, any
+//! change to the weights' bytes is caught and named.
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -218,11 +219,17 @@ proptest! {
     }
 
     #[test]
-    fn an_arbitrary_manifest_never_panics(text in "(\\PC{0,80}\n?){0,4}", raw in prop::collection::vec(any::<u8>(), 0..200)) {
+    fn an_arbitrary_manifest_fails_naming_it(text in "(\\PC{0,80}\n?){0,4}", raw in prop::collection::vec(any::<u8>(), 0..200)) {
+        // Random text never lists both files with their digests, so it can only fail, and the
+        // error must name the manifest: a manifest that verifies nothing is never a pass.
         for manifest in [text.into_bytes(), raw] {
             let cfg = serde_json::to_vec(&base().1).unwrap();
             let dir = write_dir(&cfg, &base_weights(), Some(&manifest));
-            check_forecast(dir.path())?;
+            let e = load_model(dir.path(), &device()).err();
+            prop_assert!(
+                e.as_ref().is_some_and(|e| e.to_string().contains(MANIFEST_FILE)),
+                "{:?}: {e:?}", String::from_utf8_lossy(&manifest)
+            );
         }
     }
 

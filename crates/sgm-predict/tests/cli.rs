@@ -67,16 +67,35 @@ fn the_sample_stream_through_the_shipped_zara1_model() {
             .map(|m| m["probability"].as_f64().unwrap())
             .collect();
         assert!(p.windows(2).all(|w| w[0] >= w[1]), "most probable first");
-        // In the caller's frame: metres inside the zara1 scene (about 0-15 × 0-13 m), not
-        // around the model's local origin.
-        let path = modes[0]["path"].as_array().unwrap();
-        assert_eq!(path.len(), 12);
-        for q in path {
-            let (x, y) = (q[0].as_f64().unwrap(), q[1].as_f64().unwrap());
-            assert!(
-                (-10.0..30.0).contains(&x) && (-10.0..30.0).contains(&y),
-                "{q}"
-            );
+    }
+    // Every frame is what sgm_model::Predictor gives the same rows, in the caller's frame: the
+    // CLI rounds paths to 1e-4 and probabilities and times to 1e-6.
+    let reference = reference_forecasts(&sample);
+    assert_eq!(reference.len(), frames.len());
+    for (frame, (time, want)) in frames.iter().zip(&reference) {
+        assert!((frame["time"].as_f64().unwrap() - time).abs() < 1e-6);
+        let people = frame["people"].as_array().unwrap();
+        let ids: Vec<i64> = people.iter().map(|p| p["id"].as_i64().unwrap()).collect();
+        let want_ids: Vec<i64> = want.iter().map(|f| f.id).collect();
+        assert_eq!(ids, want_ids, "at {time}");
+        for (person, f) in people.iter().zip(want) {
+            for (t, w) in person["times"].as_array().unwrap().iter().zip(&f.times) {
+                assert!((t.as_f64().unwrap() - w).abs() <= 5e-7, "{t} vs {w}");
+            }
+            for (mode, w) in person["modes"].as_array().unwrap().iter().zip(&f.modes) {
+                let p = mode["probability"].as_f64().unwrap();
+                assert!((p - f64::from(w.probability)).abs() <= 5e-7, "{p} vs {w:?}");
+                for (q, r) in mode["path"].as_array().unwrap().iter().zip(&w.path) {
+                    for d in 0..2 {
+                        let v = q[d].as_f64().unwrap();
+                        assert!(
+                            (v - r[d]).abs() <= 5e-5 + 1e-9,
+                            "{id} at {time}: {v} vs {r:?}",
+                            id = f.id
+                        );
+                    }
+                }
+            }
         }
     }
     // The same from a file, as CSV.
@@ -95,6 +114,33 @@ fn the_sample_stream_through_the_shipped_zara1_model() {
         b"",
     );
     assert!(csv.starts_with("time,id,mode,probability,step,t,x,y\n"));
+}
+
+/// The forecasts `sgm_model::Predictor` makes of `models/zara1` fed a `time,id,x,y` CSV one frame
+/// (one time) at a time, on the backend `--device cpu` picks: (time, forecasts) per frame.
+fn reference_forecasts(csv: &[u8]) -> Vec<(f64, Vec<sgm_model::Forecast>)> {
+    let device = sgm_core::device("cpu").unwrap();
+    let mut predictor = sgm_model::Predictor::load(root().join("models/zara1"), &device).unwrap();
+    let mut frames: Vec<(f64, Vec<sgm_model::Observation>)> = Vec::new();
+    for line in std::str::from_utf8(csv).unwrap().lines().skip(1) {
+        let v: Vec<f64> = line.split(',').map(|f| f.parse().unwrap()).collect();
+        let obs = sgm_model::Observation {
+            id: v[1] as i64,
+            x: v[2],
+            y: v[3],
+        };
+        match frames.last_mut() {
+            Some((t, rows)) if *t == v[0] => rows.push(obs),
+            _ => frames.push((v[0], vec![obs])),
+        }
+    }
+    frames
+        .into_iter()
+        .map(|(time, rows)| {
+            predictor.update(time, &rows).unwrap();
+            (time, predictor.forecast().unwrap())
+        })
+        .collect()
 }
 
 #[test]
@@ -254,4 +300,42 @@ fn errors_are_one_line() {
         ),
         "{e}"
     );
+}
+
+#[test]
+fn a_model_without_a_manifest_is_used_with_a_warning_and_one_that_lists_too_little_is_refused() {
+    // A copy of models/zara1 whose SHA256SUMS is removed (what other Burn code writes) or cut to
+    // its first line (the weights' digest lost).
+    let dir = tempfile::tempdir().unwrap();
+    for file in ["model_config.json", "model.bpk", "SHA256SUMS"] {
+        std::fs::copy(
+            root().join("models/zara1").join(file),
+            dir.path().join(file),
+        )
+        .unwrap();
+    }
+    let model = dir.path().to_str().unwrap();
+    let sample = std::fs::read(root().join("examples/streaming/zara1_tracks.csv")).unwrap();
+    let manifest = dir.path().join("SHA256SUMS");
+    let full = std::fs::read_to_string(&manifest).unwrap();
+    let (_, stderr) = succeeds(&["--checkpoint", model], &sample);
+    assert!(!stderr.contains("warning"), "{stderr}");
+
+    let config_only: String = full.lines().take(1).map(|l| format!("{l}\n")).collect();
+    assert!(config_only.ends_with("  model_config.json\n"), "{full}");
+    std::fs::write(&manifest, config_only).unwrap();
+    let stderr = fails(&["--checkpoint", model], &sample);
+    assert!(
+        stderr.contains("SHA256SUMS: lists no SHA-256 for model.bpk"),
+        "{stderr}"
+    );
+
+    std::fs::remove_file(&manifest).unwrap();
+    let (stdout, stderr) = succeeds(&["--checkpoint", model], &sample);
+    assert!(
+        stderr
+            .contains("has no SHA256SUMS, so its model_config.json and model.bpk loaded unchecked"),
+        "{stderr}"
+    );
+    assert_eq!(stdout.lines().count(), 39, "every frame still answered");
 }

@@ -18,7 +18,8 @@ use serde::{Deserialize, Serialize};
 use crate::fault;
 pub use sgm_core::run::RunPaths;
 use sgm_model::checkpoint::{
-    CONFIG_FILE, WEIGHTS_FILE, swap_sibling, verify_manifest, write_atomic, write_manifest,
+    CONFIG_FILE, MANIFEST_FILE, Verification, WEIGHTS_FILE, swap_sibling, verify_manifest,
+    write_atomic, write_manifest,
 };
 use sgm_model::{Sgm, SgmConfig, save_model};
 
@@ -62,6 +63,8 @@ pub struct PartialEpoch {
 
 /// Files of a model directory the trainer writes, in manifest order.
 const MODEL_FILES: [&str; 3] = [CONFIG_FILE, WEIGHTS_FILE, "model.safetensors"];
+/// Files `last/` adds to them, in manifest order.
+const LAST_FILES: [&str; 2] = [RunPaths::OPTIM_FILE, RunPaths::STATE_FILE];
 
 /// Writes a model directory (config, burnpack, safetensors, then `extra`'s files, then
 /// `SHA256SUMS` over all of them) at `dir` via a staging directory.
@@ -129,12 +132,12 @@ pub fn save_last(
         let bytes = optim
             .into_bytes()
             .map_err(|e| anyhow::anyhow!("optimizer state: {e}"))?;
-        write_atomic(&dir.join("optim.bpk"), &bytes)?;
+        write_atomic(&dir.join(RunPaths::OPTIM_FILE), &bytes)?;
         write_atomic(
-            &dir.join("state.json"),
+            &dir.join(RunPaths::STATE_FILE),
             serde_json::to_string_pretty(state)?.as_bytes(),
         )?;
-        Ok(vec!["optim.bpk", "state.json"])
+        Ok(LAST_FILES.to_vec())
     })
 }
 
@@ -146,7 +149,16 @@ pub fn load_state(paths: &RunPaths) -> Result<Option<TrainState>> {
     if !path.exists() {
         return Ok(None);
     }
-    verify_manifest(&paths.last())?;
+    // The trainer writes a manifest into every last/, so one that lacks it, or lists fewer
+    // files than resuming reads, is damaged: resuming from it would trust unchecked state.
+    let mut required = MODEL_FILES.to_vec();
+    required.extend(LAST_FILES);
+    if verify_manifest(&paths.last(), &required)? == Verification::NoManifest {
+        anyhow::bail!(
+            "{}: no {MANIFEST_FILE}, which every checkpoint this trainer writes has: the directory is damaged or was not written by sgm-train; start the run again without --resume",
+            paths.last().display()
+        );
+    }
     let text =
         std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     serde_json::from_str(&text)

@@ -78,7 +78,8 @@ fn checkpoints_load(run: &Path) {
         if dir.exists() || parked.exists() {
             sgm_model::load_model(&dir, &device)
                 .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
-            sgm_model::checkpoint::verify_manifest(&dir).unwrap();
+            let checked = sgm_model::checkpoint::verify_manifest(&dir, &[]).unwrap();
+            assert_eq!(checked, sgm_model::checkpoint::Verification::Checked);
         }
     }
 }

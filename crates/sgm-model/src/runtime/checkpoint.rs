@@ -15,8 +15,11 @@
 //! a reader never sees a half-written file. Each directory also holds `SHA256SUMS`, the SHA-256
 //! of its other files in `sha256sum` format (`sha256sum -c SHA256SUMS` checks it by hand):
 //! [`load_model`] verifies the files it reads against it and names the one that changed (a
-//! partial copy that kept the size, bit rot). A directory without it (older checkpoints, or one
-//! written by other code) loads unverified; plain Burn code can ignore the file.
+//! partial copy that kept the size, bit rot). A manifest that does not list both files is an
+//! error naming the one it leaves out, so a truncated or emptied manifest cannot verify nothing.
+//! A directory without a manifest (older checkpoints, or one written by other Burn code) loads
+//! unverified, with a warning on stderr from [`load_model`] and [`Verification::NoManifest`]
+//! from [`load_model_checked`]; plain Burn code can ignore the file.
 
 use std::path::{Path, PathBuf};
 
@@ -72,6 +75,17 @@ pub enum CheckpointError {
         /// The digest of the file now (hex).
         found: String,
     },
+    /// The manifest lists no digest for a file that loading reads, so that file would go
+    /// unchecked (a truncated, emptied or hand-edited manifest).
+    #[error(
+        "{path}: lists no SHA-256 for {missing}, so it would load unchecked (a truncated or edited manifest?); copy the directory again, or if its files are right, write the manifest again with `sha256sum {CONFIG_FILE} {WEIGHTS_FILE} > {MANIFEST_FILE}` inside it"
+    )]
+    Unlisted {
+        /// The manifest.
+        path: PathBuf,
+        /// The files it leaves out, comma-separated.
+        missing: String,
+    },
     /// The manifest itself cannot be read.
     #[error("{path}:{line}: {message}")]
     Manifest {
@@ -118,7 +132,19 @@ pub fn write_manifest(dir: &Path, files: &[&str]) -> Result<(), CheckpointError>
     write_atomic(&path, text.as_bytes()).map_err(io_error(&path))
 }
 
-/// Reads `dir/SHA256SUMS` as (file name, hex digest) pairs; `None` when there is none.
+/// What checking a directory against its manifest found, when nothing was wrong.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verification {
+    /// Every file read was listed in `SHA256SUMS` and matched its digest.
+    Checked,
+    /// The directory has no `SHA256SUMS` (an older checkpoint, or one written by other code):
+    /// nothing was checked.
+    NoManifest,
+}
+
+/// Reads `dir/SHA256SUMS` as (file name, hex digest) pairs; `None` when there is none. A file
+/// listed twice is an error naming both lines (this crate never writes one, and `sha256sum -c`
+/// would check the file against two digests).
 pub fn read_manifest(dir: &Path) -> Result<Option<Vec<(String, String)>>, CheckpointError> {
     let path = dir.join(MANIFEST_FILE);
     let text = match std::fs::read_to_string(&path) {
@@ -127,6 +153,8 @@ pub fn read_manifest(dir: &Path) -> Result<Option<Vec<(String, String)>>, Checkp
         Err(e) => return Err(io_error(&path)(e)),
     };
     let mut entries = Vec::new();
+    // (name, 1-based line) of each entry so far, to name a repeat.
+    let mut lines: Vec<(String, usize)> = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -145,38 +173,63 @@ pub fn read_manifest(dir: &Path) -> Result<Option<Vec<(String, String)>>, Checkp
         if name.is_empty() || name.contains('/') || name.contains('\\') {
             return Err(bad("the file name must name a file in this directory"));
         }
+        if let Some(first) = lines.iter().position(|(n, _)| n == name) {
+            return Err(bad(&format!(
+                "`{name}` is listed again (first at line {})",
+                lines[first].1
+            )));
+        }
+        lines.push((name.to_string(), i + 1));
         entries.push((name.to_string(), digest.to_ascii_lowercase()));
     }
     Ok(Some(entries))
 }
 
-/// Checks `files` of `dir` against its manifest (when it has one and lists them).
-pub fn verify_files(dir: &Path, files: &[&str]) -> Result<(), CheckpointError> {
+/// Checks `files` of `dir` against its manifest. With a manifest, each of `files` must be listed
+/// ([`CheckpointError::Unlisted`] names those it leaves out) and match its digest; without one,
+/// nothing is checked and the answer says so.
+pub fn verify_files(dir: &Path, files: &[&str]) -> Result<Verification, CheckpointError> {
     let Some(entries) = read_manifest(dir)? else {
-        return Ok(());
+        return Ok(Verification::NoManifest);
     };
+    let digest = |name: &str| entries.iter().find(|(n, _)| n == name).map(|(_, d)| d);
+    let missing: Vec<&str> = files
+        .iter()
+        .copied()
+        .filter(|name| digest(name).is_none())
+        .collect();
+    if !missing.is_empty() {
+        return Err(CheckpointError::Unlisted {
+            path: dir.join(MANIFEST_FILE),
+            missing: missing.join(", "),
+        });
+    }
     for name in files {
-        if let Some((_, expected)) = entries.iter().find(|(n, _)| n == name) {
-            let path = dir.join(name);
-            let found = sha256_file(&path)?;
-            if &found != expected {
-                return Err(CheckpointError::Checksum {
-                    path,
-                    expected: expected.clone(),
-                    found,
-                });
-            }
+        let expected = digest(name).expect("checked above");
+        let path = dir.join(name);
+        let found = sha256_file(&path)?;
+        if &found != expected {
+            return Err(CheckpointError::Checksum {
+                path,
+                expected: expected.clone(),
+                found,
+            });
         }
     }
-    Ok(())
+    Ok(Verification::Checked)
 }
 
-/// Checks every file the manifest of `dir` lists.
-pub fn verify_manifest(dir: &Path) -> Result<(), CheckpointError> {
+/// Checks every file the manifest of `dir` lists, and that it lists at least `required`.
+pub fn verify_manifest(dir: &Path, required: &[&str]) -> Result<Verification, CheckpointError> {
     let Some(entries) = read_manifest(dir)? else {
-        return Ok(());
+        return Ok(Verification::NoManifest);
     };
-    let names: Vec<&str> = entries.iter().map(|(n, _)| n.as_str()).collect();
+    let mut names: Vec<&str> = entries.iter().map(|(n, _)| n.as_str()).collect();
+    for name in required {
+        if !names.contains(name) {
+            names.push(name);
+        }
+    }
     verify_files(dir, &names)
 }
 
@@ -255,16 +308,39 @@ pub fn load_config(dir: impl AsRef<Path>) -> Result<SgmConfig, CheckpointError> 
     Ok(config)
 }
 
-/// Rebuilds the model of a directory on `device` and loads its weights, after checking them
-/// against the directory's `SHA256SUMS` (when it has one), and after putting the directory back
-/// if a crash interrupted its swap ([`recover`]).
+/// Rebuilds the model of a directory on `device` and loads its weights, after checking both
+/// files against the directory's `SHA256SUMS`, and after putting the directory back if a crash
+/// interrupted its swap ([`recover`]). A directory without a manifest loads with a warning on
+/// stderr that its files were not checked ([`load_model_checked`] returns that instead).
 pub fn load_model(
     dir: impl AsRef<Path>,
     device: &Device,
 ) -> Result<(SgmConfig, Sgm), CheckpointError> {
     let dir = dir.as_ref();
+    let (config, model, verification) = load_model_checked(dir, device)?;
+    if verification == Verification::NoManifest {
+        eprintln!("{}", unverified_warning(dir));
+    }
+    Ok((config, model))
+}
+
+/// The warning for a directory that loaded without a manifest.
+pub fn unverified_warning(dir: &Path) -> String {
+    format!(
+        "warning: {} has no {MANIFEST_FILE}, so its {CONFIG_FILE} and {WEIGHTS_FILE} loaded unchecked",
+        dir.display()
+    )
+}
+
+/// [`load_model`] without the warning: also says whether the files were checked against a
+/// manifest ([`Verification::Checked`]) or the directory has none.
+pub fn load_model_checked(
+    dir: impl AsRef<Path>,
+    device: &Device,
+) -> Result<(SgmConfig, Sgm, Verification), CheckpointError> {
+    let dir = dir.as_ref();
     recover(dir).map_err(io_error(dir))?;
-    verify_files(dir, &[CONFIG_FILE, WEIGHTS_FILE])?;
+    let verification = verify_files(dir, &[CONFIG_FILE, WEIGHTS_FILE])?;
     let config = load_config(dir)?;
     let path = dir.join(WEIGHTS_FILE);
     let record = ModuleRecord::load(&path).map_err(|source| CheckpointError::Record {
@@ -275,5 +351,5 @@ pub fn load_model(
         .init(device)
         .try_load_record(record)
         .map_err(|source| CheckpointError::Record { path, source })?;
-    Ok((config, model))
+    Ok((config, model, verification))
 }
