@@ -37,29 +37,32 @@ use rayon::prelude::*;
 /// Calls `$body::<true>(args…)` compiled for AVX-512 (16 lanes) where the CPU has it, else for
 /// AVX2 + FMA where it has those, else `$body::<false>(args…)` for the portable x86-64 baseline
 /// (4-wide SSE, no FMA): `$body` is an `#[inline(always)]` function generic over `FMA`, and
-/// each build is a `#[target_feature]` wrapper that inlines it. Returns from the caller.
+/// each build is a `#[target_feature]` wrapper that inlines it. [`simd_level`] picks the build
+/// (`SGM_SIMD` caps it). Returns from the caller.
 macro_rules! simd_dispatch {
     ($body:ident($($arg:ident: $ty:ty),* $(,)?)) => {{
         #[cfg(target_arch = "x86_64")]
         {
-            if $crate::paper::mamba::kernel::avx512() {
+            use $crate::paper::mamba::kernel::{SimdLevel, simd_level};
+            if simd_level() == SimdLevel::Avx512 {
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 fn avx512($($arg: $ty),*) {
                     $body::<true>($($arg),*)
                 }
-                // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, detected
-                // just above.
+                // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, which
+                // `simd_level` detected.
                 #[allow(unsafe_code)]
                 return unsafe { avx512($($arg),*) };
             }
-            if $crate::paper::mamba::kernel::avx2_fma() {
+            if simd_level() == SimdLevel::Avx2 {
                 #[target_feature(enable = "avx2,fma")]
                 #[allow(clippy::too_many_arguments)]
                 fn avx2($($arg: $ty),*) {
                     $body::<true>($($arg),*)
                 }
-                // SAFETY: `avx2` needs only the AVX2 and FMA instructions, detected just above.
+                // SAFETY: `avx2` needs only the AVX2 and FMA instructions, which `simd_level`
+                // detected.
                 #[allow(unsafe_code)]
                 return unsafe { avx2($($arg),*) };
             }
@@ -338,20 +341,87 @@ pub fn scan_forward(s: ScanDims, inp: ScanSlices<'_>, y: &mut [f32], h_last: Opt
         );
 }
 
-/// Whether this CPU runs the kernels' AVX-512 builds (16 lanes; std caches the detection).
-/// `SGM_NO_AVX512=1` turns them off, to compare with the AVX2 build on the same machine.
-#[cfg(target_arch = "x86_64")]
-pub(crate) fn avx512() -> bool {
-    static OFF: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    std::arch::is_x86_feature_detected!("avx512f")
-        && avx2_fma()
-        && !*OFF.get_or_init(|| std::env::var_os("SGM_NO_AVX512").is_some())
+/// The builds of the host kernels (scan, conv, mixer stages), narrowest first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    /// The portable build: x86-64 v1 (4-wide SSE, no FMA), and every other architecture.
+    Portable,
+    /// AVX2 + FMA (8 lanes).
+    Avx2,
+    /// AVX-512F (16 lanes).
+    Avx512,
 }
 
-/// Whether this CPU runs the kernels' AVX2 + FMA builds (std caches the detection).
-#[cfg(target_arch = "x86_64")]
-pub(crate) fn avx2_fma() -> bool {
-    std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+impl SimdLevel {
+    /// The environment variable that caps the build: `portable`, `avx2` or `avx512`, so that
+    /// one machine can run (and CI can test) every build narrower than its widest.
+    pub const ENV: &str = "SGM_SIMD";
+
+    /// The value of [`Self::ENV`] that names `self`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Portable => "portable",
+            Self::Avx2 => "avx2",
+            Self::Avx512 => "avx512",
+        }
+    }
+
+    /// The level a [`Self::ENV`] value names.
+    pub fn parse(value: &str) -> Result<Self, String> {
+        [Self::Portable, Self::Avx2, Self::Avx512]
+            .into_iter()
+            .find(|l| l.name() == value.trim().to_ascii_lowercase())
+            .ok_or_else(|| format!("{}={value:?}: expected portable, avx2 or avx512", Self::ENV))
+    }
+
+    /// The widest build this CPU can run (std caches the detection).
+    pub fn detected() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            if has!("avx2") && has!("fma") {
+                return if has!("avx512f") {
+                    Self::Avx512
+                } else {
+                    Self::Avx2
+                };
+            }
+        }
+        Self::Portable
+    }
+
+    /// The cap the environment asks for: [`Self::ENV`], else `avx2` when `SGM_NO_AVX512` is
+    /// set (its older spelling), else none.
+    pub fn from_env() -> Result<Option<Self>, String> {
+        match std::env::var(Self::ENV) {
+            Ok(v) => Self::parse(&v).map(Some),
+            Err(std::env::VarError::NotPresent) => {
+                Ok(std::env::var_os("SGM_NO_AVX512").map(|_| Self::Avx2))
+            }
+            Err(e) => Err(format!("{}: {e}", Self::ENV)),
+        }
+    }
+}
+
+/// The build every host kernel runs: the widest this CPU has, capped by [`SimdLevel::ENV`].
+/// Read once per process. A value it cannot read is reported once on stderr and ignored (the
+/// kernels have no caller to return an error to); `tests::the_build_is_the_one_sgm_simd_asks_for`
+/// fails on it, so a CI step that asks for a build cannot run another.
+pub fn simd_level() -> SimdLevel {
+    static LEVEL: std::sync::OnceLock<SimdLevel> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let detected = SimdLevel::detected();
+        match SimdLevel::from_env() {
+            Ok(cap) => cap.map_or(detected, |c| c.min(detected)),
+            Err(e) => {
+                eprintln!(
+                    "warning: {e}; the kernels run their {} build",
+                    detected.name()
+                );
+                detected
+            }
+        }
+    })
 }
 
 /// States and decays of one row for the backward, state-major: `[l+1, n, i]` and `[l, n, i]`.
@@ -1217,5 +1287,22 @@ mod tests {
                 );
             }
         }
+    }
+
+    #[test]
+    fn the_build_is_the_one_sgm_simd_asks_for() {
+        // CI runs the kernel tests once per build (`SGM_SIMD=portable`, `avx2`); a typo or an
+        // ignored cap would run the default build again and test nothing new.
+        let detected = SimdLevel::detected();
+        let cap = SimdLevel::from_env().expect("SGM_SIMD must name a build");
+        let want = cap.map_or(detected, |c| c.min(detected));
+        assert_eq!(simd_level(), want, "detected {detected:?}, cap {cap:?}");
+        eprintln!("kernels run the {} build", simd_level().name());
+        for level in [SimdLevel::Portable, SimdLevel::Avx2, SimdLevel::Avx512] {
+            assert_eq!(SimdLevel::parse(level.name()), Ok(level));
+        }
+        assert_eq!(SimdLevel::parse(" AVX2 "), Ok(SimdLevel::Avx2));
+        let e = SimdLevel::parse("sse").unwrap_err();
+        assert!(e.contains("SGM_SIMD=\"sse\": expected portable"), "{e}");
     }
 }
