@@ -4,7 +4,7 @@
 //! command, seed, time, scores); and the default (fused) Mamba path predicts what the tensor-op
 //! reference, the code these checkpoints were trained with before the fused ops, predicts.
 //! With the data present, each one scores on its test split exactly the digits models/README.md
-//! prints for it.
+//! prints for it, and ndarray and flex give it the same forecasts of a whole test split.
 
 use std::path::{Path, PathBuf};
 
@@ -51,17 +51,12 @@ fn every_shipped_checkpoint_loads_and_predicts_finite_trajectories() {
                 dir.display()
             );
         }
-        let manifest = std::fs::read_to_string(dir.join("SHA256SUMS"))
-            .unwrap_or_else(|e| panic!("{}/SHA256SUMS: {e}", dir.display()));
-        for file in ["model_config.json", "model.bpk", "model.safetensors"] {
-            assert!(
-                manifest.contains(&format!("  {file}\n")),
-                "{}/SHA256SUMS lacks {file}",
-                dir.display()
-            );
-        }
-        sgm_model::checkpoint::verify_manifest(&dir)
-            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        let checked = sgm_model::checkpoint::verify_manifest(
+            &dir,
+            &["model_config.json", "model.bpk", "model.safetensors"],
+        )
+        .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        assert_eq!(checked, sgm_model::checkpoint::Verification::Checked);
         let (cfg, model) = run.load(&device).unwrap();
         assert!(
             cfg.motion_prior,
@@ -189,16 +184,20 @@ fn every_shipped_checkpoint_scores_the_digits_models_readme_prints() {
             .collect();
         jobs.into_iter().map(|j| j.join().unwrap()).collect()
     });
+    // Every row is printed as scored, so that one run shows every cell that moved.
+    let mut moved = Vec::new();
     for (row, cells) in scored {
+        println!("| {} | {} | {} |", row[0], row[1], cells.join(" | "));
         for (column, value) in (2..).zip(cells) {
-            assert_eq!(
-                row[column], value,
-                "models/README.md, {}, column {column}",
-                row[0]
-            );
+            if row[column] != value {
+                moved.push(format!(
+                    "{}, column {column}: {} → {value}",
+                    row[0], row[column]
+                ));
+            }
         }
-        println!("{}: {:?}", row[0], &row[2..]);
     }
+    assert!(moved.is_empty(), "models/README.md: {moved:#?}");
 }
 
 /// One checkpoint's cells of models/README.md's table, from its test split: minADE / minFDE,
@@ -233,4 +232,72 @@ fn score_like_the_readme(dir: &Path, data: &Path, device: &Device) -> [String; 6
         format!("{:.3}", cvm.ade),
         format!("{} ({})", percent(m.collisions), percent(cvm.collisions)),
     ]
+}
+
+#[test]
+fn ndarray_and_flex_give_every_shipped_model_the_same_forecasts_of_a_test_split() {
+    // Discrete choices decided by float rounding (in a scene of two, the community seeds, the
+    // ego and the agents' order, all tied in exact arithmetic) once made the backends forecast
+    // some windows up to 2.4 m apart. Every model on every window of hotel's test split (the
+    // simulated crowd's model, which reads a robot, on a small simulated test split) must agree
+    // to 1e-4 in every mode's every position and every probability.
+    let Some(data) = sgm_data::split::shared_data_for_tests(&["eth_ucy/hotel"]) else {
+        return;
+    };
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+    let test_windows = |model: &str, data: &Path| {
+        RunDir::open(&root.join(model))
+            .unwrap()
+            .dataset()
+            .unwrap()
+            .unwrap()
+            .load(data, sgm_data::Split::Test)
+            .unwrap()
+            .windows
+    };
+    let hotel = test_windows("hotel", &data);
+    let sim_data = tempfile::tempdir().unwrap();
+    let scenario = sgm_sim::ScenarioConfig::default();
+    sgm_sim::generate(&sim_data.path().join("sim"), 20, 0, &scenario, true).unwrap();
+    let sim = test_windows("sim", sim_data.path());
+    let devices = [sgm_core::device("ndarray"), sgm_core::device("flex")].map(|d| d.unwrap());
+    std::thread::scope(|scope| {
+        for dir in shipped() {
+            let simulated = dir.ends_with("sim");
+            let (hotel, devices) = (if simulated { &sim } else { &hotel }, &devices);
+            scope.spawn(move || {
+                let [a, b] = devices.each_ref().map(|device| {
+                    let (_, mut f) = RunDir::open(&dir).unwrap().forecaster(device, None).unwrap();
+                    hotel
+                        .chunks(64)
+                        .flat_map(|c| sgm_core::Forecaster::forecast(&mut f, c).unwrap())
+                        .collect::<Vec<_>>()
+                });
+                let (mut worst, mut differing) = (0.0f32, Vec::new());
+                for (w, (fa, fb)) in a.iter().zip(&b).enumerate() {
+                    let mut gap = 0.0f32;
+                    for (ma, mb) in fa.modes.iter().flatten().zip(fb.modes.iter().flatten()) {
+                        for (p, q) in ma.iter().zip(mb) {
+                            gap = gap.max((p[0] - q[0]).abs()).max((p[1] - q[1]).abs());
+                        }
+                    }
+                    for (p, q) in fa.probs.iter().flatten().zip(fb.probs.iter().flatten()) {
+                        gap = gap.max((p - q).abs());
+                    }
+                    worst = worst.max(gap);
+                    if gap > 1e-4 {
+                        differing.push((w, fa.modes.len(), gap));
+                    }
+                }
+                println!("{}: largest gap {worst:.2e}", dir.display());
+                assert!(
+                    differing.is_empty(),
+                    "{}: {} of {} windows differ by more than 1e-4 (window, agents, gap): {differing:?}",
+                    dir.display(),
+                    differing.len(),
+                    hotel.len()
+                );
+            });
+        }
+    });
 }

@@ -365,18 +365,18 @@ impl Sgm {
         (output, trace)
     }
 
-    /// The given robot index where the mode allows it, else the most central real agent.
+    /// The given robot index where the mode allows it, else the most central real agent: the
+    /// lowest index among those whose degree is the largest on the prioritizer's tie grid
+    /// ([`crate::prioritize::TIE`]; a two-person scene's degrees are equal in exact arithmetic,
+    /// and rounding alone must not pick its ego).
     fn resolve_ego(
         &self,
         given: Option<Tensor<1, Int>>,
         degree: Tensor<2>,
         mask: Tensor<2, Bool>,
     ) -> Tensor<1, Int> {
-        let [b, _] = degree.dims();
-        let most_central = degree
-            .mask_fill(mask.bool_not(), -1e9)
-            .argmax(1)
-            .reshape([b]);
+        use crate::prioritize::{first_set, largest_on_grid};
+        let most_central = first_set(largest_on_grid(degree.detach(), mask));
         match (self.ego_mode, given) {
             (EgoMode::Robot, Some(given)) => {
                 most_central.mask_where(given.clone().greater_equal_elem(0), given)
@@ -660,6 +660,51 @@ pub(crate) mod tests {
         // Minimal: graph + embedding + decoder only.
         let m = tiny().minimal().init(&device);
         assert!(m.community.is_none() && m.triplet.is_none() && m.global_scan.is_none());
+    }
+
+    #[test]
+    fn the_most_central_ego_is_the_first_of_the_degrees_tied_below_the_grid() {
+        let device = device();
+        let model = tiny().with_ego(EgoMode::MostCentral).init(&device);
+        let ego = |degrees: Vec<f32>, real: Vec<bool>| {
+            let n = degrees.len();
+            let degree = Tensor::<2>::from_data(TensorData::new(degrees, [1, n]), &device);
+            let mask = Tensor::<2, Bool>::from_data(TensorData::new(real, [1, n]), &device);
+            let e = model.resolve_ego(None, degree, mask);
+            e.into_data().convert::<i64>().try_to_vec::<i64>().unwrap()[0]
+        };
+        // Equal in exact arithmetic, apart by rounding either way: agent 0 both times.
+        assert_eq!(ego(vec![1.3, 1.300_000_1, 0.2], vec![true; 3]), 0);
+        assert_eq!(ego(vec![1.300_000_1, 1.3, 0.2], vec![true; 3]), 0);
+        // A real difference wins, and a padded agent never does.
+        assert_eq!(ego(vec![1.3, 1.302, 0.2], vec![true; 3]), 1);
+        assert_eq!(ego(vec![0.5, 0.1, 9.0], vec![true, true, false]), 0);
+    }
+
+    #[cfg(feature = "experiments")]
+    #[test]
+    fn eval_orderings_is_the_mean_of_that_many_noisy_orderings_with_successive_seeds() {
+        // The scan stands in as a function of its (seed, noisy) arguments, so the mean is known:
+        // seeds 7, 8, 9 → (7 + 8 + 9) / 3 = 8, each ordering noisy.
+        let device = device();
+        let model = tiny().with_eval_orderings(3).init(&device);
+        let calls = std::cell::RefCell::new(Vec::new());
+        let scan = |seed: Option<u64>, noisy: bool| {
+            calls.borrow_mut().push((seed, noisy));
+            Tensor::<4>::full([1, 2, 3, 4], seed.unwrap() as f32, &device)
+        };
+        let mean = model.scan_agents(scan, Some(7), &device);
+        assert_eq!(
+            *calls.borrow(),
+            [(Some(7), true), (Some(8), true), (Some(9), true)]
+        );
+        let values = mean.into_data().try_to_vec::<f32>().unwrap();
+        assert!(values.iter().all(|&v| (v - 8.0).abs() < 1e-6), "{values:?}");
+        // One ordering: the noiseless scan, once.
+        calls.borrow_mut().clear();
+        let one = tiny().with_eval_orderings(1).init(&device);
+        one.scan_agents(scan, Some(7), &device);
+        assert_eq!(*calls.borrow(), [(Some(7), false)]);
     }
 
     struct GradCheck<'a> {

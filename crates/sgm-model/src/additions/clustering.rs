@@ -11,8 +11,10 @@
 //!                                                          γ learned, γ₀ at init    [B, N, 4+E]
 //! h^{k+1} = (D + I)⁻¹ (A + I) hᵏ                          `smoothing` steps on the community
 //!                                                          graph (a weighted mean: metres stay)
-//! seeds:  μ_1 = h of the highest-degree agent (ties: the farthest from the mean); μ_c = h of the agent farthest from μ_1..μ_{c−1},
-//!         a slot only while that distance is ≥ r (DP-means); at most C, slots ≥ n never
+//! seeds:  μ_1 = h of the highest-degree agent (ties: the farthest from the mean); μ_c = h of
+//!         the agent farthest from μ_1..μ_{c−1}, a slot only while that distance is ≥ r
+//!         (DP-means); at most C, slots ≥ n never; each comparison on a 1e-4 grid, equal
+//!         values by index
 //! repeat `iterations` times:  S_ic = softmax_c(−‖h_i − μ_c‖² / 2σ²),  μ_c = Σ_i S_ic h_i / Σ_i S_ic
 //! S = softmax_c(−‖h_i − μ_c‖² / 2σ²) over the open slots   [B, N, C]  (closed slots 0)
 //! ```
@@ -35,6 +37,8 @@
 use burn::module::Param;
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
+
+use crate::prioritize::{first_set, largest_on_grid};
 
 /// Configuration of [`SoftKMeans`].
 #[derive(Config, Debug)]
@@ -120,6 +124,18 @@ impl SoftKMeansConfig {
 }
 
 /// Squared distances between rows: `[B, N, E]` × `[B, C, E]` → `[B, N, C]`.
+/// The same as differences, `Σ (h_i − μ_c)²`: what the seeding's discrete choices compare. The
+/// expanded form above cancels `|h|²` against `2 h·μ`, an error of about 1e-7 · |h|², which with
+/// positions tens of metres from the origin (SDD) is above the tie grid and differs between
+/// backends' matmuls; a difference has the rounding of the distance itself.
+fn pairwise_sq_exact(h: Tensor<3>, mu: Tensor<3>) -> Tensor<3> {
+    let [b, n, w] = h.dims();
+    let c = mu.dims()[1];
+    let d = h.reshape([b, n, 1, w]).expand([b, n, c, w])
+        - mu.reshape([b, 1, c, w]).expand([b, n, c, w]);
+    d.powi_scalar(2).sum_dim(3).reshape([b, n, c])
+}
+
 fn pairwise_sq(h: Tensor<3>, mu: Tensor<3>) -> Tensor<3> {
     let hh = h.clone().powi_scalar(2).sum_dim(2); // [b, n, 1]
     let mm = mu.clone().powi_scalar(2).sum_dim(2).swap_dims(1, 2); // [b, 1, c]
@@ -173,32 +189,37 @@ impl SoftKMeans {
             h = walk.clone().matmul(h) * mask_f.clone();
         }
 
-        // DP-means seeds on the detached embedding.
+        // DP-means seeds on the detached embedding. Every choice is made on the prioritizer's
+        // tie grid, equal values by index (crate::prioritize::TIE): a scene of two has equal
+        // degrees and equal spreads in exact arithmetic, and rounding, which differs between
+        // backends, must not pick which agent seeds slot 0.
         let hd = h.clone().detach();
-        // The first seed: the highest degree, ties (isolated agents, degree 0) broken by the
-        // distance from the scene's mean embedding, in (0, 1e-3): an order-free choice, so that
-        // S follows a permutation of the agents (slot identity feeds the prototypes).
+        // The first seed: the highest degree, ties (isolated agents, degree 0; a scene of two)
+        // broken by the distance from the scene's mean embedding: an order-free choice where
+        // there is one, so that S follows a permutation of the agents (slot identity feeds the
+        // prototypes), and the lowest index where there is none.
         let count = mask_f.clone().sum_dim(1).clamp_min(1.0); // [b, 1, 1]
         let centroid = hd.clone().sum_dim(1) / count; // [b, 1, width]
-        let spread = pairwise_sq(hd.clone(), centroid).reshape([b, n]);
-        let degree = adjacency.detach().sum_dim(2).reshape([b, n])
-            + (spread.clone() / (spread + 1.0)) * 1e-3;
-        let degree = degree.mask_fill(mask.clone().bool_not(), -1.0);
-        let pick = |index: Tensor<2, Int>| {
+        let spread = pairwise_sq_exact(hd.clone(), centroid).reshape([b, n]);
+        let degree = adjacency.detach().sum_dim(2).reshape([b, n]);
+        let central = largest_on_grid(degree, mask.clone());
+        let first = first_set(largest_on_grid(spread, central));
+        let pick = |index: Tensor<1, Int>| {
             h.clone()
                 .gather(1, index.reshape([b, 1, 1]).expand([b, 1, width]))
         };
-        let mut centres = vec![pick(degree.argmax(1))]; // [b, 1, width] each
+        let mut centres = vec![pick(first)]; // [b, 1, width] each
         let mut open = vec![mask.clone().any_dim(1).reshape([b, 1])]; // [b, 1] each
         let far = |centre: &Tensor<3>| {
-            pairwise_sq(hd.clone(), centre.clone().detach())
+            pairwise_sq_exact(hd.clone(), centre.clone().detach())
                 .reshape([b, n])
                 .mask_fill(mask.clone().bool_not(), -1.0)
         };
         let mut nearest = far(&centres[0]); // [b, n]
         let r2 = self.radius * self.radius;
         for _ in 1..slots.min(n) {
-            let (dist, index) = nearest.clone().max_dim_with_indices(1); // [b, 1]
+            let dist = nearest.clone().max_dim(1); // [b, 1]
+            let index = first_set(largest_on_grid(nearest.clone(), mask.clone()));
             let previous = open.last().expect("one slot").clone();
             open.push(previous.bool_and(dist.greater_equal_elem(r2)));
             let centre = pick(index);

@@ -8,9 +8,15 @@
 //! chunked:   key = rank of argmax community (by mean member score, ascending)
 //!                  + member score normalised to [0, ½)    → communities contiguous
 //! inverse    = argsort(order): gathers the scan's outputs back to input order
+//! ties:      scores (and community means) are compared on a grid of TIE = 1e-4; equal ones
+//!            keep the agents' index order
 //! ```
 //!
-//! The order matters only where a scan runs along agents (the global interaction scan).
+//! The order matters only where a scan runs along agents (the global interaction scan). The tie
+//! rule is not in the paper (design §4): in exact arithmetic a two-person scene's two degrees are
+//! equal (every term of Eq. 3 is symmetric in i and j), and without the grid the order of such a
+//! pair, and everything the scan computes after it, was decided by float rounding, which differs
+//! between backends (ndarray and flex forecast 10 of hotel's 301 test windows differently).
 //!
 //! Dimension legend: B scenes, T observed steps, N agents, C communities, d model.
 
@@ -83,6 +89,67 @@ fn gather_agents(x: Tensor<4>, index: Tensor<3, Int>) -> Tensor<4> {
 /// A key larger than any real one, so padded agents sort last.
 const PADDED_KEY: f64 = 1e9;
 
+/// Scores that round to the same multiple of this are a tie (broken by agent index): far above
+/// the float rounding of a degree (≈ 1e-7 of it), far below any difference that means something.
+pub const TIE: f64 = 1e-4;
+
+/// `x` snapped to the [`TIE`] grid, in units of it (whole numbers, exact in f32 below 2²⁴).
+pub fn tie_grid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    (x / TIE).round()
+}
+
+/// The candidates whose `key` is the largest among the candidates on the [`TIE`] grid (several
+/// where they tie).
+///
+/// # Shapes
+/// - `key`: `[B, N]`, `candidates`: `[B, N]` → `[B, N]`
+pub fn largest_on_grid(key: Tensor<2>, candidates: Tensor<2, Bool>) -> Tensor<2, Bool> {
+    let [b, n] = key.dims();
+    let q = tie_grid(key).mask_fill(candidates.clone().bool_not(), f64::from(f32::MIN));
+    let top = q.clone().max_dim(1).expand([b, n]);
+    q.equal(top).bool_and(candidates)
+}
+
+/// The lowest index whose flag is set, per row (0 for a row with none).
+///
+/// # Shapes
+/// - `flags`: `[B, N]` → `[B]`
+pub fn first_set(flags: Tensor<2, Bool>) -> Tensor<1, Int> {
+    let [b, n] = flags.dims();
+    // Weights n, n − 1, …, 1 by index: the argmax is the first set flag.
+    let first = Tensor::<1, Int>::arange(0..n as i64, &flags.device())
+        .float()
+        .neg()
+        .add_scalar(n as f64)
+        .reshape([1, n])
+        .expand([b, n]);
+    (flags.float() * first).argmax(1).reshape([b])
+}
+
+/// The rank of each element along the last dim by `key` on the [`TIE`] grid, equal keys by
+/// index: a permutation of 0..N per row whatever rounding the backend did below the grid.
+///
+/// # Shapes
+/// - `key`: `[B, T, N]` → `[B, T, N]`
+pub fn tie_ranks(key: Tensor<3>) -> Tensor<3, Int> {
+    let [b, t, n] = key.dims();
+    let q = tie_grid(key);
+    let qi = q.clone().reshape([b, t, n, 1]).expand([b, t, n, n]);
+    let qj = q.reshape([b, t, 1, n]).expand([b, t, n, n]);
+    let index = Tensor::<1, Int>::arange(0..n as i64, &qi.device());
+    let earlier = index
+        .clone()
+        .reshape([1, n])
+        .lower(index.reshape([n, 1])) // [i, j]: j < i
+        .reshape([1, 1, n, n])
+        .expand([b, t, n, n]);
+    let before = qj
+        .clone()
+        .lower(qi.clone())
+        .bool_or(qj.equal(qi).bool_and(earlier));
+    before.int().sum_dim(3).reshape([b, t, n])
+}
+
 impl NodePrioritizer {
     /// Whether scores get permutation noise: the training flag on an autodiff device.
     pub fn is_training(&self, device: &Device) -> bool {
@@ -139,14 +206,17 @@ impl NodePrioritizer {
         assignments: Option<Tensor<3>>,
     ) -> Ordering {
         let [b, t, n] = scores.dims();
-        let scores = scores.detach();
+        // On the tie grid from the start, so that the chunked keys below are computed from the
+        // same numbers on every backend.
+        let scores = tie_grid(scores.detach()) * TIE;
         let padded = mask.clone().bool_not().reshape([b, 1, n]).expand([b, t, n]);
         let key = match assignments {
             None => scores.mask_fill(padded, PADDED_KEY),
             Some(s) => chunk_keys(scores, mask, s.detach()).mask_fill(padded, PADDED_KEY),
         };
-        let order = key.argsort(2);
-        let inverse = order.clone().argsort(2);
+        // The ranks are a permutation (no ties left), so the argsort needs no stability.
+        let inverse = tie_ranks(key);
+        let order = inverse.clone().argsort(2);
         Ordering { order, inverse }
     }
 }
@@ -168,7 +238,7 @@ fn chunk_keys(scores: Tensor<3>, mask: Tensor<2, Bool>, s: Tensor<3>) -> Tensor<
     let counts = member.clone().sum_dim(1); // [b, 1, c]
     let mean = scores.clone().matmul(member) / counts.clone().clamp_min(1.0); // [b, t, c]
     let mean = mean.mask_fill(counts.equal_elem(0.0).expand([b, t, c]), PADDED_KEY);
-    let rank = mean.argsort(2).argsort(2).float(); // [b, t, c]
+    let rank = tie_ranks(mean).float(); // [b, t, c]
     let agent_rank = rank.gather(2, community.reshape([b, 1, n]).expand([b, t, n]));
     // Scores squeezed into [0, 1/2) per (scene, step) over real agents.
     let real_t = real.reshape([b, 1, n]).expand([b, t, n]).equal_elem(1.0);
@@ -241,6 +311,48 @@ mod tests {
             .init()
             .order(scores, mask, None);
         assert_eq!(ints(o.order), vec![1, 0, 2, 3]);
+    }
+
+    #[test]
+    fn scores_within_the_tie_grid_keep_the_index_order_and_ranks_are_a_permutation() {
+        // Agents 0 and 1 differ by float rounding (a two-person scene's equal degrees), either
+        // way round: both orders put agent 0 first. Agent 2 is a real 1e-3 ahead of them.
+        let device = device();
+        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 4], [1, 4]), &device);
+        let p = NodePrioritizerConfig::new().init();
+        for (a, b) in [(0.7f32, 0.700_000_1), (0.700_000_1, 0.7)] {
+            let scores = Tensor::<3>::from_data(
+                TensorData::new(vec![a, b, 0.699, 0.701], [1, 1, 4]),
+                &device,
+            );
+            let o = p.order(scores.clone(), mask.clone(), None);
+            assert_eq!(ints(o.order.clone()), vec![2, 0, 1, 3], "{a} {b}");
+            assert_eq!(ints(o.inverse), vec![1, 2, 0, 3]);
+            // Chunked, all in one community: the same.
+            let s = Tensor::<3>::ones([1, 4, 1], &device);
+            let o = p.order(scores, mask.clone(), Some(s));
+            assert_eq!(ints(o.order), vec![2, 0, 1, 3], "chunked {a} {b}");
+        }
+        // Two communities whose means tie within the grid: the one with the lower index first.
+        let scores = Tensor::<3>::from_data(
+            TensorData::new(vec![0.5f32, 0.500_000_1], [1, 1, 2]),
+            &device,
+        );
+        let mask2 = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 2], [1, 2]), &device);
+        let s = Tensor::<3>::from_data(
+            TensorData::new(vec![0.0f32, 1.0, 1.0, 0.0], [1, 2, 2]),
+            &device,
+        );
+        let o = p.order(scores, mask2, Some(s));
+        assert_eq!(ints(o.order), vec![1, 0], "community 0 (agent 1) first");
+        let many = Tensor::<3>::from_data(
+            TensorData::new(vec![3.0f32, 3.0, 1.0, 3.000_01, 2.0, 1.0], [1, 1, 6]),
+            &device,
+        );
+        let mut ranks = ints(tie_ranks(many));
+        assert_eq!(ranks, vec![3, 4, 0, 5, 2, 1]);
+        ranks.sort();
+        assert_eq!(ranks, (0..6).collect::<Vec<_>>());
     }
 
     #[test]
