@@ -358,10 +358,12 @@ mod tests {
 
     #[test]
     fn unrelated_partitions_score_near_zero_and_edge_cases_follow_sklearn() {
-        // A split orthogonal to the truth: ARI ≤ 0, NMI = 0.
+        // A split orthogonal to the truth: NMI = 0, and ARI below chance. Every cell of the
+        // contingency is 1, so Σ C(n_ij,2) = 0; rows and columns 2·C(2,2) = 2 each; C(4,2) = 6;
+        // E = 2·2/6 = 2/3; max = 2; ARI = (0 − 2/3) / (2 − 2/3) = −0.5 (sklearn's value).
         let a = [0, 0, 1, 1];
         let b = [0, 1, 0, 1];
-        assert!(adjusted_rand_index(&a, &b) <= 0.0);
+        assert!((adjusted_rand_index(&a, &b) + 0.5).abs() < 1e-12);
         assert!(normalized_mutual_information(&a, &b).abs() < 1e-12);
         assert_eq!(adjusted_rand_index(&[1, 1, 1], &[4, 4, 4]), 1.0);
         assert_eq!(adjusted_rand_index(&[1, 2, 3], &[4, 5, 6]), 1.0);

@@ -653,16 +653,62 @@ mod tests {
         assert_eq!(trace.frames.len(), r.frames);
     }
 
+    /// Constant velocity that records what the trial asks of it.
+    struct Counting {
+        inner: OnlineConstantVelocity,
+        resets: Vec<Option<i64>>,
+        calls: Vec<(f64, Vec<i64>)>,
+    }
+
+    impl OnlineForecaster for Counting {
+        fn reset(&mut self, robot: Option<i64>) {
+            self.resets.push(robot);
+            self.inner.reset(robot);
+        }
+        fn step(&mut self, time: f64, frame: &[Observation]) -> Result<Vec<(i64, Modes)>> {
+            self.calls
+                .push((time, frame.iter().map(|o| o.id).collect()));
+            self.inner.step(time, frame)
+        }
+    }
+
     #[test]
-    fn a_forecaster_is_called_every_frame_and_changes_nothing_for_a_static_crowd() {
+    fn a_forecaster_is_reset_once_and_called_every_frame_with_everyone_in_the_scene() {
         // Constant velocity of a standing pedestrian is "stays there": with λ = 0.5 the push
-        // is different from the reactive one, but the trial still succeeds, and every frame
-        // asked for a forecast.
+        // is different from the reactive one, but the trial still succeeds. The forecaster is
+        // reset once with the robot's id, then asked once for every frame the robot is in the
+        // scene (all but the first, before anyone has entered), at the frame's time, with the
+        // robot and the pedestrian.
         let cfg = NavConfig::default();
-        let mut cv = OnlineConstantVelocity::new(20, 0.1);
-        let r = run_trial(scripted(), &cfg, Some(&mut cv), None).unwrap();
+        let mut counting = Counting {
+            inner: OnlineConstantVelocity::new(20, 0.1),
+            resets: Vec::new(),
+            calls: Vec::new(),
+        };
+        let mut trace = TrialTrace::default();
+        let r = run_trial(scripted(), &cfg, Some(&mut counting), Some(&mut trace)).unwrap();
         assert!(r.success(), "{r:?}");
         assert!(r.predict_ms > 0.0);
+        assert_eq!(counting.resets, [Some(0)]);
+        let with_robot: Vec<usize> = (0..trace.frames.len())
+            .filter(|&f| trace.frames[f].iter().any(|a| a.robot))
+            .collect();
+        assert_eq!(
+            with_robot.len(),
+            r.frames - 1,
+            "the robot enters after frame 0"
+        );
+        assert_eq!(counting.calls.len(), with_robot.len(), "one call per frame");
+        for (&frame, (time, ids)) in with_robot.iter().zip(&counting.calls) {
+            assert!(
+                (time - frame as f64 / cfg.scenario.fps).abs() < 1e-9,
+                "{time}"
+            );
+            let mut seen: Vec<i64> = trace.frames[frame].iter().map(|a| a.id).collect();
+            seen.sort();
+            assert_eq!(ids, &seen, "frame {frame}");
+            assert_eq!(ids, &[0, 1], "frame {frame}");
+        }
     }
 
     #[test]

@@ -402,7 +402,28 @@ mod tests {
         let cfg = ScenarioConfig::default();
         let w = sample(&cfg, 1, 1);
         let n = w.agents.len();
+        let goals: std::collections::HashMap<i64, (f64, f64)> = w
+            .agents
+            .iter()
+            .map(|a| (a.id, (a.goal.x, a.goal.y)))
+            .collect();
         let rec = w.simulate(&cfg);
+        // Each agent's distance to its goal, at its first and its last recorded frame.
+        let mut first_last: std::collections::BTreeMap<i64, (f64, f64)> = Default::default();
+        for &(_, id, x, y) in &rec.rows {
+            let g = goals[&id];
+            let d = (x - g.0).hypot(y - g.1);
+            first_last.entry(id).or_insert((d, d)).1 = d;
+        }
+        // Each ends within a tenth of its starting distance (here 3-5 % is left: the arrival
+        // radius), the robot included.
+        assert_eq!(first_last.len(), n);
+        for (id, (first, last)) in &first_last {
+            assert!(
+                *last < 0.1 * first,
+                "agent {id} ended {last} m from its goal, having started {first} m from it"
+            );
+        }
         assert!(rec.frames > 100, "{} frames", rec.frames);
         let mut by_frame: std::collections::BTreeMap<i64, Vec<(f64, f64)>> = Default::default();
         for &(f, _, x, y) in &rec.rows {

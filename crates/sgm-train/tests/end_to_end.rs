@@ -56,9 +56,39 @@ max_val_windows = 32
         device,
         label: "e2e".into(),
     };
-    let eval = evaluate(&mut forecaster, &test, 64, |_, _, _, _| Ok(())).unwrap();
+    // minADE and the most probable mode's ADE recomputed here from each window's forecast and
+    // ground truth (every agent of every window, in metres), beside what the scorer reports.
+    let (mut min_ade, mut ade, mut agents) = (0.0f64, 0.0f64, 0usize);
+    let eval = evaluate(&mut forecaster, &test, 64, |_, w, fc, _| {
+        let steps = w.t_obs + w.t_pred;
+        for (i, (modes, probs)) in fc.modes.iter().zip(&fc.probs).enumerate() {
+            let truth = &w.positions[i * steps + w.t_obs..(i + 1) * steps];
+            let mode_ade = |mode: &Vec<[f32; 2]>| {
+                let sum: f64 = mode
+                    .iter()
+                    .zip(truth)
+                    .map(|(p, q)| f64::from((p[0] - q[0]).hypot(p[1] - q[1])))
+                    .sum();
+                sum / truth.len() as f64
+            };
+            let errors: Vec<f64> = modes.iter().map(mode_ade).collect();
+            min_ade += errors.iter().copied().fold(f64::INFINITY, f64::min);
+            let top = (0..probs.len()).fold(0, |b, k| if probs[k] > probs[b] { k } else { b });
+            ade += errors[top];
+            agents += 1;
+        }
+        Ok(())
+    })
+    .unwrap();
     assert_eq!((eval.metrics.windows, eval.metrics.agents), (301, 1053));
-    assert!(eval.metrics.min_ade.is_finite() && eval.metrics.min_ade <= eval.metrics.ade);
+    assert_eq!(agents, 1053);
+    let (min_ade, ade) = (min_ade / agents as f64, ade / agents as f64);
+    assert!((eval.metrics.min_ade - min_ade).abs() < 1e-5, "{min_ade}");
+    assert!((eval.metrics.ade - ade).abs() < 1e-5, "{ade}");
+    assert!(
+        min_ade < ade,
+        "20 modes beat the most probable one: {min_ade} vs {ade}"
+    );
     // The same code scores the constant-velocity row.
     let cvm = evaluate(&mut ConstantVelocity::new(), &test, 64, |_, _, _, _| Ok(())).unwrap();
     assert!(

@@ -148,6 +148,24 @@ fn the_cpu_recipe_module_ablation_is_configs_cpu_sim_toml_with_one_module_off() 
     );
 }
 
+#[test]
+fn the_triplet_ablations_are_the_cpu_recipes_with_the_triplet_off() {
+    let configs = common::configs_dir();
+    for scene in ["hotel", "univ"] {
+        let dir = format!("triplet_{scene}");
+        check_module_ablation(&dir, "", &["full", "no_triplet"]);
+        let full = TrainFile::load(&configs.join(&dir).join("full.toml")).unwrap();
+        let recipe = TrainFile::load(&configs.join(format!("cpu/{scene}.toml"))).unwrap();
+        assert_eq!(
+            (full.data, full.model, full.train),
+            (recipe.data, recipe.model, recipe.train),
+            "{dir}/full.toml"
+        );
+        let off = TrainFile::load(&configs.join(&dir).join("no_triplet.toml")).unwrap();
+        assert!(!off.model.resolve(10, 20, 0.1).unwrap().triplet, "{dir}");
+    }
+}
+
 /// Every config in `dir` (relative to `configs/`) is `full<suffix>.toml`'s job with one model key
 /// changed (`minimal<suffix>`: every module off); the file stems are `names`.
 fn check_module_ablation(dir: &str, suffix: &str, names: &[&str]) {
@@ -243,7 +261,40 @@ evaluate_test = true
     let community = scene.community.expect("sim windows have groups");
     assert!(community.windows > 0 && community.agents >= 2 * community.windows);
     let recovery = community.model.expect("the model's argmax S is scored");
-    assert!((-1.0..=1.0).contains(&recovery.ari) && (0.0..=1.0).contains(&recovery.nmi));
+    // The scored recovery is the model's own S, averaged over the windows with true groups:
+    // recomputed here from the model's forecasts of the same windows.
+    let (_, mut forecaster) = sgm_core::RunDir::open(&out)
+        .unwrap()
+        .forecaster(&device, Some(20))
+        .unwrap();
+    let test = cfg.data.load(data.path(), Split::Test).unwrap().windows;
+    let (mut sum, mut windows) = (sgm_core::community::Recovery::default(), 0);
+    // In the scorer's batches of 16 (above), so that padding is the same.
+    let forecasts = test
+        .chunks(16)
+        .flat_map(|c| sgm_core::Forecaster::forecast(&mut forecaster, c).unwrap());
+    for (w, f) in test.iter().zip(forecasts) {
+        let Some((idx, truth)) = sgm_core::community::true_groups(w) else {
+            continue;
+        };
+        let s = f.assignments.expect("the model has its community module");
+        let found = sgm_core::community::on_scored(&idx, &sgm_core::community::argmax_labels(&s));
+        sum += sgm_core::community::Recovery::between(&truth, &found);
+        windows += 1;
+    }
+    assert_eq!(windows, community.windows);
+    assert!(
+        (sum.ari / windows as f64 - recovery.ari).abs() < 1e-9,
+        "{recovery:?}"
+    );
+    assert!(
+        (sum.nmi / windows as f64 - recovery.nmi).abs() < 1e-9,
+        "{recovery:?}"
+    );
+    assert_ne!(
+        recovery, community.baseline,
+        "the model's S, not the baseline's"
+    );
     assert!(report.text().contains("community recovery"));
 
     // The trained model drives the robot: one short trial, predicting every frame.

@@ -10,7 +10,7 @@ use std::path::Path;
 use anyhow::{Context, Result};
 use burn::prelude::*;
 use burn::store::ModuleRecord;
-use sgm_model::{SgmConfig, SgmInput};
+use sgm_model::SgmInput;
 
 /// The most probable future of one agent.
 #[derive(Debug, Clone, PartialEq)]
@@ -26,9 +26,11 @@ pub struct Forecast {
 pub fn forecast(dir: &Path, tracks: &[Vec<[f32; 2]>]) -> Result<Vec<Forecast>> {
     #[allow(deprecated)]
     let device = Device::ndarray();
-    // The Burn guide's pattern: config first, then the record.
-    let config =
-        SgmConfig::load(dir.join("model_config.json")).context("reading model_config.json")?;
+    // The Burn guide's pattern: config first, then the record. `load_config` rather than
+    // `SgmConfig::load`: Burn's derived deserializer needs every key, and a checkpoint written
+    // before a key was added (every shipped one lacks `fused_mixer`) lacks it; `load_config`
+    // fills such keys with the values the checkpoint was trained with.
+    let config = sgm_model::checkpoint::load_config(dir).context("reading model_config.json")?;
     let record = ModuleRecord::load(dir.join("model.bpk")).context("reading model.bpk")?;
     let model = config.init(&device).load_record(record).valid();
 
@@ -90,26 +92,69 @@ mod tests {
     use super::*;
 
     #[test]
-    fn loads_a_saved_model_and_predicts() {
+    fn the_loaded_model_forecasts_what_the_saved_one_does() {
+        // A seeded model saved, then loaded the way another Burn project would: each agent's
+        // most probable mode must be the one the model in memory gives the same tracks.
         #[allow(deprecated)]
         let device = Device::ndarray();
+        device.seed(17);
         let dir = tempfile::tempdir().unwrap();
-        let config = SgmConfig::cpu()
+        let config = sgm_model::SgmConfig::cpu()
             .with_d_model(16)
             .with_d_embed(8)
             .with_d_state(4)
             .with_modes(5);
-        sgm_model::save_model(dir.path(), &config, &config.init(&device)).unwrap();
-        let out = forecast(dir.path(), &demo_tracks()).unwrap();
-        assert_eq!(out.len(), 3);
-        assert!(
-            out.iter()
-                .all(|f| f.path.len() == 12 && f.prob > 0.0 && f.prob <= 1.0)
-        );
-        assert!(
-            out.iter()
-                .flat_map(|f| &f.path)
-                .all(|p| p[0].is_finite() && p[1].is_finite())
-        );
+        let model = config.init(&device);
+        sgm_model::save_model(dir.path(), &config, &model).unwrap();
+        let got = forecast(dir.path(), &demo_tracks()).unwrap();
+
+        let tracks = demo_tracks();
+        let flat: Vec<f32> = tracks.iter().flatten().flatten().copied().collect();
+        let positions = Tensor::<4>::from_data(TensorData::new(flat, [1, 3, 8, 2]), &device);
+        let mask = Tensor::<2>::ones([1, 3], &device).equal_elem(1.0);
+        let out = model.valid().forward(SgmInput::new(positions, mask));
+        let probs = out.probabilities().into_data().try_to_vec::<f32>().unwrap();
+        let traj = out.trajectories.into_data().try_to_vec::<f32>().unwrap();
+        let (k, tp) = (5, 12);
+        assert_eq!(got.len(), 3);
+        for (i, f) in got.iter().enumerate() {
+            let p = &probs[i * k..(i + 1) * k];
+            let best = (0..k).fold(0, |b, m| if p[m] > p[b] { m } else { b });
+            assert_eq!(f.prob, p[best], "agent {i}");
+            assert_eq!(f.path.len(), tp);
+            for (s, q) in f.path.iter().enumerate() {
+                let at = ((i * k + best) * tp + s) * 2;
+                assert_eq!(*q, [traj[at], traj[at + 1]], "agent {i} step {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_shipped_model_loaded_with_plain_burn_forecasts_what_sgms_loader_gives() {
+        // models/hotel, trained: its modes differ in probability, so each agent's most probable
+        // mode is a real choice, and it must be the one `sgm_model::load_model` (which checks
+        // SHA256SUMS) and the model's own forward give.
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/hotel");
+        let got = forecast(&dir, &demo_tracks()).unwrap();
+        #[allow(deprecated)]
+        let device = Device::ndarray();
+        let (config, model) = sgm_model::load_model(&dir, &device).unwrap();
+        let flat: Vec<f32> = demo_tracks().iter().flatten().flatten().copied().collect();
+        let positions = Tensor::<4>::from_data(TensorData::new(flat, [1, 3, 8, 2]), &device);
+        let mask = Tensor::<2>::ones([1, 3], &device).equal_elem(1.0);
+        let out = model.valid().forward(SgmInput::new(positions, mask));
+        let probs = out.probabilities().into_data().try_to_vec::<f32>().unwrap();
+        let traj = out.trajectories.into_data().try_to_vec::<f32>().unwrap();
+        let (k, tp) = (config.modes, config.t_pred);
+        for (i, f) in got.iter().enumerate() {
+            let p = &probs[i * k..(i + 1) * k];
+            let best = (0..k).fold(0, |b, m| if p[m] > p[b] { m } else { b });
+            assert!(p.iter().any(|&q| q < p[best]), "agent {i}: {p:?}");
+            assert_eq!(f.prob, p[best], "agent {i}");
+            for (s, q) in f.path.iter().enumerate() {
+                let at = ((i * k + best) * tp + s) * 2;
+                assert_eq!(*q, [traj[at], traj[at + 1]], "agent {i} step {s}");
+            }
+        }
     }
 }

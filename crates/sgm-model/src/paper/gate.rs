@@ -66,22 +66,52 @@ mod tests {
     use crate::mamba::scan::tests::device;
 
     #[test]
-    fn fused_is_a_convex_combination() {
+    fn fused_is_the_convex_combination_the_weights_of_the_last_step_give() {
         let device = device();
         device.seed(41);
         let gate = SocialGateConfig::new(4).init(&device);
-        let branch = |v: f32| Tensor::<4>::full([2, 3, 5, 4], v, &device);
-        let (fused, w) = gate.forward(TripletOutput {
-            temporal: branch(1.0),
-            egocentric: branch(1.0),
-            goalcentric: branch(1.0),
-        });
-        // Equal branches: the fusion returns them whatever the weights.
-        fused.into_data().assert_approx_eq::<f32>(
-            &branch(1.0).into_data(),
-            burn::tensor::Tolerance::absolute(1e-6),
-        );
-        let sums: Vec<f32> = w.sum_dim(2).into_data().try_to_vec::<f32>().unwrap();
-        assert!(sums.iter().all(|s| (s - 1.0).abs() < 1e-6));
+        let (b, n, t, d) = (2, 3, 5, 4);
+        let branch = || {
+            Tensor::<4>::random(
+                [b, n, t, d],
+                burn::tensor::Distribution::Normal(0.0, 1.0),
+                &device,
+            )
+        };
+        let (temporal, egocentric, goalcentric) = (branch(), branch(), branch());
+        let host = |x: &Tensor<4>| x.clone().into_data().try_to_vec::<f32>().unwrap();
+        let parts = [host(&temporal), host(&egocentric), host(&goalcentric)];
+        let out = |temporal: Tensor<4>| {
+            let (fused, w) = gate.forward(TripletOutput {
+                temporal,
+                egocentric: egocentric.clone(),
+                goalcentric: goalcentric.clone(),
+            });
+            (host(&fused), w.into_data().try_to_vec::<f32>().unwrap())
+        };
+        let (fused, w) = out(temporal.clone());
+        // Each agent's three weights are a distribution, and not the same for every agent (the
+        // branches differ, so a gate that ignored them would fail here).
+        for agent in w.chunks(3) {
+            assert!((agent.iter().sum::<f32>() - 1.0).abs() < 1e-6, "{agent:?}");
+            assert!(agent.iter().all(|&v| v > 0.0), "{agent:?}");
+        }
+        assert!(w.chunks(3).any(|a| (a[0] - w[0]).abs() > 1e-4), "{w:?}");
+        // Fused = w_T·Z^T + w_E·Z^E + w_G·Z^G with the agent's weights, at every step.
+        for (at, &f) in fused.iter().enumerate() {
+            let agent = at / (t * d);
+            let want: f32 = (0..3).map(|k| w[agent * 3 + k] * parts[k][at]).sum();
+            assert!((f - want).abs() < 1e-5, "element {at}: {f} vs {want}");
+        }
+        // The weights read the last step only: other steps change the output, not the weights.
+        let first = Tensor::<4>::zeros([b, n, 1, d], &device);
+        let early = temporal
+            .clone()
+            .slice_assign([0..b, 0..n, 0..1, 0..d], first.clone());
+        let (fused_early, w_early) = out(early);
+        assert_eq!(w_early, w);
+        assert_ne!(fused_early, fused);
+        let late = temporal.slice_assign([0..b, 0..n, t - 1..t, 0..d], first);
+        assert_ne!(out(late).1, w);
     }
 }
