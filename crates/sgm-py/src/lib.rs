@@ -449,12 +449,18 @@ fn shipped_models() -> (Vec<&'static str>, String) {
 }
 
 /// The Rust side of the package's parity test: `path`'s `time,id,x,y` CSV read here and fed,
-/// frame by frame, to [`sgm_model::Predictor`] with its default settings; one JSON object per
-/// frame, `{"time", "people": [{"id", "times", "modes": [{"probability", "path"}]}]}`, at full
-/// precision.
+/// frame by frame, to [`sgm_model::Predictor`] with its default settings but `robot`; one JSON
+/// object per frame, `{"time", "people": [{"id", "times", "modes": [{"probability", "path"}]}]}`,
+/// at full precision.
 #[pyfunction]
-#[pyo3(signature = (model, path, device = "cpu"))]
-fn reference_stream(py: Python<'_>, model: &str, path: &str, device: &str) -> PyResult<String> {
+#[pyo3(signature = (model, path, device = "cpu", robot = None))]
+fn reference_stream(
+    py: Python<'_>,
+    model: &str,
+    path: &str,
+    device: &str,
+    robot: Option<i64>,
+) -> PyResult<String> {
     let dir = model_dir(model)?;
     let device = self::device(device)?;
     let text = std::fs::read_to_string(path)
@@ -475,8 +481,11 @@ fn reference_stream(py: Python<'_>, model: &str, path: &str, device: &str) -> Py
     }
     let (config, model) = load(&dir, &device)?;
     let run = || -> Result<String, String> {
-        let mut p =
-            sgm_model::Predictor::new(model, &config, &device, PredictorSettings::default());
+        let settings = PredictorSettings {
+            robot,
+            ..PredictorSettings::default()
+        };
+        let mut p = sgm_model::Predictor::new(model, &config, &device, settings);
         let mut out = String::new();
         for (t, rows) in &frames {
             p.update(*t, rows).map_err(|e| e.to_string())?;

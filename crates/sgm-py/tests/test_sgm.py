@@ -43,9 +43,11 @@ def data_dir():
     return None
 
 
-def test_the_stream_matches_the_rust_predictor():
-    reference = [json.loads(l) for l in _sgm.reference_stream("zara1", str(STREAM)).splitlines()]
-    got = run(sgm.Predictor("zara1"), frames())
+def assert_matches_reference(got, model, device="cpu", robot=None):
+    """``got`` (a forecast per frame of the sample stream) is what the Rust predictor gives the
+    same stream on ``device`` with ``robot``, to 1e-6; returns the people compared."""
+    text = _sgm.reference_stream(model, str(STREAM), device, robot)
+    reference = [json.loads(l) for l in text.splitlines()]
     assert len(got) == len(reference) == len(frames()) > 30
     compared = 0
     for f, r in zip(got, reference):
@@ -57,12 +59,69 @@ def test_the_stream_matches_the_rust_predictor():
             np.testing.assert_allclose(f.probs[m], probs, rtol=0, atol=1e-6)
             np.testing.assert_allclose(f.times, person["times"], rtol=0, atol=1e-9)
             compared += 1
-    assert compared > 100, compared
+    return compared
+
+
+def test_the_stream_matches_the_rust_predictor():
+    got = run(sgm.Predictor("zara1"), frames())
+    assert assert_matches_reference(got, "zara1") > 100
     last = got[-1]
     dt, t_obs, t_pred, k = sgm.Predictor("zara1").grid
     assert last.paths.shape == (len(last.ids), k, t_pred, 2)
     assert last.probs.dtype == np.float32 and last.paths.dtype == np.float64
     np.testing.assert_allclose(last.probs.sum(axis=1), 1.0, atol=1e-5)
+
+
+def most_seen_id():
+    ids, counts = np.unique(np.concatenate([i for _, i, _ in frames()]), return_counts=True)
+    return int(ids[counts.argmax()])
+
+
+def test_a_robot_is_the_ego_as_in_rust_and_a_string_robot_id_is_the_same():
+    robot = most_seen_id()
+    got = run(sgm.Predictor("zara1", robot=robot), frames())
+    assert assert_matches_reference(got, "zara1", robot=robot) > 100
+    # The ego changes the model's frame, so the forecasts are not robot=None's.
+    plain = run(sgm.Predictor("zara1"), frames())
+    assert any(
+        len(g.ids) > 0 and g.ids.tolist() == p.ids.tolist() and np.abs(g.paths - p.paths).max() > 1e-3
+        for g, p in zip(got, plain)
+    )
+    named = run(
+        sgm.Predictor("zara1", robot=f"person-{robot}"),
+        frames(),
+        ids=lambda i: [f"person-{v}" for v in i.tolist()],
+    )
+    # Interned in another order (the robot's name first), so compared id by id; reordering
+    # the agents moves the forecasts by float rounding at most.
+    for g, n in zip(got, named):
+        assert sorted(n.ids) == sorted(f"person-{v}" for v in g.ids.tolist())
+        by_name = dict(zip(n.ids, n.paths))
+        for v, paths in zip(g.ids.tolist(), g.paths):
+            np.testing.assert_allclose(by_name[f"person-{v}"], paths, rtol=0, atol=1e-4)
+
+
+def test_an_id_unseen_longer_than_max_unseen_is_dropped_and_not_before():
+    # Two walkers 0.4 s apart; id 2 is last seen at t = 2.0.
+    def walk(p, until):
+        for k in range(int(round(until / 0.4)) + 1):
+            t = 0.4 * k
+            ids = [1, 2] if t <= 2.0 + 1e-9 else [1]
+            xy = [[0.5 * k, 0.0], [0.5 * k, 2.0]][: len(ids)]
+            p.update(t, np.array(ids), np.array(xy))
+        return p.forecast().ids.tolist()
+
+    assert walk(sgm.Predictor("zara1"), 2.8) == [1, 2], "0.8 s unseen: kept"
+    assert walk(sgm.Predictor("zara1"), 3.2) == [1], "1.2 s unseen: dropped"
+    assert walk(sgm.Predictor("zara1", max_unseen=2.0), 3.2) == [1, 2]
+    assert walk(sgm.Predictor("zara1", max_unseen=2.0), 4.4) == [1]
+
+
+def test_device_flex_runs_the_flex_backend_as_rust_does():
+    got = run(sgm.Predictor("zara1", device="flex"), frames())
+    assert assert_matches_reference(got, "zara1", device="flex") > 100
+    with pytest.raises(ValueError, match="tpu"):
+        sgm.Predictor("zara1", device="tpu")
 
 
 def test_string_ids_and_every_dtype_give_the_same_forecast():
@@ -211,6 +270,48 @@ def test_two_predictors_in_two_threads_match_one_thread():
     assert errors == []
 
 
+def test_one_predictor_shared_by_a_feeding_thread_and_forecasting_threads():
+    # Calls are serialised, so every forecast a reader sees is the forecast after some whole
+    # number of frames: one of the single-threaded run's per-frame forecasts, or the empty one.
+    stream = frames()[:16]
+    serial = run(sgm.Predictor("zara1"), stream)
+    shared = sgm.Predictor("zara1")
+    seen, errors, done = [], [], threading.Event()
+
+    def feeder():
+        try:
+            for t, i, xy in stream:
+                shared.update(t, i, xy)
+        except Exception as e:  # pragma: no cover - the failure being tested for
+            errors.append(e)
+        finally:
+            done.set()
+
+    def reader():
+        try:
+            while not done.is_set():
+                seen.append(shared.forecast())
+            seen.append(shared.forecast())
+        except Exception as e:  # pragma: no cover
+            errors.append(e)
+
+    threads = [threading.Thread(target=feeder)] + [threading.Thread(target=reader) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert len(seen) >= 2
+    for f in seen:
+        if len(f.ids) == 0:
+            continue
+        same = [s for s in serial if s.ids.tolist() == f.ids.tolist() and np.array_equal(s.times, f.times)]
+        assert same, f.times
+        np.testing.assert_array_equal(f.paths, same[0].paths)
+    # The last forecasts came after the last frame.
+    np.testing.assert_array_equal(seen[-1].paths, serial[-1].paths)
+
+
 def collision_rates(top, truth, mask):
     """TrajNet++'s Col-I, Col-II and the truth's own rate, written again in numpy from its
     definition: two paths collide when, at the two ends or the middle of some step, they are
@@ -265,13 +366,84 @@ def test_batch_predict_scores_as_sgm_eval_on_hotel():
     print(f"hotel test collisions: numpy {col_i:.4f} {col_ii:.4f} {col_truth:.4f}, sgm {got}")
 
 
-def test_the_readme_snippet_runs():
+def test_the_readme_snippet_prints_the_last_frames_forecast(capsys):
     text = (ROOT / "README.md").read_text()
     section = text[text.index("### From Python"):]
     snippet = re.search(r"```python\n(.*?)```", section, re.S).group(1)
     cwd = os.getcwd()
     os.chdir(ROOT)
+    namespace = {}
     try:
-        exec(compile(snippet, "README.md", "exec"), {})
+        exec(compile(snippet, "README.md", "exec"), namespace)
     finally:
         os.chdir(cwd)
+    # What it forecasts is the last frame's forecast of the stream, fed frame by frame here,
+    # and what it prints is read from that forecast.
+    f, want = namespace["f"], run(sgm.Predictor("zara1"), frames())[-1]
+    assert f.ids.tolist() == want.ids.tolist() and len(f.ids) > 0
+    np.testing.assert_array_equal(f.paths, want.paths)
+    np.testing.assert_array_equal(f.probs, want.probs)
+    printed = capsys.readouterr().out.strip()
+    assert printed == (
+        f"{len(want.ids)} people, best mode of id {want.ids[0]}: p = {want.probs[0, 0]:.2f}, "
+        f"ends at {want.paths[0, 0, -1]}"
+    ), printed
+
+
+def require_data():
+    data = data_dir()
+    if data is None:
+        assert not os.environ.get("SGM_REQUIRE_DATA"), "no data, and SGM_REQUIRE_DATA is set"
+        pytest.skip("SKIPPED: no shared datasets (set SGM_DATA_DIR)")
+    return data
+
+
+def test_evaluate_obeys_its_split_scene_and_compare_options():
+    data = require_data()
+    test = sgm.evaluate("hotel", data_dir=data, compare=False)
+    assert test["baselines"] == [] and list(test["scenes"]) == ["hotel"]
+    val = sgm.evaluate("hotel", data_dir=data, split="val", compare=False)
+    positions, mask, _ = sgm.windows("hotel", "val", data_dir=data)
+    assert val["scenes"]["hotel"]["windows"] == len(mask) != test["scenes"]["hotel"]["windows"]
+    assert val["scenes"]["hotel"]["agents"] == int(mask.sum())
+    # Another scene's test split, scored with hotel's model.
+    other = sgm.evaluate("hotel", data_dir=data, scene="zara1", compare=False)
+    _, zmask, _ = sgm.windows("zara1", data_dir=data)
+    assert list(other["scenes"]) == ["zara1"]
+    assert other["scenes"]["zara1"]["agents"] == int(zmask.sum())
+    with pytest.raises(ValueError, match="split"):
+        sgm.evaluate("hotel", data_dir=data, split="dev")
+
+
+def test_sdd_windows_are_the_csv_in_meters_and_score_in_pixels():
+    data = require_data()
+    positions, mask, scale = sgm.windows("sdd", data_dir=data)
+    # Every trajectory of test.csv is one agent of one window (min_agents = 1).
+    rows = np.genfromtxt(Path(data) / "sdd" / "test.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    assert int(mask.sum()) == len(rows) // 20
+    meters = np.genfromtxt(Path(data) / "sdd" / "meters_per_pixel.csv", delimiter=",", names=True, dtype=None, encoding="utf-8")
+    per_pixel = {r["scene"]: r["meters_per_pixel_A"] for r in meters}
+    blocks = {}  # first pixel -> the 20-row blocks (tracks) that start there
+    for b in range(len(rows) // 20):
+        block = rows[20 * b : 20 * (b + 1)]
+        key = (round(float(block["x"][0]), 2), round(float(block["y"][0]), 2))
+        blocks.setdefault(key, []).append(block)
+    # Each window's first agent, divided by its scale, is a 20-row block of the CSV in pixels,
+    # and the scale is that block's scene's meters per pixel (column A).
+    for w in range(len(mask)):
+        px = positions[w, 0].astype(np.float64) / scale[w]
+        same = [
+            b
+            for b in blocks[(round(px[0, 0], 2), round(px[0, 1], 2))]
+            if np.abs(px[:, 0] - b["x"]).max() < 1e-2 and np.abs(px[:, 1] - b["y"]).max() < 1e-2
+        ]
+        assert same, w
+        # The loader keeps the scale as f32.
+        assert any(abs(scale[w] / per_pixel[b["scene"][0]] - 1) < 1e-6 for b in same), (w, scale[w])
+    # minADE in pixels: the model's forecast in meters over the window's scale.
+    dt, t_obs, t_pred, k = sgm.Predictor("sdd").grid
+    paths, _ = sgm.predict("sdd", positions[:, :, :t_obs], mask)
+    err = np.linalg.norm(paths - positions[:, :, None, t_obs:], axis=-1).mean(axis=-1)
+    min_ade_px = (err.min(axis=-1) / scale[:, None])[mask].mean()
+    scores = sgm.evaluate("sdd", data_dir=data, compare=False)
+    assert abs(scores["average"]["min_ade"] - min_ade_px) < 1e-3, (scores["average"], min_ade_px)
