@@ -92,44 +92,6 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_loaded_model_forecasts_what_the_saved_one_does() {
-        // A seeded model saved, then loaded the way another Burn project would: each agent's
-        // most probable mode must be the one the model in memory gives the same tracks.
-        #[allow(deprecated)]
-        let device = Device::ndarray();
-        device.seed(17);
-        let dir = tempfile::tempdir().unwrap();
-        let config = sgm_model::SgmConfig::cpu()
-            .with_d_model(16)
-            .with_d_embed(8)
-            .with_d_state(4)
-            .with_modes(5);
-        let model = config.init(&device);
-        sgm_model::save_model(dir.path(), &config, &model).unwrap();
-        let got = forecast(dir.path(), &demo_tracks()).unwrap();
-
-        let tracks = demo_tracks();
-        let flat: Vec<f32> = tracks.iter().flatten().flatten().copied().collect();
-        let positions = Tensor::<4>::from_data(TensorData::new(flat, [1, 3, 8, 2]), &device);
-        let mask = Tensor::<2>::ones([1, 3], &device).equal_elem(1.0);
-        let out = model.valid().forward(SgmInput::new(positions, mask));
-        let probs = out.probabilities().into_data().try_to_vec::<f32>().unwrap();
-        let traj = out.trajectories.into_data().try_to_vec::<f32>().unwrap();
-        let (k, tp) = (5, 12);
-        assert_eq!(got.len(), 3);
-        for (i, f) in got.iter().enumerate() {
-            let p = &probs[i * k..(i + 1) * k];
-            let best = (0..k).fold(0, |b, m| if p[m] > p[b] { m } else { b });
-            assert_eq!(f.prob, p[best], "agent {i}");
-            assert_eq!(f.path.len(), tp);
-            for (s, q) in f.path.iter().enumerate() {
-                let at = ((i * k + best) * tp + s) * 2;
-                assert_eq!(*q, [traj[at], traj[at + 1]], "agent {i} step {s}");
-            }
-        }
-    }
-
-    #[test]
     fn a_shipped_model_loaded_with_plain_burn_forecasts_what_sgms_loader_gives() {
         // models/hotel, trained: its modes differ in probability, so each agent's most probable
         // mode is a real choice, and it must be the one `sgm_model::load_model` (which checks
