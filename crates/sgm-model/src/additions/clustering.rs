@@ -124,22 +124,22 @@ impl SoftKMeansConfig {
 }
 
 /// Squared distances between rows: `[B, N, E]` × `[B, C, E]` → `[B, N, C]`.
-/// The same as differences, `Σ (h_i − μ_c)²`: what the seeding's discrete choices compare. The
-/// expanded form above cancels `|h|²` against `2 h·μ`, an error of about 1e-7 · |h|², which with
-/// positions tens of metres from the origin (SDD) is above the tie grid and differs between
-/// backends' matmuls; a difference has the rounding of the distance itself.
+fn pairwise_sq(h: Tensor<3>, mu: Tensor<3>) -> Tensor<3> {
+    let hh = h.clone().powi_scalar(2).sum_dim(2); // [b, n, 1]
+    let mm = mu.clone().powi_scalar(2).sum_dim(2).swap_dims(1, 2); // [b, 1, c]
+    (hh + mm - h.matmul(mu.swap_dims(1, 2)) * 2.0).clamp_min(0.0)
+}
+
+/// [`pairwise_sq`] as differences, `Σ (h_i − μ_c)²`: what the seeding's discrete choices
+/// compare. The expanded form cancels `|h|²` against `2 h·μ`, an error of about 1e-7 · |h|²,
+/// which with positions tens of metres from the origin (SDD) is above the tie grid and differs
+/// between backends' matmuls; a difference has the rounding of the distance itself.
 fn pairwise_sq_exact(h: Tensor<3>, mu: Tensor<3>) -> Tensor<3> {
     let [b, n, w] = h.dims();
     let c = mu.dims()[1];
     let d = h.reshape([b, n, 1, w]).expand([b, n, c, w])
         - mu.reshape([b, 1, c, w]).expand([b, n, c, w]);
     d.powi_scalar(2).sum_dim(3).reshape([b, n, c])
-}
-
-fn pairwise_sq(h: Tensor<3>, mu: Tensor<3>) -> Tensor<3> {
-    let hh = h.clone().powi_scalar(2).sum_dim(2); // [b, n, 1]
-    let mm = mu.clone().powi_scalar(2).sum_dim(2).swap_dims(1, 2); // [b, 1, c]
-    (hh + mm - h.matmul(mu.swap_dims(1, 2)) * 2.0).clamp_min(0.0)
 }
 
 impl SoftKMeans {

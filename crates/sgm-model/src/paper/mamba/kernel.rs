@@ -352,19 +352,12 @@ pub enum SimdLevel {
     Avx512,
 }
 
+crate::config_enum!(SimdLevel { Portable => "portable", Avx2 => "avx2", Avx512 => "avx512" });
+
 impl SimdLevel {
     /// The environment variable that caps the build: `portable`, `avx2` or `avx512`, so that
     /// one machine can run (and CI can test) every build narrower than its widest.
     pub const ENV: &str = "SGM_SIMD";
-
-    /// The value of [`Self::ENV`] that names `self`.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Portable => "portable",
-            Self::Avx2 => "avx2",
-            Self::Avx512 => "avx512",
-        }
-    }
 
     /// The level a [`Self::ENV`] value names.
     pub fn parse(value: &str) -> Result<Self, String> {
