@@ -148,19 +148,23 @@ impl ControllerParams {
     }
 }
 
+/// The robot of the controllers' tests: at the origin, cruising at 1 m/s towards (10, 0).
+#[cfg(test)]
+pub(crate) fn cruising_robot() -> RobotState {
+    RobotState {
+        pos: DVec2::ZERO,
+        vel: DVec2::new(1.0, 0.0),
+        goal: DVec2::new(10.0, 0.0),
+        speed: 1.0,
+        radius: 0.35,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn robot() -> RobotState {
-        RobotState {
-            pos: DVec2::ZERO,
-            vel: DVec2::new(1.0, 0.0),
-            goal: DVec2::new(10.0, 0.0),
-            speed: 1.0,
-            radius: 0.35,
-        }
-    }
+    use super::cruising_robot as robot;
 
     #[test]
     fn repulsion_is_a_at_contact_and_decays_with_range() {

@@ -5,7 +5,7 @@
 //! and 15-29 pedestrians in 3-5 groups ([`scenario`]), and the dataset writer behind
 //! `sgm-sim generate` ([`dataset`]), whose files sgm-data reads with robot flags and
 //! ground-truth groups; the interaction probes ([`probe`]); and the robot navigation experiment behind `sgm-sim navigate`
-//! ([`navigate`], with the robot's [`controller`] and [`nav_plot`]).
+//! ([`navigate`], with the robot's [`controller`], its sampling [`planner`] and [`nav_plot`]).
 //!
 //! ```text
 //! (seed, index) ──► scenario::sample ──► World ──► simulate (SFM + groups, 0.02 s steps)
@@ -19,6 +19,7 @@ pub mod dataset;
 pub mod groups;
 pub mod nav_plot;
 pub mod navigate;
+pub mod planner;
 pub mod probe;
 pub mod scenario;
 pub mod sfm;

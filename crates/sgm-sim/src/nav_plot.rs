@@ -237,6 +237,7 @@ mod tests {
             time_to_goal,
             min_clearance: 0.4,
             min_ttc: 1.0,
+            first_contact: None,
             predict_ms: 0.0,
             frames: 3,
         };

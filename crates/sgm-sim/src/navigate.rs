@@ -14,6 +14,10 @@
 //! - [`Variant::Sgm`]: also from SGM's K modes, weighted by π, predicted online by the same
 //!   [`Predictor`] a robot would run (the robot is in the scene, as the ego).
 //!
+//! Each variant is steered one of two ways ([`Steering`]): by the social-force controller
+//! ([`crate::controller`]), which sums a push from every mode, or by the sampling planner
+//! ([`crate::planner`]), which picks the velocity whose expected risk over the modes is least.
+//!
 //! Both forecasters see the crowd the same way, frame by frame ([`OnlineForecaster`]): the
 //! predictor keeps the histories (an agent that entered less than T_obs frames ago gets its
 //! first velocity walked back, and is forecast from its second frame on; see
@@ -28,12 +32,13 @@
 
 use std::time::Instant;
 
-use anyhow::{Result, ensure};
+use anyhow::{Context, Result, ensure};
 use glam::DVec2;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use sgm_model::{Observation, Predictor, PredictorSettings};
 
 use crate::controller::{ControllerParams, Modes, Perceived, RobotState};
+use crate::planner::PlannerParams;
 use crate::scenario::{ScenarioConfig, World, sample};
 use crate::sfm::step;
 
@@ -48,14 +53,57 @@ pub enum Variant {
     Sgm,
 }
 
-impl Variant {
-    /// Row label.
-    pub fn label(self) -> &'static str {
-        match self {
-            Variant::Reactive => "SFM (current positions)",
-            Variant::ConstantVelocity => "SFM + constant velocity",
-            Variant::Sgm => "SFM + SGM",
-        }
+/// How the robot turns what it is told into an acceleration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Steering {
+    /// The social-force controller: a push from every mode ([`ControllerParams::command`]).
+    Force,
+    /// The sampling planner: the least risky velocity ([`PlannerParams::command`]).
+    Planner,
+}
+
+impl Steering {
+    /// Both, in table order.
+    pub const ALL: [Steering; 2] = [Steering::Force, Steering::Planner];
+
+    /// The row label of `variant` steered this way.
+    pub fn label(self, variant: Variant) -> String {
+        let head = match self {
+            Steering::Force => "SFM",
+            Steering::Planner => "planner",
+        };
+        let tail = match variant {
+            Variant::Reactive => " (current positions)",
+            Variant::ConstantVelocity => " + constant velocity",
+            Variant::Sgm => " + SGM",
+        };
+        format!("{head}{tail}")
+    }
+}
+
+/// The controllers' parameters, as `sgm-sim navigate --params FILE` reads them (TOML; every key
+/// optional, defaulting to the values in [`ControllerParams`] and [`PlannerParams`]).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NavParams {
+    /// The social-force controller (also the planner's τ, a_max, cutoff and reflex force).
+    pub controller: ControllerParams,
+    /// The sampling planner.
+    pub planner: PlannerParams,
+}
+
+impl NavParams {
+    /// Reads a `--params` file.
+    ///
+    /// # Errors
+    /// An unreadable file, or TOML that is not these parameters: the message names the file,
+    /// and the line, column and key that are wrong.
+    pub fn read(path: &std::path::Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: not navigate parameters: {e}", path.display()))
     }
 }
 
@@ -64,8 +112,12 @@ impl Variant {
 pub struct NavConfig {
     /// The crowd (the dataset's defaults).
     pub scenario: ScenarioConfig,
-    /// The robot's controller.
+    /// The robot's social-force controller.
     pub controller: ControllerParams,
+    /// The robot's sampling planner.
+    pub planner: PlannerParams,
+    /// Which of the two steers.
+    pub steering: Steering,
     /// Longest trial, s (a 14 m crossing at 1 m/s takes about 14 s).
     pub time_limit: f64,
     /// Time-to-collision above this counts as this, s.
@@ -77,6 +129,8 @@ impl Default for NavConfig {
         Self {
             scenario: ScenarioConfig::default(),
             controller: ControllerParams::default(),
+            planner: PlannerParams::default(),
+            steering: Steering::Force,
             time_limit: 40.0,
             ttc_cap: 10.0,
         }
@@ -102,10 +156,48 @@ pub struct TrialResult {
     pub min_clearance: f64,
     /// Smallest time-to-collision, s (capped).
     pub min_ttc: f64,
+    /// The first body overlap, if any.
+    pub first_contact: Option<Contact>,
     /// Mean forecaster time per frame, ms (0 for the reactive baseline).
     pub predict_ms: f64,
     /// Frames simulated.
     pub frames: usize,
+}
+
+/// The first overlap of the robot's body with a pedestrian's: when and how they met, to tell
+/// a collision the robot drove into from one it could not escape.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Contact {
+    /// The pedestrian's id.
+    pub pedestrian: i64,
+    /// Seconds since the robot entered the scene.
+    pub after_entry: f64,
+    /// The robot's speed, m/s.
+    pub robot_speed: f64,
+    /// The pedestrian's speed, m/s.
+    pub pedestrian_speed: f64,
+    /// Angle between the robot's heading and the direction to the pedestrian, degrees: 0
+    /// straight ahead, 180 straight behind (90 where the robot stands still).
+    pub bearing_deg: f64,
+}
+
+impl Contact {
+    /// The contact of `robot` and `pedestrian` at simulation time `t`.
+    pub fn between(robot: &crate::sfm::Agent, pedestrian: &crate::sfm::Agent, t: f64) -> Self {
+        let to = pedestrian.pos - robot.pos;
+        let bearing_deg = if robot.vel.length() < 1e-9 || to.length() < 1e-12 {
+            90.0
+        } else {
+            robot.vel.angle_to(to).abs().to_degrees()
+        };
+        Self {
+            pedestrian: pedestrian.id,
+            after_entry: t - robot.start,
+            robot_speed: robot.vel.length(),
+            pedestrian_speed: pedestrian.vel.length(),
+            bearing_deg,
+        }
+    }
 }
 
 impl TrialResult {
@@ -279,6 +371,7 @@ pub fn run_trial(
     let (mut min_clear, mut min_ttc) = (f64::INFINITY, cfg.ttc_cap);
     let mut closest_frame = f64::INFINITY;
     let (mut collided, mut time_to_goal) = (false, None);
+    let mut first_contact = None;
     let (mut predict_s, mut predictions) = (0.0, 0usize);
     let mut t = 0.0;
     let mut frames = 0;
@@ -331,9 +424,15 @@ pub fn run_trial(
                 modes: std::mem::take(&mut forecasts[i]),
             })
             .collect();
-        let command = cfg
-            .controller
-            .command(&state, &perceived, forecaster.is_some(), frame_dt);
+        let command = match cfg.steering {
+            Steering::Force => {
+                cfg.controller
+                    .command(&state, &perceived, forecaster.is_some(), frame_dt)
+            }
+            Steering::Planner => cfg
+                .planner
+                .command(&state, &perceived, &cfg.controller, frame_dt),
+        };
         // Time-to-collision and the trace at this frame.
         if robot.active {
             for &i in in_scene.iter().filter(|&&i| i != robot_idx) {
@@ -397,6 +496,9 @@ pub fn run_trial(
                 for p in world.agents.iter().filter(|a| a.active && !a.robot) {
                     let gap = (r.pos - p.pos).length() - r.radius - p.radius;
                     min_clear = min_clear.min(gap);
+                    if gap < 0.0 && first_contact.is_none() {
+                        first_contact = Some(Contact::between(r, p, t));
+                    }
                     collided |= gap < 0.0;
                 }
             }
@@ -413,6 +515,7 @@ pub fn run_trial(
         time_to_goal,
         min_clearance: min_clear,
         min_ttc,
+        first_contact,
         predict_ms: if predictions > 0 {
             predict_s * 1000.0 / predictions as f64
         } else {
@@ -438,6 +541,8 @@ pub fn mean_std(v: &[f64]) -> Option<(f64, f64)> {
 pub struct Summary {
     /// Variant.
     pub variant: Variant,
+    /// How it was steered.
+    pub steering: Steering,
     /// Trials run.
     pub trials: usize,
     /// Fraction of successful trials.
@@ -457,13 +562,14 @@ pub struct Summary {
 }
 
 impl Summary {
-    /// Summarises `results` of `variant`.
-    pub fn new(variant: Variant, results: &[TrialResult]) -> Self {
+    /// Summarises `results` of `variant` steered by `steering`.
+    pub fn new(variant: Variant, steering: Steering, results: &[TrialResult]) -> Self {
         let n = results.len();
         let col = |f: &dyn Fn(&TrialResult) -> f64| results.iter().map(f).collect::<Vec<_>>();
         let times: Vec<f64> = results.iter().filter_map(|r| r.time_to_goal).collect();
         Self {
             variant,
+            steering,
             trials: n,
             success_rate: results.iter().filter(|r| r.success()).count() as f64 / n.max(1) as f64,
             collisions: results.iter().filter(|r| r.collided).count(),
@@ -478,7 +584,7 @@ impl Summary {
     fn cells(&self) -> Vec<String> {
         let pm = |(m, s): (f64, f64)| format!("{m:.2} ± {s:.2}");
         vec![
-            self.variant.label().to_string(),
+            self.steering.label(self.variant),
             format!("{:.0} %", 100.0 * self.success_rate),
             self.collisions.to_string(),
             self.timeouts.to_string(),
@@ -629,6 +735,7 @@ mod tests {
         let mut trace = TrialTrace::default();
         let r = run_trial(scripted(), &cfg, None, Some(&mut trace)).unwrap();
         assert!(r.reached && !r.collided && r.success(), "{r:?}");
+        assert_eq!(r.first_contact, None);
         let t_ped = r.time_to_goal.unwrap();
         assert!(t_ped > t && t_ped < 14.0, "{t_ped}");
         assert_eq!(r.predict_ms, 0.0);
@@ -729,6 +836,43 @@ mod tests {
         assert!(r.collided && !r.success(), "{r:?}");
         assert!(r.min_clearance < 0.0);
         assert_eq!(r.min_ttc, 0.0);
+        // Met head on: the walker straight ahead, both walking, 5.35 m closed at about
+        // 2 m/s after the robot's start-up.
+        let c = r.first_contact.expect("a collision has a first contact");
+        assert_eq!(c.pedestrian, 1);
+        assert!(c.bearing_deg < 5.0, "{c:?}");
+        assert!(c.robot_speed > 0.8 && c.pedestrian_speed > 0.5, "{c:?}");
+        assert!((2.5..4.0).contains(&c.after_entry), "{c:?}");
+    }
+
+    #[test]
+    fn the_planner_gives_way_to_a_head_on_walker_that_the_goal_force_alone_meets() {
+        // The head-on walker above, with no repulsion at all (so the planner has no reflex
+        // either): the goal force alone meets the walker; the planner, told the walker's
+        // constant-velocity future, steps aside and still reaches the goal.
+        let cfg = NavConfig {
+            controller: ControllerParams {
+                strength: 0.0,
+                ..Default::default()
+            },
+            steering: Steering::Planner,
+            time_limit: 20.0,
+            ..Default::default()
+        };
+        let mut w = scripted();
+        w.agents[1] = agent(1, [6.0, 0.0], [-20.0, 0.0], 1.0, false);
+        w.agents[1].vel = DVec2::new(-1.0, 0.0);
+        let blind = NavConfig {
+            steering: Steering::Force,
+            ..cfg.clone()
+        };
+        let met = run_trial(w.clone(), &blind, None, None).unwrap();
+        assert!(met.collided, "{met:?}");
+        let mut cv = OnlineConstantVelocity::new(20, 0.1);
+        let r = run_trial(w, &cfg, Some(&mut cv), None).unwrap();
+        assert!(r.success(), "{r:?}");
+        assert!(r.min_clearance > 0.2, "{r:?}");
+        assert!(r.min_ttc > 0.5, "{r:?}");
     }
 
     #[test]
@@ -739,11 +883,13 @@ mod tests {
             time_to_goal: reached.then_some(time),
             min_clearance: clear,
             min_ttc: 2.0,
+            first_contact: None,
             predict_ms: 1.0,
             frames: 10,
         };
         let s = Summary::new(
             Variant::Sgm,
+            Steering::Force,
             &[
                 t(true, false, 10.0, 0.5),
                 t(true, true, 14.0, -0.1),
@@ -760,6 +906,36 @@ mod tests {
             md.contains("| SFM + SGM | 33 % | 1 | 1 | 12.00 ± 2.00 | 0.23 ± 0.25 |"),
             "{md}"
         );
+    }
+
+    #[test]
+    fn params_files_override_only_what_they_name_and_bad_keys_name_their_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nav.toml");
+        std::fs::write(
+            &path,
+            "[planner]\nrisk_weight = 3.0\n\n[controller]\nstrength = 4.0\n",
+        )
+        .unwrap();
+        let p = NavParams::read(&path).unwrap();
+        assert_eq!(p.planner.risk_weight, 3.0);
+        assert_eq!(p.controller.strength, 4.0);
+        assert_eq!(
+            p.planner,
+            PlannerParams {
+                risk_weight: 3.0,
+                ..Default::default()
+            }
+        );
+        std::fs::write(&path, "[planner]\nrisk_weight = 3.0\nrisk_wieght = 1.0\n").unwrap();
+        let e = format!("{:#}", NavParams::read(&path).unwrap_err());
+        assert!(
+            e.contains("nav.toml") && e.contains("line 3") && e.contains("risk_wieght"),
+            "{e}"
+        );
+        std::fs::write(&path, "[planner]\nspeeds = \"fast\"\n").unwrap();
+        let e = format!("{:#}", NavParams::read(&path).unwrap_err());
+        assert!(e.contains("line 2") && e.contains("speeds"), "{e}");
     }
 
     #[test]

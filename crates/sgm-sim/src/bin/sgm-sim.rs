@@ -1,6 +1,7 @@
 //! ```text
 //! sgm-sim generate --out DIR --scenarios N --seed S [--layout crowd|follow] [--force]
-//! sgm-sim navigate --checkpoint DIR --trials 100 --seed S [--plot FILE] [--markdown]
+//! sgm-sim navigate --checkpoint DIR --trials 100 --seed S [--steering force,planner]
+//!                  [--params FILE] [--plot FILE] [--markdown] [--json FILE]
 //! ```
 
 use std::path::PathBuf;
@@ -12,8 +13,8 @@ use sgm_core::RunDir;
 use sgm_model::{Predictor, PredictorSettings};
 use sgm_sim::nav_plot::Panel;
 use sgm_sim::navigate::{
-    NavConfig, OnlineConstantVelocity, OnlineForecaster, Summary, TrialResult, TrialTrace, Variant,
-    run_trial, table, trial_world,
+    NavConfig, NavParams, OnlineConstantVelocity, OnlineForecaster, Steering, Summary, TrialResult,
+    TrialTrace, Variant, run_trial, table, trial_world,
 };
 use sgm_sim::{ScenarioConfig, generate};
 
@@ -66,6 +67,14 @@ struct NavigateArgs {
     /// Seed of the crowds (salted: never the same crowds as `generate --seed`).
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// How the robot steers: `force` (the social-force controller), `planner` (the sampling
+    /// planner), or both (a row per variant and steering, each on the same crowds).
+    #[arg(long, value_delimiter = ',', default_value = "force,planner")]
+    steering: Vec<SteeringArg>,
+    /// The controllers' parameters: a TOML file with `[controller]` and `[planner]` tables
+    /// (every key optional; the defaults are the built-in ones).
+    #[arg(long)]
+    params: Option<PathBuf>,
     /// Backend of the model: cpu (the fastest CPU backend built in), ndarray, flex, wgpu or
     /// cuda.
     #[arg(long, default_value = sgm_core::DEFAULT_DEVICE)]
@@ -84,6 +93,22 @@ struct NavigateArgs {
     json: Option<PathBuf>,
 }
 
+/// `--steering` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum SteeringArg {
+    Force,
+    Planner,
+}
+
+impl From<SteeringArg> for Steering {
+    fn from(s: SteeringArg) -> Self {
+        match s {
+            SteeringArg::Force => Steering::Force,
+            SteeringArg::Planner => Steering::Planner,
+        }
+    }
+}
+
 fn navigate(a: NavigateArgs) -> Result<()> {
     ensure!(a.trials >= 1, "--trials must be at least 1");
     ensure!(
@@ -92,7 +117,22 @@ fn navigate(a: NavigateArgs) -> Result<()> {
         a.plot_trial,
         a.trials
     );
-    let cfg = NavConfig::default();
+    let params = match &a.params {
+        Some(path) => NavParams::read(path)?,
+        None => NavParams::default(),
+    };
+    let mut steerings: Vec<Steering> = Vec::new();
+    for s in &a.steering {
+        let s = Steering::from(*s);
+        if !steerings.contains(&s) {
+            steerings.push(s);
+        }
+    }
+    let cfg = NavConfig {
+        controller: params.controller,
+        planner: params.planner,
+        ..NavConfig::default()
+    };
     let frame_dt = 1.0 / cfg.scenario.fps;
     // Constant velocity forecasts over the model's horizon (the simulator's 20 frames without
     // one).
@@ -127,33 +167,39 @@ fn navigate(a: NavigateArgs) -> Result<()> {
     }
     let started = Instant::now();
     let mut summaries = Vec::new();
-    let mut all: Vec<(Variant, Vec<TrialResult>)> = Vec::new();
+    let mut all: Vec<(String, Vec<TrialResult>)> = Vec::new();
     let mut traces: Vec<TrialTrace> = Vec::new();
-    for (variant, mut forecaster) in variants {
-        let t0 = Instant::now();
-        let mut results = Vec::with_capacity(a.trials);
-        for trial in 0..a.trials {
-            let world = trial_world(&cfg.scenario, a.seed, trial);
-            let mut trace = TrialTrace::default();
-            let record = (a.plot.is_some() && trial == a.plot_trial).then_some(&mut trace);
-            let f = forecaster
-                .as_mut()
-                .map(|f| f.as_mut() as &mut dyn OnlineForecaster);
-            let r = run_trial(world, &cfg, f, record)
-                .with_context(|| format!("{} trial {trial}", variant.label()))?;
-            results.push(r);
-            if a.plot.is_some() && trial == a.plot_trial {
-                traces.push(trace);
+    for &steering in &steerings {
+        let cfg = NavConfig {
+            steering,
+            ..cfg.clone()
+        };
+        for (variant, forecaster) in &mut variants {
+            let label = steering.label(*variant);
+            let t0 = Instant::now();
+            let mut results = Vec::with_capacity(a.trials);
+            for trial in 0..a.trials {
+                let world = trial_world(&cfg.scenario, a.seed, trial);
+                let mut trace = TrialTrace::default();
+                let record = (a.plot.is_some() && trial == a.plot_trial).then_some(&mut trace);
+                let f = forecaster
+                    .as_mut()
+                    .map(|f| f.as_mut() as &mut dyn OnlineForecaster);
+                let r = run_trial(world, &cfg, f, record)
+                    .with_context(|| format!("{label} trial {trial}"))?;
+                results.push(r);
+                if a.plot.is_some() && trial == a.plot_trial {
+                    traces.push(trace);
+                }
             }
+            eprintln!(
+                "{label}: {} trials in {:.1}s",
+                a.trials,
+                t0.elapsed().as_secs_f64()
+            );
+            summaries.push(Summary::new(*variant, steering, &results));
+            all.push((label, results));
         }
-        eprintln!(
-            "{}: {} trials in {:.1}s",
-            variant.label(),
-            a.trials,
-            t0.elapsed().as_secs_f64()
-        );
-        summaries.push(Summary::new(variant, &results));
-        all.push((variant, results));
     }
     print!("{}", table(&summaries, a.markdown));
     println!(
@@ -173,8 +219,8 @@ fn navigate(a: NavigateArgs) -> Result<()> {
         let panels: Vec<Panel> = all
             .iter()
             .zip(&traces)
-            .map(|((variant, results), trace)| Panel {
-                label: variant.label(),
+            .map(|((label, results), trace)| Panel {
+                label,
                 trace,
                 result: &results[a.plot_trial],
             })
@@ -195,15 +241,23 @@ fn navigate(a: NavigateArgs) -> Result<()> {
     if let Some(path) = &a.json {
         let trials: serde_json::Map<String, serde_json::Value> = all
             .iter()
-            .map(|(v, r)| (v.label().to_string(), serde_json::json!(r)))
+            .map(|(label, r)| (label.clone(), serde_json::json!(r)))
             .collect();
         let text = serde_json::to_string_pretty(
-            &serde_json::json!({"seed": a.seed, "summaries": summaries, "trials": trials}),
+            &serde_json::json!({"seed": a.seed, "params": params_used(&cfg), "summaries": summaries, "trials": trials}),
         )?;
         sgm_data::io::write_atomic(path, text.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+/// The parameters a run used, for its JSON.
+fn params_used(cfg: &NavConfig) -> NavParams {
+    NavParams {
+        controller: cfg.controller,
+        planner: cfg.planner.clone(),
+    }
 }
 
 /// Errors are one `error: a: b: c` line and a failure status ([`sgm_data::cli::exit_code`]).
