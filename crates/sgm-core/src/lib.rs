@@ -4,7 +4,7 @@
 //! `sgm-sim` and `sgm-predict`, and beneath all of them:
 //!
 //! - the run directory ([`run`]): its layout, defined once for the trainer that writes it and
-//!   the tools that read it;
+//!   the tools that read it, and its `metrics.csv` ([`epoch_log`]);
 //! - the one scoring path from forecasters to a table, baselines beside the model
 //!   ([`score`]), and a run's best checkpoint scored ([`score_run`]);
 //! - one evaluation loop for the model and the baselines ([`forecast`]), the protocol's pure
@@ -12,7 +12,8 @@
 //!   constant velocity and CVM-S ([`baselines`]), and community recovery against true groups
 //!   ([`community`]);
 //! - the anchors of the motion prior and their CV + anchors baseline ([`anchors`]);
-//! - backend selection by name ([`device`]);
+//! - backend selection by name ([`device`]), and the shipped models and how a tool picks one
+//!   ([`shipped`]);
 //! - tables with the paper's rows ([`report`]) and the figures' drawing primitives
 //!   ([`figure`]).
 
@@ -21,12 +22,14 @@ pub mod baselines;
 pub mod collision;
 pub mod community;
 pub mod device;
+pub mod epoch_log;
 pub mod figure;
 pub mod forecast;
 pub mod metrics;
 pub mod report;
 pub mod run;
 pub mod score;
+pub mod shipped;
 
 pub use baselines::ConstantVelocity;
 pub use collision::CollisionRates;

@@ -3,7 +3,7 @@
 //!
 //! ```text
 //! runs/<scene>/config.toml   the resolved training config ([data], [model], [train])
-//!              metrics.csv   one row per finished epoch
+//!              metrics.csv   one row per finished epoch (its columns: crate::epoch_log)
 //!              best/         model_config.json, model.bpk, model.safetensors, SHA256SUMS
 //!                            (the epoch with the lowest val selection score)
 //!              last/         the same, plus optim.bpk (AdamW moments) and state.json (epoch,

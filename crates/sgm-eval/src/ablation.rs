@@ -78,27 +78,8 @@ fn train_seconds(dir: &Path) -> Result<Option<f64>> {
     if !path.exists() {
         return Ok(None);
     }
-    let mut reader =
-        csv::Reader::from_path(&path).with_context(|| format!("reading {}", path.display()))?;
-    let col = reader
-        .headers()
-        .with_context(|| format!("{}: header", path.display()))?
-        .iter()
-        .position(|h| h == "seconds")
-        .with_context(|| format!("{}: no `seconds` column", path.display()))?;
-    let mut total = 0.0;
-    for (line, record) in reader.records().enumerate() {
-        let record = record.with_context(|| format!("{}: line {}", path.display(), line + 2))?;
-        let v: f64 = record.get(col).unwrap_or("").parse().with_context(|| {
-            format!(
-                "{}: line {}, field `seconds`: not a number",
-                path.display(),
-                line + 2
-            )
-        })?;
-        total += v;
-    }
-    Ok(Some(total))
+    let rows = sgm_core::epoch_log::read(&path)?;
+    Ok(Some(rows.iter().map(|r| r.seconds).sum()))
 }
 
 /// `train.prob_target` of a run's config.toml.

@@ -9,7 +9,7 @@
 
 use burn::prelude::*;
 use sgm_model::{Observation, Predictor, PredictorSettings, SgmConfig};
-use sgm_predict::StreamStats;
+use sgm_predict::LatencyLog;
 
 fn main() -> anyhow::Result<()> {
     let frames: usize = std::env::args()
@@ -51,8 +51,7 @@ fn main() -> anyhow::Result<()> {
                 }
             };
             // 8 frames of warm-up (history fills, first forwards), then the timed ones.
-            let mut times = Vec::with_capacity(timed);
-            let mut books = Vec::with_capacity(timed);
+            let (mut times, mut books) = (LatencyLog::default(), LatencyLog::default());
             for k in 0..8 + timed {
                 let t = 0.1 * k as f64;
                 let frame: Vec<Observation> = (0..n).map(|i| walker(i, t)).collect();
@@ -66,23 +65,13 @@ fn main() -> anyhow::Result<()> {
                 let ms = start.elapsed().as_secs_f64() * 1e3;
                 anyhow::ensure!(k == 0 || out.len() == n, "everyone forecast");
                 if k >= 8 {
-                    times.push(ms);
-                    books.push(book);
+                    times.record(ms);
+                    books.record(book);
                 }
             }
             // The nearest-rank percentiles sgm-predict prints.
-            let (frames_timed, times, books) = (
-                times.len(),
-                StreamStats {
-                    latencies_ms: times,
-                    ..StreamStats::default()
-                },
-                StreamStats {
-                    latencies_ms: books,
-                    ..StreamStats::default()
-                },
-            );
-            let p = |s: &StreamStats, q| s.percentile(q).expect("frames were timed");
+            let frames_timed = times.len();
+            let p = |s: &LatencyLog, q| s.percentile(q).expect("frames were timed");
             println!(
                 "| {name} | {n} | {frames_timed} | {:.1} | {:.1} | {:.1} | {:.2} |",
                 p(&times, 50.0),

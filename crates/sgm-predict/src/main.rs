@@ -17,8 +17,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Parser;
 use sgm_core::device;
+use sgm_core::shipped::choose_checkpoint;
 use sgm_model::{Predictor, PredictorSettings};
-use sgm_predict::{OutputFormat, StreamOptions, choose_checkpoint, run};
+use sgm_predict::{OutputFormat, StreamOptions, run};
 
 /// Forecast every tracked person's K futures, frame by frame, from a stream of observations.
 #[derive(Debug, Parser)]

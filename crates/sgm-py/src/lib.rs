@@ -50,7 +50,7 @@ fn model_dir(model: &str) -> PyResult<PathBuf> {
             "{model}: a directory without model_config.json, so not a model directory"
         )));
     }
-    let names: Vec<&str> = sgm_predict::SHIPPED.iter().map(|(n, _)| *n).collect();
+    let names: Vec<&str> = sgm_core::shipped::SHIPPED.iter().map(|(n, _)| *n).collect();
     if names.contains(&model) {
         let dir = models_dir().join(model);
         if dir.join("model_config.json").is_file() {
@@ -443,7 +443,7 @@ fn windows<'py>(
 #[pyfunction]
 fn shipped_models() -> (Vec<&'static str>, String) {
     (
-        sgm_predict::SHIPPED.iter().map(|(n, _)| *n).collect(),
+        sgm_core::shipped::SHIPPED.iter().map(|(n, _)| *n).collect(),
         models_dir().display().to_string(),
     )
 }
