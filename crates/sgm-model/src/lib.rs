@@ -30,6 +30,10 @@ pub mod config;
 pub mod model;
 pub mod names;
 
+/// The backend kernels that run the paper's Mamba fast: the fused scan, conv and mixer ops,
+/// their CPU kernels and CubeCL kernels (design §5).
+pub mod kernels;
+
 /// The paper's modules (Sec. II-C, III): Mamba and Cycle Mamba, the interaction graph, the
 /// embedding, node prioritisation, community-aware encoding, the social triplet and gate, the
 /// global interaction scan, the multimodal decoder and the losses.

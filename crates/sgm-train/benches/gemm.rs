@@ -1,5 +1,5 @@
 //! The host mixer's GEMM candidates on the shapes it runs: the `gemm` crate (through
-//! `sgm_model::mamba::gemm::gemm_rows`, what the mixer calls), `matrixmultiply` (NdArray's
+//! `sgm_model::kernels::gemm::gemm_rows`, what the mixer calls), `matrixmultiply` (NdArray's
 //! GEMM) and Burn's own `matmul` on each CPU backend, each single-threaded on one block of rows.
 //!
 //! ```text
@@ -21,7 +21,7 @@ use anyhow::Result;
 use burn::prelude::*;
 use clap::Parser;
 use common::{Args, best, block_rows, cpu_name, values};
-use sgm_model::mamba::gemm::gemm_rows;
+use sgm_model::kernels::gemm::gemm_rows;
 
 fn main() -> Result<()> {
     let args = Args::parse();

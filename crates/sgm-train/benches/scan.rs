@@ -1,4 +1,4 @@
-//! The fused selective scan's host kernels (`sgm_model::mamba::kernel`) on the shapes the
+//! The fused selective scan's host kernels (`sgm_model::kernels::kernel`) on the shapes the
 //! paper preset's mixers run, one thread: the inference forward (softplus, gate, no states
 //! kept) and the training pair (forward, then the backward with its recompute).
 //!
@@ -17,7 +17,7 @@ mod common;
 use anyhow::Result;
 use clap::Parser;
 use common::{Args, best, block_rows, cpu_name, values};
-use sgm_model::mamba::kernel::{ScanDims, ScanSlices, scan_backward, scan_forward};
+use sgm_model::kernels::kernel::{ScanDims, ScanSlices, scan_backward, scan_forward};
 
 fn main() -> Result<()> {
     let args = Args::parse();

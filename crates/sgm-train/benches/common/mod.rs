@@ -53,5 +53,5 @@ pub fn cpu_name() -> String {
 /// Sequences per block when the host mixer splits `seqs` sequences of `len` tokens on the
 /// two threads these benches model.
 pub fn block_rows(seqs: usize, len: usize) -> usize {
-    sgm_model::mamba::host_mixer::rows_per_block(seqs, len, 2)
+    sgm_model::kernels::host_mixer::rows_per_block(seqs, len, 2)
 }

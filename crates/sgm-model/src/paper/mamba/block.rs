@@ -27,14 +27,14 @@ use burn::prelude::*;
 use burn::tensor::activation::{silu, softplus};
 use burn::tensor::{DType, Distribution};
 
-use super::conv::causal_conv_silu;
 use super::cycle::combine_halves;
-use super::fused::{
+use super::scan::{ScanInput, selective_scan, selective_scan_naive};
+use crate::kernels::conv::causal_conv_silu;
+use crate::kernels::fused::{
     fused_scan_available, host_inference_available, host_kernels_available,
     host_training_available, selective_scan_fused_gated, selective_scan_fused_gated_stateless,
 };
-use super::host_mixer::HostMixerOps;
-use super::scan::{ScanInput, selective_scan, selective_scan_naive};
+use crate::kernels::host_mixer::HostMixerOps;
 
 /// How the selective scan is evaluated (same result, different cost).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -43,8 +43,8 @@ pub enum ScanKind {
     Prefix,
     /// One step at a time, the reference recurrence.
     Sequential,
-    /// One fused op with a hand-written backward (`crate::mamba::fused`), and the causal conv +
-    /// SiLU as another (`crate::mamba::conv`), the default: the scan on backends with a route
+    /// One fused op with a hand-written backward (`crate::kernels::fused`), and the causal conv +
+    /// SiLU as another (`crate::kernels::conv`), the default: the scan on backends with a route
     /// (NdArray, Flex, CubeCL/wgpu with the `wgpu` feature, autodiff over them; see
     /// [`fused_scan_available`]), the conv on the CPU ones ([`host_kernels_available`]);
     /// elsewhere the same as `Sequential`.
@@ -92,7 +92,7 @@ pub struct MambaConfig {
     #[config(default = "ScanKind::Fused")]
     pub scan: ScanKind,
     /// With the fused scan, training on the CPU backends runs the whole mixer as one op with
-    /// a hand-written backward ([`super::train_mixer`]); false: Burn's autodiff over the
+    /// a hand-written backward ([`crate::kernels::train_mixer`]); false: Burn's autodiff over the
     /// mixer's ops (the fused scan and conv among Burn's), the reference it is tested against.
     /// Inference is one host pass either way.
     #[config(default = true)]
@@ -113,7 +113,7 @@ impl MambaConfig {
     /// Analytic floating-point operations of one [`MambaBlock::forward`] over `b` sequences of
     /// length `l` (a multiply-add is 2): the four projections, the depthwise conv, the scan
     /// (7 per state element: Δ·a, exp, decay, drive, add, readout multiply-add; see
-    /// [`ScanDims::forward_flops`](super::kernel::ScanDims::forward_flops)) and the gate. Biases,
+    /// [`ScanDims::forward_flops`](crate::kernels::kernel::ScanDims::forward_flops)) and the gate. Biases,
     /// softplus and SiLU are not counted.
     pub fn forward_flops(&self, b: usize, l: usize) -> u64 {
         let (d, i, n, r, k) = (
@@ -126,7 +126,7 @@ impl MambaConfig {
         let tokens = (b * l) as u64;
         let projections = 2 * tokens * (d * 2 * i + i * (r + 2 * n) + r * i + i * d);
         let conv = 2 * tokens * i * k;
-        let scan = super::kernel::ScanDims {
+        let scan = crate::kernels::kernel::ScanDims {
             b,
             l,
             i: i as usize,
@@ -355,9 +355,9 @@ impl MambaBlock {
     }
 
     /// Whether a forward of `x` from the zero state runs as one host op
-    /// ([`HostMixer`](super::host_mixer::HostMixer)): with the fused scan, in f32, on a plain
+    /// ([`HostMixer`](crate::kernels::host_mixer::HostMixer)): with the fused scan, in f32, on a plain
     /// (non-autodiff) CPU backend with the host kernels, or under autodiff over one with
-    /// [`fused_mixer`](Self::fused_mixer) ([`super::train_mixer`]).
+    /// [`fused_mixer`](Self::fused_mixer) ([`crate::kernels::train_mixer`]).
     pub(crate) fn host_route(&self, x: &Tensor<3>) -> bool {
         let device = x.device();
         self.scan == ScanKind::Fused
@@ -611,7 +611,7 @@ mod tests {
         MambaConfig::new(8).with_d_state(4).with_d_conv(3)
     }
 
-    /// The host pass ([`HostMixer`](super::super::host_mixer::HostMixer)) on a plain device
+    /// The host pass ([`HostMixer`](crate::kernels::host_mixer::HostMixer)) on a plain device
     /// (ndarray, and flex where it is built) equals the tensor route (the same parameters
     /// under autodiff with `fused_mixer` off), for a plain forward and a cycle, with
     /// and without the projections' and the conv's biases, across block splits.

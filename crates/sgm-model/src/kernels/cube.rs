@@ -448,8 +448,8 @@ impl SelectiveScanOps for Cube {
 #[cfg(test)]
 mod tests {
     // The op's values and every gradient against the tensor-op scan, on wgpu, are the tests of
-    // `super::super::fused` (each runs on every route); here, the block that uses them.
-    use crate::mamba::fused::tests::gpu_device;
+    // `crate::kernels::fused` (each runs on every route); here, the block that uses them.
+    use crate::kernels::fused::tests::gpu_device;
     use crate::mamba::{MambaConfig, ScanKind, fused_scan_available, host_kernels_available};
     use burn::prelude::*;
     use burn::tensor::{Distribution, Tolerance};

@@ -31,7 +31,7 @@
 //! per row), the conv's pre-activations are recomputed from its input, and the activations
 //! listed above are kept: about 6 floats per channel per scanned token.
 //!
-//! The tensor-op route stays behind [`MambaConfig::fused_mixer`](super::MambaConfig) = false,
+//! The tensor-op route stays behind [`MambaConfig::fused_mixer`](crate::mamba::MambaConfig) = false,
 //! and the tests hold this op's values and every gradient to it and to finite differences.
 //!
 //! Dimension legend: b batch rows, l length, s scanned length (l, or 2l for the cycle),

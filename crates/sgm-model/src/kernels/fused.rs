@@ -1,6 +1,6 @@
 //! The fused selective scan as a Burn backend extension (paper Eqs. 1-2): one custom op with a
 //! hand-written backward, in place of the ≈ 10 tensor ops per time step of
-//! [`selective_scan_naive`](super::scan::selective_scan_naive).
+//! [`selective_scan_naive`](crate::mamba::scan::selective_scan_naive).
 //!
 //! ```text
 //! (y [b,l,i], h_last [b,i,n]) = SelectiveScanOps::selective_scan_fused(x, Δ, A, B, C, D, h₀)
@@ -16,7 +16,7 @@
 //! - `Cube` (features `wgpu` and `cuda`: every CubeCL runtime compiled in): two CubeCL
 //!   kernels, forward and backward, one thread per (batch row, channel) (`cube.rs`).
 //! - Everything else (LibTorch, Remote): no route. [`fused_scan_available`] says so and
-//!   [`MambaBlock`](super::MambaBlock) falls back to the tensor-op scan.
+//!   [`MambaBlock`](crate::mamba::MambaBlock) falls back to the tensor-op scan.
 //!
 //! Dimension legend: b batch, l length, i channels (d_inner), n state size.
 
@@ -37,7 +37,7 @@ use burn::prelude::*;
 use burn::tensor::{DType, Slice, TensorData};
 
 use super::kernel::{ScanDims, ScanSlices, scan_backward, scan_forward};
-use super::scan::{ScanInput, ScanOutput};
+use crate::mamba::scan::{ScanInput, ScanOutput};
 
 /// The fused scan op. Both methods have host bodies (read, scan on the CPU, write) that the CPU
 /// backends use as they are; [`Autodiff`] overrides the forward to record the backward.
@@ -520,7 +520,7 @@ fn host_route(device: &DispatchDevice) -> bool {
 }
 
 /// The selective scan through [`SelectiveScanOps`]: same contract as
-/// [`selective_scan_naive`](super::scan::selective_scan_naive).
+/// [`selective_scan_naive`](crate::mamba::scan::selective_scan_naive).
 ///
 /// # Shapes
 /// See [`ScanInput`]; returns `y` `[b, l, i]` and the last state `[b, i, n]`.

@@ -9,7 +9,7 @@
 //!   ∂x̃_{s,c} = Σ_j w_c,j g_{s−j,c}     ∂w_c,j = Σ_{b,t} g_t,c x̃_{t+j,c}     ∂bias_c = Σ_{b,t} g_t,c
 //! ```
 //!
-//! The tensor-op path ([`MambaBlock`](super::MambaBlock) with `ScanKind::Sequential` or
+//! The tensor-op path ([`MambaBlock`](crate::mamba::MambaBlock) with `ScanKind::Sequential` or
 //! `Prefix`) transposes x to `[b, i, l]`, runs Burn's `Conv1d` (on ndarray a grouped conv2d),
 //! transposes back and applies SiLU: four ops, two copies and a libm `exp` per element, and a
 //! grouped-conv backward. Here the conv reads x in its `[b, l, i]` layout (channels contiguous,
@@ -18,7 +18,7 @@
 //!
 //! Routes: NdArray, Flex and Autodiff over either (the host routes of [`super::fused`]; no CubeCL
 //! kernel: on wgpu the block runs Burn's `Conv1d`);
-//! [`host_kernels_available`](super::host_kernels_available) says whether a device has them.
+//! [`host_kernels_available`](super::fused::host_kernels_available) says whether a device has them.
 //!
 //! Dimension legend: b batch rows, l length, i channels (d_inner), k conv width.
 

@@ -43,7 +43,7 @@ macro_rules! simd_dispatch {
     ($body:ident($($arg:ident: $ty:ty),* $(,)?)) => {{
         #[cfg(target_arch = "x86_64")]
         {
-            use $crate::paper::mamba::kernel::{SimdLevel, simd_level};
+            use $crate::kernels::kernel::{SimdLevel, simd_level};
             if simd_level() == SimdLevel::Avx512 {
                 #[target_feature(enable = "avx512f,avx2,fma")]
                 #[allow(clippy::too_many_arguments)]

@@ -10,7 +10,7 @@
 //! out = out_proj(y) (GEMM) [r,l,d]
 //! ```
 //!
-//! The tensor route ([`MambaBlock`](super::MambaBlock) on any backend, and the only one that
+//! The tensor route ([`MambaBlock`](crate::mamba::MambaBlock) on any backend, and the only one that
 //! records gradients) runs the same stages as a dozen Burn ops, each a pass over memory with
 //! its own allocation, layout copy or broadcast, and its matmuls through the backend's GEMM at
 //! the `[b·l, ·]` shapes. Here the same arithmetic runs block by block: the rows are split into
@@ -19,7 +19,7 @@
 //! `matrixmultiply` in docs/results/performance.md) and its conv and scan through the fused
 //! scan's host kernels ([`conv_silu_forward`], [`scan_forward`]), so that the activations stay
 //! in the core's cache between stages. The cycle order is built from the l in-projected tokens
-//! (in_proj runs once per token, as in [`MambaBlock::forward_cycle`](super::MambaBlock)).
+//! (in_proj runs once per token, as in [`MambaBlock::forward_cycle`](crate::mamba::MambaBlock)).
 //!
 //! The result equals the tensor route's up to the GEMMs' summation order (≈ 1e-6 relative;
 //! the tests hold it to 1e-5). No autodiff: the block takes this route only on a plain
@@ -91,7 +91,7 @@ pub struct HostMixer<'a> {
 /// The sequence the mixer scans.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Sequence {
-    /// x itself (a plain [`MambaBlock::forward`](super::MambaBlock::forward)).
+    /// x itself (a plain [`MambaBlock::forward`](crate::mamba::MambaBlock::forward)).
     Plain,
     /// The cycle `[flip(x), x]`, its halves combined by Eq. 10 with `weight_fwd` = σ(θ) on the
     /// forward half.
@@ -176,7 +176,7 @@ pub(crate) const MIXER_INPUTS: usize = 13;
 /// ([`super::train_mixer`]), so that training runs the whole mixer as one op too.
 #[backend_extension(NdArray: cfg(feature = "ndarray"), Flex: cfg(feature = "flex"), Autodiff)]
 pub trait HostMixerOps: Backend {
-    /// [`HostMixer::forward`] on the parameters of a [`MambaBlock`](super::MambaBlock):
+    /// [`HostMixer::forward`] on the parameters of a [`MambaBlock`](crate::mamba::MambaBlock):
     /// `in_b` and `out_b` are read only with `proj_bias`, `theta` (σ(θ) is the forward half's
     /// weight, Eq. 10) only with `cycle`; without them any tensor will do (Burn's extension
     /// routing takes tensors, not optional ones) and gets no gradient.
