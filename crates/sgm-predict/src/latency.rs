@@ -1,6 +1,6 @@
 //! Per-frame latencies in bounded memory: counts in log-spaced buckets 1 % wide, from 1 µs to
 //! 1,000 s, so that a stream that runs for days keeps the same 17 kB and still reports its
-//! percentiles to within half a per cent (the maximum exactly).
+//! percentiles to within half a per cent (the minimum and maximum exactly).
 //!
 //! ```text
 //! bucket(ms) = ⌊ln(ms / 10⁻³) / ln 1.01⌋, clamped to [0, 2083]
@@ -65,7 +65,7 @@ impl LatencyLog {
         self.count == 0
     }
 
-    /// Nearest-rank percentile `q` (0-100), to within 0.5 % (`q` = 100 is the maximum
+    /// Nearest-rank percentile `q` (0-100), to within 0.5 % (the minimum and the maximum
     /// exactly); `None` when nothing was recorded.
     pub fn percentile(&self, q: f64) -> Option<f64> {
         if self.count == 0 {
@@ -74,6 +74,9 @@ impl LatencyLog {
         let rank = ((q / 100.0) * self.count as f64).ceil().max(1.0) as u64;
         if rank >= self.count {
             return Some(self.max);
+        }
+        if rank == 1 {
+            return Some(self.min);
         }
         let mut seen = 0;
         for (b, &c) in self.counts.iter().enumerate() {
