@@ -109,6 +109,15 @@ impl PlannerParams {
 
     /// R_c of the path `path` against the pedestrians' modes.
     pub fn risk(&self, robot: &RobotState, path: &[DVec2], pedestrians: &[Perceived]) -> f64 {
+        self.risk_of(robot, path, pedestrians.iter())
+    }
+
+    fn risk_of<'a>(
+        &self,
+        robot: &RobotState,
+        path: &[DVec2],
+        pedestrians: impl Iterator<Item = &'a Perceived>,
+    ) -> f64 {
         let log_discount = self.discount.ln();
         let mut total = 0.0;
         for p in pedestrians {
@@ -153,10 +162,9 @@ impl PlannerParams {
             .min()
             .unwrap_or(self.horizon);
         let h = self.horizon.min(steps).max(1);
-        let near: Vec<Perceived> = pedestrians
+        let near: Vec<&Perceived> = pedestrians
             .iter()
             .filter(|p| (p.pos - robot.pos).length() <= force.cutoff)
-            .cloned()
             .collect();
         let span = robot.speed * h as f64 * dt;
         let start = (robot.goal - robot.pos).length();
@@ -167,7 +175,7 @@ impl PlannerParams {
             // only where it lowers the risk.
             let progress =
                 (((path[h - 1] - robot.goal).length() - start + span) / span.max(1e-9)).max(0.0);
-            let risk = self.risk(robot, &path, &near);
+            let risk = self.risk_of(robot, &path, near.iter().copied());
             let cost = progress + self.risk_weight * risk;
             if best.is_none_or(|(c, _)| cost < c) {
                 best = Some((

@@ -154,6 +154,7 @@ pub fn train_epoch(
     // A run stopped inside this epoch resumes after the batches it trained, with their sums.
     let mut acc = t.state.partial.take().unwrap_or_default();
     let mut lr = run.schedule.at(t.state.step);
+    let loss = tc.loss();
     for chunk in batches.iter().skip(acc.batches) {
         let windows = augmented(&run.train_windows, chunk, epoch, tc);
         let shards = shard_batches(&windows, run.shard_count, &run.ad)?;
@@ -161,7 +162,7 @@ pub fn train_epoch(
         run.ad.seed(seed);
         lr = run.schedule.at(t.state.step);
         let step_cfg = StepConfig {
-            loss: tc.loss(),
+            loss: loss.clone(),
             lr,
             clip_norm: tc.clip_norm,
             precision: tc.precision,
@@ -267,7 +268,7 @@ fn epoch_row(epoch: usize, end: &EpochEnd, val: &Metrics, seconds: f64) -> Epoch
     }
 }
 
-/// Records a validated epoch: its row, `best/` if its selection score is the best so far,
+/// Records a validated epoch (`valid`, the model without its autodiff graph, scored `val`): its row, `best/` if its selection score is the best so far,
 /// metrics.csv, then `last/`, and the progress line.
 ///
 /// # Errors
@@ -276,27 +277,28 @@ pub fn end_epoch(
     run: &RunSetup,
     tc: &TrainConfig,
     t: &mut Training,
-    epoch: usize,
     end: &EpochEnd,
+    valid: &Sgm,
     val: &Metrics,
     progress: &Progress,
 ) -> Result<()> {
+    // The epoch just trained: the one after those done.
+    let epoch = t.state.epochs_done;
     let seconds = end.acc.seconds + end.started.elapsed().as_secs_f64();
     let row = epoch_row(epoch, end, val, seconds);
     t.rows.push(row.clone());
     t.state.epochs_done = epoch + 1;
-    let valid = t.model.valid();
     let score = tc.selection_score(val);
     let improved = t.state.best.is_none_or(|(b, _)| score < b);
     if improved {
         t.state.best = Some((score, epoch + 1));
-        save_best(&run.paths, &run.model_cfg, &valid)?;
+        save_best(&run.paths, &run.model_cfg, valid)?;
     }
     // metrics.csv before last/: a crash between the two leaves one row more than state.json
     // counts, which the resumed run drops and redoes (the other way round a row would be lost).
     write_atomic(&run.paths.metrics(), &epoch_log::to_csv(&t.rows)?)?;
     fault::point("epoch_end");
-    save_last(&run.paths, &run.model_cfg, &valid, &t.optim, &t.state)?;
+    save_last(&run.paths, &run.model_cfg, valid, &t.optim, &t.state)?;
     progress.end_epoch(&format!(
         "epoch {}/{}: loss {:.4} (reg {:.4}) | val minADE {:.3} minFDE {:.3} ADE {:.3} | lr {:.2e} | |g| {:.2} | {:.1}s{}",
         epoch + 1,

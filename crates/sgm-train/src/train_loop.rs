@@ -82,8 +82,9 @@ pub fn train(opts: TrainOptions) -> Result<TrainSummary> {
     for epoch in first_epoch..tc.epochs {
         let (trained, end) = train_epoch(&run, &opts, t, epoch, &progress)?;
         t = trained;
-        let val = validate(&run, tc, t.model.valid())?;
-        end_epoch(&run, tc, &mut t, epoch, &end, &val, &progress)?;
+        let valid = t.model.valid();
+        let val = validate(&run, tc, valid.clone())?;
+        end_epoch(&run, tc, &mut t, &end, &valid, &val, &progress)?;
         last_val = Some(val);
         if stop_requested(&opts) && epoch + 1 < tc.epochs {
             progress.finish();
