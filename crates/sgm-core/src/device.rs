@@ -4,8 +4,8 @@
 //! `SGM_CPU_BACKEND` (`ndarray` or `flex`) picks the other. With each Mamba mixer of a forward
 //! as one host pass the two are about as fast (docs/results/performance.md), and the shipped
 //! models' tables were measured on NdArray: Flex's other rounding flips a few near-tied
-//! choices of the model and moves some scores in the third decimal. The binaries build both.
-//! `wgpu` (GPUs, or lavapipe on a CPU) and `cuda` (NVIDIA) are cargo features.
+//! choices of the model and moves some scores in the third decimal. The binaries build NdArray;
+//! `flex`, `wgpu` (GPUs, or lavapipe on a CPU) and `cuda` (NVIDIA) are cargo features.
 
 use anyhow::{Result, bail};
 use burn::prelude::*;
@@ -68,7 +68,9 @@ fn flex() -> Result<Device> {
 
 #[cfg(not(feature = "flex"))]
 fn flex() -> Result<Device> {
-    bail!("--device flex: rebuild with `--features flex`")
+    bail!(
+        "--device flex (or SGM_CPU_BACKEND=flex): this binary was built without Burn's flex backend; rebuild with `--features flex`"
+    )
 }
 
 #[cfg(feature = "wgpu")]
