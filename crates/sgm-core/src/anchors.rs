@@ -25,8 +25,8 @@ pub const SEED: u64 = 0;
 /// Windows per batch while collecting residuals.
 const BATCH: usize = 256;
 
-/// Fits `config.modes` anchors on `windows` (model units, the frame `config` decodes in),
-/// seeded by `seed`, on the agents within `config.anchor_max_speed` of constant velocity; also
+/// Fits `config.decoder.modes` anchors on `windows` (model units, the frame `config` decodes in),
+/// seeded by `seed`, on the agents within `config.decoder.anchor_max_speed` of constant velocity; also
 /// returns how many agents were left out.
 pub fn fit_on_windows(
     config: &SgmConfig,
@@ -52,16 +52,16 @@ pub fn fit_on_windows(
         &residuals,
         config.t_pred,
         config.dt,
-        config.anchor_max_speed,
+        config.decoder.anchor_max_speed,
     );
     anyhow::ensure!(
         !kept.is_empty(),
         "every one of the {dropped} training agents leaves constant velocity faster than \
-         model.anchor_max_speed = {} (units per second): are the positions in metres?",
-        config.anchor_max_speed
+         model.decoder.anchor_max_speed = {} (units per second): are the positions in metres?",
+        config.decoder.anchor_max_speed
     );
     Ok((
-        fit_anchors(&kept, config.modes, config.t_pred, seed),
+        fit_anchors(&kept, config.modes(), config.t_pred, seed),
         dropped,
     ))
 }
@@ -76,7 +76,7 @@ pub fn cv_anchors(
 ) -> Result<ModelForecaster> {
     let first = train.first().context("the training split has no window")?;
     let config = SgmConfig::cpu()
-        .with_modes(k.max(1))
+        .edited(|c| c.decoder.modes = k.max(1))
         .with_t_obs(first.t_obs)
         .with_t_pred(first.t_pred)
         .with_dt(first.dt as f64);

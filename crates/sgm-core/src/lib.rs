@@ -38,4 +38,4 @@ pub use forecast::{Evaluation, Forecaster, ModelForecaster, WindowForecast, eval
 pub use metrics::{AgentErrors, MetricSums, Metrics};
 pub use report::{Report, SceneResult};
 pub use run::{RunDir, RunPaths, TopK};
-pub use score::{ReportBuilder, ScoredRun, score_run, score_run_on, standard_baselines};
+pub use score::{ReportBuilder, ScoreOptions, ScoredRun, score_run, standard_baselines};

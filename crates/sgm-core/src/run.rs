@@ -147,7 +147,7 @@ impl RunDir {
         k: Option<usize>,
     ) -> Result<(SgmConfig, TopK<ModelForecaster>)> {
         let (cfg, model) = self.load(device)?;
-        let k = k.unwrap_or(cfg.modes);
+        let k = k.unwrap_or(cfg.modes());
         let inner = ModelForecaster {
             model,
             device: device.clone(),

@@ -155,43 +155,58 @@ pub struct ScoredRun {
     pub report: Report,
 }
 
-/// Scores the best checkpoint of the run in `dir` on `split` of the data it was trained on,
-/// with its `k` most probable modes (`None`: all the model has), loading the model once. With
-/// `compare`, CVM and CVM-S (K = `k`) are scored on the same windows: the table
-/// `sgm-eval --checkpoint dir` prints.
+/// What [`score_run`] scores a run on, and how.
+#[derive(Debug, Clone)]
+pub struct ScoreOptions {
+    /// The data to score on (windowed as the model was trained, which is checked); `None`: the
+    /// run's own data, from its `config.toml`.
+    pub dataset: Option<DatasetConfig>,
+    /// The split. Default test.
+    pub split: Split,
+    /// The model's most probable modes to score; `None` (the default): all it has.
+    pub k: Option<usize>,
+    /// Windows per forward pass. Default 64.
+    pub batch_size: usize,
+    /// Score CVM and CVM-S (K = the modes scored) on the same windows. Default false.
+    pub compare: bool,
+}
+
+impl Default for ScoreOptions {
+    fn default() -> Self {
+        Self {
+            dataset: None,
+            split: Split::Test,
+            k: None,
+            batch_size: 64,
+            compare: false,
+        }
+    }
+}
+
+/// Scores the best checkpoint of the run in `dir` as `options` say, loading the model once:
+/// with `compare`, the table `sgm-eval --checkpoint dir` prints.
 pub fn score_run(
     dir: &Path,
     data_dir: &Path,
-    split: Split,
     device: &Device,
-    k: Option<usize>,
-    batch_size: usize,
-    compare: bool,
+    options: &ScoreOptions,
 ) -> Result<ScoredRun> {
-    let dataset = RunDir::open(dir)?.dataset()?.with_context(|| {
-        format!(
-            "{}: no config.toml, so the dataset is unknown",
-            dir.display()
-        )
-    })?;
-    score_run_on(
-        dir, &dataset, data_dir, split, device, k, batch_size, compare,
-    )
-}
-
-/// [`score_run`] on `split` of `dataset` (windowed as the model was trained, which is checked)
-/// rather than of the run's own data.
-#[allow(clippy::too_many_arguments)]
-pub fn score_run_on(
-    dir: &Path,
-    dataset: &DatasetConfig,
-    data_dir: &Path,
-    split: Split,
-    device: &Device,
-    k: Option<usize>,
-    batch_size: usize,
-    compare: bool,
-) -> Result<ScoredRun> {
+    let ScoreOptions {
+        split,
+        k,
+        batch_size,
+        compare,
+        ..
+    } = *options;
+    let dataset = match &options.dataset {
+        Some(dataset) => dataset.clone(),
+        None => RunDir::open(dir)?.dataset()?.with_context(|| {
+            format!(
+                "{}: no config.toml, so the dataset is unknown",
+                dir.display()
+            )
+        })?,
+    };
     let run = RunDir::open(dir)?;
     let windows = dataset
         .load(data_dir, split)

@@ -156,26 +156,14 @@ mod tests {
             0.0,
             "padding is zeros"
         );
+        // The second scene's row.
+        let mask = batch.mask.clone().slice([1..2, 0..5]).into_data();
         assert_eq!(
-            batch
-                .mask
-                .clone()
-                .slice([1..2, 0..5])
-                .into_data()
-                .try_to_vec::<bool>()
-                .unwrap(),
-            vec![true, true, false, false, false]
+            mask.try_to_vec::<bool>().unwrap(),
+            [true, true, false, false, false]
         );
-        assert_eq!(
-            batch
-                .groups
-                .clone()
-                .slice([1..2, 0..5])
-                .into_data()
-                .try_to_vec::<i64>()
-                .unwrap(),
-            vec![-1, 4, -1, -1, -1]
-        );
+        let groups = batch.groups.clone().slice([1..2, 0..5]).into_data();
+        assert_eq!(groups.try_to_vec::<i64>().unwrap(), [-1, 4, -1, -1, -1]);
         assert_eq!(
             alone.mask.into_data().try_to_vec::<bool>().unwrap(),
             vec![true, true]

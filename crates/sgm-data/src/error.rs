@@ -124,6 +124,19 @@ pub enum DataError {
 }
 
 impl DataError {
+    /// A benchmark's file or folder missing from the data directory, whose `folder` (`sdd`,
+    /// `eth_ucy`) should hold it; the hint says how to point the project at the data.
+    pub fn missing_benchmark(what: &'static str, path: PathBuf, folder: &str) -> Self {
+        Self::Missing {
+            what,
+            path,
+            hint: format!(
+                "set --data-dir or {} to the folder that holds {folder}/; see datasets/README.md",
+                crate::DATA_DIR_ENV
+            ),
+        }
+    }
+
     /// An I/O error tied to its path.
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
         Self::Io {

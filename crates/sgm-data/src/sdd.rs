@@ -26,7 +26,7 @@ use crate::budget::{FileUsage, WindowBudget, window_bytes};
 use crate::dataset::SplitData;
 use crate::error::{DataError, Result};
 use crate::ethucy::{parse_coord, parse_id};
-use crate::split::{DATA_DIR_ENV, Split};
+use crate::split::Split;
 use crate::window::{AgentInfo, CoordScale, Unit, Window};
 use crate::windowing::{FrameIndexing, Row, WindowSpec, check_duplicates};
 
@@ -145,14 +145,11 @@ impl SddConfig {
             Split::Train | Split::Val => "train.csv",
         });
         if !file.is_file() {
-            return Err(DataError::Missing {
-                what: "SDD TrajNet file",
-                path: file,
-                hint: format!(
-                    "set --data-dir or {DATA_DIR_ENV} to the folder that holds sdd/; \
-                     see datasets/README.md"
-                ),
-            });
+            return Err(DataError::missing_benchmark(
+                "SDD TrajNet file",
+                file,
+                "sdd",
+            ));
         }
         let scales = match self.coord_scale {
             Some(_) => HashMap::new(),

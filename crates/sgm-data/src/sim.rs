@@ -405,21 +405,13 @@ mod tests {
         write_scenario(tmp.path(), "train", "s");
         let agents = tmp.path().join("sim/train/s.agents.csv");
         std::fs::write(&agents, "agent,role,group\n0,robot,\n1,pedestrian,1\n").unwrap();
-        let e = SimConfig::default()
-            .load(tmp.path(), Split::Train)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("s.txt:") && e.contains("ped: agent 2 is not in"),
-            "{e}"
-        );
-        let e = SimConfig::default()
-            .load(tmp.path(), Split::Val)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("simulated split folder") && e.contains("sgm-sim generate"),
-            "{e}"
-        );
+        for (split, wants) in [
+            (Split::Train, ["s.txt:", "ped: agent 2 is not in"]),
+            (Split::Val, ["simulated split folder", "sgm-sim generate"]),
+        ] {
+            let e = SimConfig::default().load(tmp.path(), split).unwrap_err();
+            let e = e.to_string();
+            assert!(wants.iter().all(|w| e.contains(w)), "{split:?}: {e}");
+        }
     }
 }

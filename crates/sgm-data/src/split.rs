@@ -158,14 +158,11 @@ impl EthUcyScene {
     pub fn resolve(self, data_dir: &Path, split: Split) -> Result<Vec<PathBuf>> {
         let dir = self.split_dir(data_dir, split);
         if !dir.is_dir() {
-            return Err(DataError::Missing {
-                what: "ETH/UCY split folder",
-                path: dir,
-                hint: format!(
-                    "set --data-dir or {DATA_DIR_ENV} to the folder that holds eth_ucy/; \
-                     see datasets/README.md"
-                ),
-            });
+            return Err(DataError::missing_benchmark(
+                "ETH/UCY split folder",
+                dir,
+                "eth_ucy",
+            ));
         }
         let mut files = Vec::new();
         for entry in std::fs::read_dir(&dir).map_err(|e| DataError::io(&dir, e))? {

@@ -17,6 +17,15 @@ fn sgm_data(args: &[&str]) -> Output {
         .expect("runs sgm-data")
 }
 
+/// Fails the test with the run's stderr unless it succeeded.
+fn succeeded(out: &Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 /// A hotel leave-one-out tree whose every split is a copy of `ethucy/clean.txt`.
 fn hotel_tree() -> tempfile::TempDir {
     let tmp = tempfile::tempdir().unwrap();
@@ -48,11 +57,7 @@ fn stats_json_reports_every_split() {
         "hotel",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["dataset"], "eth_ucy");
     assert_eq!(v["scene"], "hotel");
@@ -82,11 +87,7 @@ fn stats_table_and_data_dir_from_the_environment() {
         .env("SGM_DATA_DIR", tree.path())
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.starts_with("eth_ucy hotel"), "{text}");
     let test_line = text
@@ -111,11 +112,7 @@ fn stats_on_sdd() {
         fixture("sdd_tree").to_str().unwrap(),
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(v["dataset"], "sdd");
     assert_eq!(v["splits"]["train"]["agents"], 8);
@@ -164,11 +161,7 @@ fn convert_writes_one_file_per_scene() {
         "--every",
         "2",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let text = String::from_utf8(out.stdout).unwrap();
     assert!(text.contains("cam_a: 12 rows"), "{text}");
     assert!(text.contains("15 rows were off the --every grid"), "{text}");
@@ -190,11 +183,7 @@ fn a_split_beyond_the_window_memory_limit_is_refused_naming_the_file_and_the_lim
     };
     // The train split's 6 windows (14 agent-windows of 20 steps) take a few KiB.
     let out = run("1MiB");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
 
     let out = run("2KiB");
     assert!(!out.status.success());

@@ -22,15 +22,6 @@ use sgm_data::{DataError, Homography, SddConfig, Split};
 /// Cases per property.
 const CASES: u32 = 256;
 
-fn config() -> Config {
-    Config {
-        cases: CASES,
-        rng_seed: RngSeed::Fixed(0x5eed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
 /// Tokens a tracker, a spreadsheet or a damaged file might hold in a field.
 fn token() -> impl Strategy<Value = String> {
     prop_oneof![
@@ -94,6 +85,15 @@ fn error_line(e: &DataError) -> Option<usize> {
         | DataError::Duplicate { line, .. } => Some(*line),
         _ => None,
     }
+}
+
+/// The error of a file whose one bad row, at 1-based `line`, has a bad `field`: it names
+/// `file:line: field:`.
+fn names_the_row(e: &DataError, file: &str, line: usize, field: &str) -> Result<(), TestCaseError> {
+    prop_assert_eq!(error_line(e), Some(line), "{}", e);
+    let shown = format!("{file}:{line}: {field}:");
+    prop_assert!(e.to_string().contains(&shown), "`{}` is not `{}`", e, shown);
+    Ok(())
 }
 
 /// An error from reading `path` (of `lines` lines) names it, and a line inside it.
@@ -160,7 +160,7 @@ fn good_rows(n: usize, sep: &str) -> Vec<String> {
 }
 
 proptest! {
-    #![proptest_config(config())]
+    #![proptest_config(Config { rng_seed: RngSeed::Fixed(0x5eed), failure_persistence: None, ..Config::with_cases(CASES) })]
 
     #[test]
     fn eth_ucy_text_never_panics_and_errors_name_file_and_line(t in text()) {
@@ -203,9 +203,7 @@ proptest! {
         lines.push(bad);
         std::fs::write(&p, lines.join("\n") + "\n" + &tail).unwrap();
         let e = read_file(&p, None).unwrap_err();
-        prop_assert_eq!(error_line(&e), Some(n + 1), "{}", e);
-        let shown = format!("students003.txt:{}: {field}:", n + 1);
-        prop_assert!(e.to_string().contains(&shown), "`{}` is not `{}`", e, shown);
+        names_the_row(&e, "students003.txt", n + 1, &field)?;
     }
 
     #[test]
@@ -245,9 +243,7 @@ proptest! {
             return Err(TestCaseError::fail("the noise line did not fail the load"));
         };
         // Header on line 1, the good rows on 2..=n+1.
-        prop_assert_eq!(error_line(&e), Some(n + 2), "{}", e);
-        let shown = format!("train.csv:{}: {field}:", n + 2);
-        prop_assert!(e.to_string().contains(&shown), "`{}` is not `{}`", e, shown);
+        names_the_row(&e, "train.csv", n + 2, &field)?;
     }
 
     #[test]
@@ -288,9 +284,7 @@ proptest! {
         lines.push(bad);
         std::fs::write(&p, lines.join("\n") + "\n").unwrap();
         let e = read_tracks(&p, None).unwrap_err();
-        prop_assert_eq!(error_line(&e), Some(n + 2), "{}", e);
-        let shown = format!("tracker.csv:{}: {field}:", n + 2);
-        prop_assert!(e.to_string().contains(&shown), "`{}` is not `{}`", e, shown);
+        names_the_row(&e, "tracker.csv", n + 2, &field)?;
     }
 
     #[test]

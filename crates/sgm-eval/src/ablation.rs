@@ -19,11 +19,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use burn::prelude::*;
-use sgm_data::Split;
 use sgm_model::SgmConfig;
 
 use sgm_core::report::{Report, table};
-use sgm_core::score::{ScoredRun, score_run};
+use sgm_core::score::{ScoreOptions, ScoredRun, score_run};
 
 /// One scored run.
 #[derive(Debug, Clone)]
@@ -53,9 +52,9 @@ impl AblationRun {
         [
             c.ego_heading,
             c.agent_features,
-            c.decoder_heading,
-            c.motion_prior,
-            c.edge_token == sgm_model::EdgeToken::Feature,
+            c.decoder.heading,
+            c.decoder.motion_prior,
+            c.triplet.edge_token == sgm_model::EdgeToken::Feature,
             c.position_scale != 1.0,
             self.prob_target == "soft",
         ]
@@ -63,11 +62,12 @@ impl AblationRun {
 
     /// Global scan, community, triplet, neighbourhood.
     fn modules(&self) -> [bool; 4] {
+        let c = &self.config;
         [
-            self.config.global_scan,
-            self.config.community,
-            self.config.triplet,
-            self.config.neighbourhood,
+            c.global_scan.enabled,
+            c.community.enabled,
+            c.triplet.enabled,
+            c.neighbourhood.enabled,
         ]
     }
 }
@@ -126,14 +126,18 @@ pub fn score_runs(
             sgm_model::checkpoint::CONFIG_FILE
         );
     }
+    // Every mode of each run's model (K is what the modes table compares), on its test split.
+    let options = ScoreOptions {
+        batch_size,
+        ..Default::default()
+    };
     dirs.into_iter()
         .map(|dir| {
-            // Every mode of each run's model: K is what the modes table compares.
             let ScoredRun {
                 config,
                 params,
                 report,
-            } = score_run(&dir, data_dir, Split::Test, device, None, batch_size, false)
+            } = score_run(&dir, data_dir, device, &options)
                 .with_context(|| format!("scoring {}", dir.display()))?;
             Ok(AblationRun {
                 name: dir
@@ -248,10 +252,10 @@ impl AblationTables {
         let unit = runs
             .first()
             .map_or("m".to_string(), |r| r.report.unit.clone());
-        let max_k = runs.iter().map(|r| r.config.modes).max().unwrap_or(0);
+        let max_k = runs.iter().map(|r| r.config.modes()).max().unwrap_or(0);
         let metrics = |r: &AblationRun| r.report.scenes[0].metrics;
         let recovery = |r: &AblationRun| r.report.scenes[0].community.and_then(|c| c.model);
-        let mut module_rows = rows(runs.iter().filter(|r| r.config.modes == max_k));
+        let mut module_rows = rows(runs.iter().filter(|r| r.config.modes() == max_k));
         module_rows.sort_by_key(|r| {
             let m = r.first().modules();
             (
@@ -305,7 +309,7 @@ impl AblationTables {
                 .collect(),
         );
         let mut mode_rows = rows(runs.iter().filter(|r| r.modules() == [true; 4]));
-        mode_rows.sort_by_key(|r| r.first().config.modes);
+        mode_rows.sort_by_key(|r| r.first().config.modes());
         let modes = (
             [
                 "run".to_string(),
@@ -324,7 +328,7 @@ impl AblationTables {
                     vec![
                         row.name.clone(),
                         row.runs.len().to_string(),
-                        row.first().config.modes.to_string(),
+                        row.first().config.modes().to_string(),
                         row.stat(|r| Some(metrics(r).min_ade)),
                         row.stat(|r| Some(metrics(r).min_fde)),
                         row.stat(|r| Some(metrics(r).ade)),
@@ -336,7 +340,7 @@ impl AblationTables {
         );
         let mut accuracy_rows = rows(
             runs.iter()
-                .filter(|r| r.modules()[..3] == [true; 3] && r.config.modes == max_k),
+                .filter(|r| r.modules()[..3] == [true; 3] && r.config.modes() == max_k),
         );
         accuracy_rows.sort_by_key(|r| {
             r.first()
@@ -462,10 +466,14 @@ mod tests {
         let c = SgmConfig::cpu;
         let runs = vec![
             run("a_minimal", c().minimal(), 0.5),
-            run("b_k5", c().with_modes(5), 0.4),
+            run("b_k5", c().edited(|c| c.decoder.modes = 5), 0.4),
             run("c_full", c(), 0.2),
-            run("d_no_triplet", c().with_triplet(false), 0.3),
-            run("e_k1", c().with_modes(1), 0.9),
+            run(
+                "d_no_triplet",
+                c().edited(|c| c.triplet.enabled = false),
+                0.3,
+            ),
+            run("e_k1", c().edited(|c| c.decoder.modes = 1), 0.9),
         ];
         let t = AblationTables::new(&runs);
         let names: Vec<&str> = t.modules.1.iter().map(|r| r[0].as_str()).collect();
@@ -495,7 +503,11 @@ mod tests {
             run("a_paper", c().paper_reading(), 0.5),
             hard,
             run("c_full", c(), 0.2),
-            run("d_no_prior", c().with_motion_prior(false), 0.4),
+            run(
+                "d_no_prior",
+                c().edited(|c| c.decoder.motion_prior = false),
+                0.4,
+            ),
             run("e_minimal", c().minimal(), 0.9),
         ];
         let t = AblationTables::new(&runs);
@@ -517,9 +529,17 @@ mod tests {
             run("full_seed42", c(), 0.10),
             run("full_seed43", c(), 0.12),
             run("full_seed44", c(), 0.14),
-            run("no_community_seed42", c().with_community(false), 0.2),
-            run("no_community_seed43", c().with_community(false), 0.2),
-            run("x_seed", c().with_triplet(false), 0.3),
+            run(
+                "no_community_seed42",
+                c().edited(|c| c.community.enabled = false),
+                0.2,
+            ),
+            run(
+                "no_community_seed43",
+                c().edited(|c| c.community.enabled = false),
+                0.2,
+            ),
+            run("x_seed", c().edited(|c| c.triplet.enabled = false), 0.3),
         ];
         runs[2].train_seconds = Some(15.4);
         let t = AblationTables::new(&runs);

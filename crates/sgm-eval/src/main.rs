@@ -200,10 +200,11 @@ fn forecaster(
         },
     };
     let (cfg, f) = run.forecaster(&device(&args.device)?, Some(args.k))?;
-    if args.k > cfg.modes {
+    if args.k > cfg.modes() {
         eprintln!(
             "note: the model predicts K = {} modes; scoring all of them (asked for {})",
-            cfg.modes, args.k
+            cfg.modes(),
+            args.k
         );
     }
     Ok((Box::new(f), dataset, Some(cfg)))

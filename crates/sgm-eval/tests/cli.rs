@@ -33,11 +33,8 @@ fn tiny_run(dir: &Path, name: &str, t_obs: usize, t_pred: usize) -> SgmConfig {
     .unwrap();
     #[allow(deprecated)]
     let device = Device::ndarray();
-    let cfg = SgmConfig::cpu()
-        .with_d_model(16)
-        .with_d_embed(8)
-        .with_d_state(4)
-        .with_modes(4)
+    let cfg = SgmConfig::tiny()
+        .edited(|c| c.decoder.modes = 4)
         .with_t_obs(t_obs)
         .with_t_pred(t_pred);
     save_model(dir.join("best"), &cfg, &cfg.init(&device)).unwrap();
@@ -58,14 +55,27 @@ fn sgm_eval(args: &[&str]) -> std::process::Output {
         .unwrap()
 }
 
-/// Runs `sgm-eval` with `args` and `--json json`, which must succeed; its stdout and report.
-fn sgm_eval_json(args: &[&str], json: &Path) -> (String, serde_json::Value) {
-    let out = sgm_eval(&[args, &["--json", json.to_str().unwrap()]].concat());
+/// Runs `sgm-eval` with `args`, which must fail; its stderr.
+fn sgm_eval_refused(args: &[&str]) -> String {
+    let out = sgm_eval(args);
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{args:?} succeeded: {err}");
+    err
+}
+
+/// Fails the test with the run's stderr unless it succeeded.
+fn succeeded(out: &std::process::Output) {
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+/// Runs `sgm-eval` with `args` and `--json json`, which must succeed; its stdout and report.
+fn sgm_eval_json(args: &[&str], json: &Path) -> (String, serde_json::Value) {
+    let out = sgm_eval(&[args, &["--json", json.to_str().unwrap()]].concat());
+    succeeded(&out);
     let report = serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap();
     (String::from_utf8_lossy(&out.stdout).into_owned(), report)
 }
@@ -160,11 +170,7 @@ fn evaluates_a_run_and_exports_every_prediction() {
         "--plot-count",
         "1",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     let pngs: Vec<_> = std::fs::read_dir(&plots)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -183,9 +189,7 @@ fn evaluates_a_run_and_exports_every_prediction() {
 fn missing_and_mismatched_runs_are_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let d = dir.path().to_str().unwrap();
-    let out = sgm_eval(&["--checkpoint", d, "--data-dir", d]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = sgm_eval_refused(&["--checkpoint", d, "--data-dir", d]);
     assert!(err.contains("not a run directory"), "{err}");
 
     let cfg = toy_run(dir.path());
@@ -197,9 +201,7 @@ fn missing_and_mismatched_runs_are_clear_errors() {
         serde_json::to_string(&other).unwrap(),
     )
     .unwrap();
-    let out = sgm_eval(&["--checkpoint", d, "--data-dir", d]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = sgm_eval_refused(&["--checkpoint", d, "--data-dir", d]);
     assert!(err.contains("model.bpk"), "{err}");
 }
 
@@ -216,12 +218,8 @@ fn ablation_tables_from_a_directory_of_runs() {
         run.to_str().unwrap(),
         "--markdown",
     ]);
+    succeeded(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     assert!(stdout.contains("Module ablation") && stdout.contains("Number of modes"));
     // The toy data has no groups: no community scores; no metrics.csv: no training time.
     assert!(stdout.contains("| toy | 1 | ✓ | ✓ | ✓ |"), "{stdout}");
@@ -229,9 +227,7 @@ fn ablation_tables_from_a_directory_of_runs() {
     assert!(stdout.contains("| toy | 1 | 4 |"), "{stdout}");
 
     let empty = tempfile::tempdir().unwrap();
-    let out = sgm_eval(&["--ablation", empty.path().to_str().unwrap()]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = sgm_eval_refused(&["--ablation", empty.path().to_str().unwrap()]);
     assert!(err.contains("no finished runs"), "{err}");
 }
 
@@ -268,8 +264,8 @@ fn without_a_run_the_shipped_checkpoint_in_models_is_scored_and_named() {
     std::fs::create_dir_all(&own).unwrap();
     toy_run(&own);
     let out = run(dir.path());
+    succeeded(&out);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(out.status.success());
     assert!(stdout.contains("SGM (runs/sim)"), "{stdout}");
     assert!(!String::from_utf8_lossy(&out.stderr).contains("shipped"));
 }
@@ -341,9 +337,7 @@ fn an_explicit_scene_is_obeyed_and_a_windowing_mismatch_names_both() {
     std::fs::create_dir_all(&toy).unwrap();
     toy_run(&toy); // T_obs 4, T_pred 3, its own tracks data
     let toy = toy.to_str().unwrap();
-    let out = sgm_eval(&["--checkpoint", toy, "--scene", "hotel", "--data-dir", d]);
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
+    let err = sgm_eval_refused(&["--checkpoint", toy, "--scene", "hotel", "--data-dir", d]);
     assert!(
         err.contains("trained on windows of T_obs 4 and T_pred 3")
             && err.contains("hotel test has T_obs 8 and T_pred 12"),
@@ -351,11 +345,7 @@ fn an_explicit_scene_is_obeyed_and_a_windowing_mismatch_names_both() {
     );
     // Without --scene the run's own data is scored, as before.
     let out = sgm_eval(&["--checkpoint", toy, "--data-dir", toy]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     assert!(String::from_utf8_lossy(&out.stdout).contains("toy"));
 
     // A model windowed like ETH/UCY, in a run that trained on other data, scores hotel when
@@ -375,11 +365,7 @@ fn an_explicit_scene_is_obeyed_and_a_windowing_mismatch_names_both() {
         d,
     ]);
     let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    succeeded(&out);
     assert!(
         stdout.contains("hotel") && !stdout.contains("elsewhere"),
         "{stdout}"

@@ -59,7 +59,7 @@ fn every_shipped_checkpoint_loads_and_predicts_finite_trajectories() {
         assert_eq!(checked, sgm_model::checkpoint::Verification::Checked);
         let (cfg, model) = run.load(&device).unwrap();
         assert!(
-            cfg.motion_prior,
+            cfg.decoder.motion_prior,
             "{}: trained with the current defaults",
             dir.display()
         );
@@ -80,11 +80,11 @@ fn every_shipped_checkpoint_loads_and_predicts_finite_trajectories() {
         let mask = Tensor::<2>::ones([b, n], &device).equal_elem(1.0);
         let input = SgmInput::new(positions, mask);
         let out = model.forward(input.clone());
-        assert_eq!(out.trajectories.dims(), [b, n, cfg.modes, cfg.t_pred, 2]);
+        assert_eq!(out.trajectories.dims(), [b, n, cfg.modes(), cfg.t_pred, 2]);
         // The same weights on the tensor-op scan, conv, softplus and gate: the same forecast.
         let reference = cfg
             .clone()
-            .with_scan(ScanKind::Sequential)
+            .edited(|c| c.mamba.scan = ScanKind::Sequential)
             .init(&device)
             .load_record(model.clone().into_record())
             .forward(input);
@@ -205,7 +205,7 @@ fn every_shipped_checkpoint_scores_the_digits_models_readme_prints() {
 /// cv-anchors`), the most probable mode's ADE, the medoid's ADE, CVM's ADE, and Col-I with
 /// CVM's beside it.
 fn score_like_the_readme(dir: &Path, data: &Path, device: &Device) -> [String; 6] {
-    let m = sgm_core::score_run(dir, data, sgm_data::Split::Test, device, None, 64, false)
+    let m = sgm_core::score_run(dir, data, device, &sgm_core::ScoreOptions::default())
         .unwrap_or_else(|e| panic!("{}: {e:#}", dir.display()))
         .report
         .scenes[0]

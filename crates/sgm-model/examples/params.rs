@@ -47,8 +47,14 @@ fn main() {
         ("sgm (d 256)", SgmConfig::new()),
         ("cpu (d 64)", SgmConfig::cpu()),
         ("paper, minimal", SgmConfig::paper().minimal()),
-        ("paper, w/o triplet", SgmConfig::paper().with_triplet(false)),
-        ("paper, K = 1", SgmConfig::paper().with_modes(1)),
+        (
+            "paper, w/o triplet",
+            SgmConfig::paper().edited(|c| c.triplet.enabled = false),
+        ),
+        (
+            "paper, K = 1",
+            SgmConfig::paper().edited(|c| c.decoder.modes = 1),
+        ),
     ] {
         row(name, &cfg.init(&device));
     }

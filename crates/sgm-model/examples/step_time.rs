@@ -24,8 +24,14 @@ fn main() {
     for (label, cfg) in [
         ("full", cfg.clone()),
         ("minimal", cfg.clone().minimal()),
-        ("no triplet", cfg.clone().with_triplet(false)),
-        ("no global", cfg.clone().with_global_scan(false)),
+        (
+            "no triplet",
+            cfg.clone().edited(|c| c.triplet.enabled = false),
+        ),
+        (
+            "no global",
+            cfg.clone().edited(|c| c.global_scan.enabled = false),
+        ),
     ] {
         let ad = device.clone().autodiff();
         ad.seed(1);

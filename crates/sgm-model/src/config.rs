@@ -1,36 +1,32 @@
-//! [`SgmConfig`]: every size and switch of the model, its presets, the keys a config file lays
-//! over a preset, and its validation.
+//! [`SgmConfig`]: the model's configuration, nested by module, its presets, the keys a config
+//! file lays over a preset (old flat keys included), and its validation.
+//!
+//! Each module's settings and switch live in that module's own config, which `SgmConfig` holds
+//! as a table: `mamba` (every Mamba mixer; its `d_model` is the model width d), `graph`,
+//! `prioritizer`, `community`, `triplet`, `neighbourhood`, `global_scan` and `decoder`. The
+//! model-wide settings (the embedding width, the horizon, the frames) sit at the top.
+//! [`Sgm::init`](crate::Sgm) builds the model from it (model.rs).
 //!
 //! Presets ([`Preset`]): [`SgmConfig::paper`] is the paper as written, Sec. IV-B's base
 //! configuration (d 256, d_state 16, d_conv 4, expand 2, 2 Cycle Mamba layers per branch, K 20)
 //! with the literal reading of every ambiguous part; [`SgmConfig::new`] (`"sgm"`) is this
 //! project's model at those sizes, with the departures of design §13 and the neighbourhood;
-//! [`SgmConfig::cpu`] is that model small enough to train on two CPU cores. Switches reproduce
-//! the paper's module ablation (Table "Module ablation"): `global_scan`, `community`,
-//! `triplet`, and [`SgmConfig::minimal`] (graph + embedding + decoder only).
+//! [`SgmConfig::cpu`] is that model small enough to train on two CPU cores. The switches
+//! `global_scan.enabled`, `community.enabled` and `triplet.enabled` reproduce the paper's module
+//! ablation (Table "Module ablation"), and [`SgmConfig::minimal`] is graph + embedding +
+//! decoder only.
 //!
-//! [`SgmConfig::with_keys`] lays a table of keys over a config, nested where the config nests
-//! (`community_kmeans = { radius = 2.0 }`): a training config's `[model]` table and a
-//! checkpoint's `model_config.json` are both read through it.
+//! A training config's `[model]` table and a checkpoint's `model_config.json` are laid over a
+//! preset key by key, old flat keys included ([`SgmConfig::with_keys`], keys.rs).
 
-use burn::nn::LinearConfig;
 use burn::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::affinity::GroupAffinityConfig;
-#[cfg(feature = "experiments")]
-use crate::attention::AgentAttentionConfig;
-use crate::clustering::SoftKMeansConfig;
-use crate::community::{
-    CommunityAssignment, CommunityEncoderConfig, CommunityGraph, CommunityLoss,
-};
+use crate::community::CommunityEncoderConfig;
 use crate::decoder::MultimodalDecoderConfig;
-use crate::embed::EmbeddingConfig;
-use crate::gate::SocialGateConfig;
-use crate::global_scan::GlobalInteractionScanConfig;
+use crate::global_scan::{GlobalInteraction, GlobalInteractionScanConfig};
 use crate::graph::InteractionGraphConfig;
-use crate::mamba::{MambaConfig, ScanKind};
-use crate::model::Sgm;
+use crate::mamba::MambaConfig;
 use crate::neighbourhood::{NeighbourMixer, NeighbourhoodEncoderConfig};
 use crate::prioritize::NodePrioritizerConfig;
 use crate::triplet::{EdgeToken, SocialTripletConfig};
@@ -46,48 +42,16 @@ pub enum EgoMode {
 
 crate::config_enum!(EgoMode { Robot => "robot", MostCentral => "most_central" });
 
-/// What mixes information across agents at every step (the `global_scan` switch turns it off).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GlobalInteraction {
-    /// The paper's global interaction scan: a Mamba layer along the prioritized agents, O(N).
-    Scan,
-    /// Multi-head self-attention over the agents, O(N²): the baseline of the latency table
-    /// (not the paper's method; `crate::attention`, built with the `experiments` feature).
-    Attention,
-}
-
-crate::config_enum!(GlobalInteraction { Scan => "scan", Attention => "attention" });
-
-/// Configuration of the whole [`Sgm`] model.
+/// Configuration of the whole [`Sgm`](crate::Sgm) model, one table per module.
 #[derive(Config, Debug)]
 pub struct SgmConfig {
-    /// Model width d.
-    #[config(default = 256)]
-    pub d_model: usize,
+    /// Every Mamba mixer of the model (the triplet's Cycle Mamba layers, the neighbourhood scan
+    /// and the global scan); its `d_model` is the model width d.
+    #[config(default = "MambaConfig::new(256)")]
+    pub mamba: MambaConfig,
     /// Embedding width d_e (the paper does not give it).
     #[config(default = 64)]
     pub d_embed: usize,
-    /// Mamba state size.
-    #[config(default = 16)]
-    pub d_state: usize,
-    /// Mamba conv width.
-    #[config(default = 4)]
-    pub d_conv: usize,
-    /// Mamba expansion.
-    #[config(default = 2)]
-    pub expand: usize,
-    /// Cycle Mamba layers per triplet branch.
-    #[config(default = 2)]
-    pub triplet_layers: usize,
-    /// Ego steps read by the goal token.
-    #[config(default = 3)]
-    pub goal_steps: usize,
-    /// Modes K.
-    #[config(default = 20)]
-    pub modes: usize,
-    /// Hidden width of each decoder head.
-    #[config(default = 128)]
-    pub decoder_hidden: usize,
     /// Observed steps T_obs.
     #[config(default = 8)]
     pub t_obs: usize,
@@ -97,94 +61,31 @@ pub struct SgmConfig {
     /// Seconds per step when the input gives none (ETH/UCY: 0.4).
     #[config(default = 0.4)]
     pub dt: f64,
-    /// Maximum communities C.
-    #[config(default = 8)]
-    pub max_communities: usize,
-    /// Weight of MinCutPool's orthogonality loss in L_comm (0: the paper's loss, which lets
-    /// every agent fall into one community; see [`crate::community`]).
-    #[config(default = 0.0)]
-    pub community_orthogonality: f64,
-    /// The clustering objective L_comm (the paper's, or DMoN's modularity with its collapse
-    /// regulariser; design §13).
-    #[config(default = "CommunityLoss::Dmon")]
-    pub community_loss: CommunityLoss,
-    /// Weight of DMoN's collapse regulariser (with `community_loss = Dmon`).
-    #[config(default = 0.1)]
-    pub community_collapse: f64,
-    /// The graph communities are found on: the interaction graph (the paper's reading) or the
-    /// group-affinity graph ([`crate::affinity`]).
-    #[config(default = "CommunityGraph::Affinity")]
-    pub community_graph: CommunityGraph,
-    /// Bandwidths of the group-affinity graph.
-    #[config(default = "GroupAffinityConfig::new()")]
-    pub community_affinity: GroupAffinityConfig,
-    /// log(1 + degree) as the assignment MLP's degree feature (the paper's: the raw degree).
-    #[config(default = true)]
-    pub community_log_degree: bool,
-    /// One normalised message-passing step in the assignment MLP's input.
-    #[config(default = true)]
-    pub community_message_passing: bool,
-    /// Scale of the assignment MLP's last layer at initialisation (1: the default init).
-    #[config(default = 1.0)]
-    pub community_init_scale: f64,
-    /// Softmax temperature of the assignments (1: the paper's).
-    #[config(default = 1.0)]
-    pub community_temperature: f64,
-    /// How S is computed: per-slot logits (the paper's) or soft k-means on graph-smoothed
-    /// geometry ([`crate::clustering`]; design §13).
-    #[config(default = "CommunityAssignment::KMeans")]
-    pub community_assignment: CommunityAssignment,
-    /// The soft k-means layer's settings.
-    #[config(default = "SoftKMeansConfig::new()")]
-    pub community_kmeans: SoftKMeansConfig,
+    /// The interaction graph's edge-weight constants.
+    #[config(default = "InteractionGraphConfig::new()")]
+    pub graph: InteractionGraphConfig,
+    /// Node prioritisation: the permutation noise, and the orderings averaged at evaluation.
+    #[config(default = "NodePrioritizerConfig::new()")]
+    pub prioritizer: NodePrioritizerConfig,
+    /// Community-aware encoding, with its switch.
+    #[config(default = "CommunityEncoderConfig::new()")]
+    pub community: CommunityEncoderConfig,
+    /// The social triplet (and its gate), with its switch.
+    #[config(default = "SocialTripletConfig::new()")]
+    pub triplet: SocialTripletConfig,
+    /// Each agent's neighbourhood context from its own graph neighbours, added to the features
+    /// before the triplet and read by the decoder ([`crate::neighbourhood`]), with its switch.
+    #[config(default = "NeighbourhoodEncoderConfig::new()")]
+    pub neighbourhood: NeighbourhoodEncoderConfig,
+    /// The global interaction across agents at every step, with its switch.
+    #[config(default = "GlobalInteractionScanConfig::new()")]
+    pub global_scan: GlobalInteractionScanConfig,
+    /// The multimodal decoder: K, its heads, the motion prior and its frame.
+    #[config(default = "MultimodalDecoderConfig::new()")]
+    pub decoder: MultimodalDecoderConfig,
     /// Ego choice.
     #[config(default = "EgoMode::Robot")]
     pub ego: EgoMode,
-    /// Training noise on centrality scores (fraction of their std).
-    #[config(default = 0.1)]
-    pub perm_noise: f64,
-    /// Noisy orderings averaged at evaluation (1: the noiseless order only; more needs the
-    /// `experiments` feature).
-    #[config(default = 1)]
-    pub eval_orderings: usize,
-    /// Global interaction scan on.
-    #[config(default = true)]
-    pub global_scan: bool,
-    /// The global interaction's mixer when `global_scan` is on.
-    #[config(default = "GlobalInteraction::Scan")]
-    pub global_interaction: GlobalInteraction,
-    /// Heads of the attention baseline (`global_interaction = Attention`).
-    #[config(default = 4)]
-    pub attention_heads: usize,
-    /// Community-aware encoding on.
-    #[config(default = true)]
-    pub community: bool,
-    /// Social triplet on (off: fused features are the projected features).
-    #[config(default = true)]
-    pub triplet: bool,
-    /// Each agent's neighbourhood context from its own graph neighbours, added to the features
-    /// before the triplet and read by the decoder ([`crate::neighbourhood`]; off: the paper's
-    /// channels only, the ego token and the global scan).
-    #[config(default = true)]
-    pub neighbourhood: bool,
-    /// Neighbours each agent reads: the strongest edges of its graph row (at most the graph's
-    /// top-k).
-    #[config(default = 8)]
-    pub neighbourhood_k: usize,
-    /// How the neighbour tokens are mixed: a Mamba scan in ascending w_ij, or pooling.
-    #[config(default = "NeighbourMixer::Scan")]
-    pub neighbourhood_mixer: NeighbourMixer,
-    /// Scan evaluation inside every Mamba block.
-    #[config(default = "ScanKind::Fused")]
-    pub scan: ScanKind,
-    /// Training on the CPU backends runs each Mamba mixer as one op with its own backward
-    /// (`MambaConfig::fused_mixer`); false: autodiff over the mixer's ops, the reference path.
-    /// Changes no value beyond float rounding.
-    #[config(default = true)]
-    pub fused_mixer: bool,
-    /// Edge-weight constants.
-    #[config(default = "InteractionGraphConfig::new()")]
-    pub graph: InteractionGraphConfig,
     /// Positions (model units) are divided by this before the embedding, so that inputs are
     /// O(1) like the velocities; 1: the paper's raw meters.
     #[config(default = 4.0)]
@@ -197,23 +98,6 @@ pub struct SgmConfig {
     /// and as a shallow skip into the decoder (off: `[p̄, v]` only, the paper).
     #[config(default = true)]
     pub agent_features: bool,
-    /// Decode each agent's future in its own heading frame (off: origin at its last position,
-    /// the world's axes, which is what the paper's cumsum onto p^T amounts to).
-    #[config(default = true)]
-    pub decoder_heading: bool,
-    /// Modes as constant velocity + fitted anchor + learned residual (off: the paper's cumsum
-    /// of predicted deltas). The anchors are fitted by the trainer on the training split.
-    #[config(default = true)]
-    pub motion_prior: bool,
-    /// The anchors are fitted on the training agents whose future stays within this speed
-    /// (model units per second, averaged from the last observation to each step) of their
-    /// constant-velocity line, leaving tracking glitches out (crate::anchors); 0 fits on every
-    /// agent, as design §13 first did. No ETH/UCY or simulated training agent exceeds 3.
-    #[config(default = 3.0)]
-    pub anchor_max_speed: f64,
-    /// How w_ej enters the ego and goal tokens (`Scaled` is the paper's w_ej·z).
-    #[config(default = "EdgeToken::Feature")]
-    pub edge_token: EdgeToken,
     /// A last step shorter than this (model units) does not define a heading (crate::frame).
     #[config(default = 0.01)]
     pub heading_min_step: f64,
@@ -229,30 +113,74 @@ impl SgmConfig {
 
     /// This project's model at CPU size: d 64, one Cycle Mamba layer per branch, smaller heads.
     pub fn cpu() -> Self {
-        Self::new()
-            .with_d_model(64)
-            .with_d_embed(32)
-            .with_triplet_layers(1)
-            .with_decoder_hidden(64)
+        let mut c = Self::new().with_d_model(64).with_d_embed(32);
+        c.triplet.layers = 1;
+        c.decoder.d_hidden = 64;
+        c
+    }
+
+    /// The CPU model shrunk to d 16 (d_e 8, d_state 4, K 3, head width 8, 3 community slots),
+    /// which builds and runs in milliseconds: the model of this workspace's tests and doc
+    /// examples, not a model to train.
+    pub fn tiny() -> Self {
+        let mut c = Self::cpu().with_d_model(16).with_d_embed(8);
+        c.mamba.d_state = 4;
+        c.decoder.modes = 3;
+        c.decoder.d_hidden = 8;
+        c.community.max_communities = 3;
+        c
     }
 
     /// The literal reading of the paper's frames, decoder and communities (design §1, §6, §7,
     /// §8): raw meters in world axes, `[p̄, v]` only, cumsum of deltas, the scaled edge token,
     /// S = softmax(MLP([Z; d])) on the interaction graph with L_cut + 0.5·L_conf. Every switch
     /// of design §13 off; the rest of the config is kept.
-    pub fn paper_reading(self) -> Self {
-        self.with_position_scale(1.0)
-            .with_ego_heading(false)
-            .with_agent_features(false)
-            .with_decoder_heading(false)
-            .with_motion_prior(false)
-            .with_edge_token(EdgeToken::Scaled)
-            .with_community_loss(CommunityLoss::Paper)
-            .with_community_graph(CommunityGraph::Interaction)
-            .with_community_log_degree(false)
-            .with_community_message_passing(false)
-            .with_community_assignment(CommunityAssignment::Mlp)
-            .with_neighbourhood(false)
+    pub fn paper_reading(mut self) -> Self {
+        self.position_scale = 1.0;
+        self.ego_heading = false;
+        self.agent_features = false;
+        self.decoder = self.decoder.paper_reading();
+        self.triplet.edge_token = EdgeToken::Scaled;
+        self.community = self.community.paper_reading();
+        self.neighbourhood.enabled = false;
+        self
+    }
+
+    /// The ablation "minimal": graph + embedding + decoder only.
+    pub fn minimal(mut self) -> Self {
+        self.global_scan.enabled = false;
+        self.community.enabled = false;
+        self.triplet.enabled = false;
+        self.neighbourhood.enabled = false;
+        self
+    }
+
+    /// This config changed by `edit`, for builder chains over the nested tables:
+    /// `SgmConfig::cpu().edited(|c| c.triplet.enabled = false)`.
+    pub fn edited(mut self, edit: impl FnOnce(&mut Self)) -> Self {
+        edit(&mut self);
+        self
+    }
+
+    /// Model width d (the mixers' `d_model`).
+    pub fn d_model(&self) -> usize {
+        self.mamba.d_model
+    }
+
+    /// This config with model width `d`.
+    pub fn with_d_model(mut self, d: usize) -> Self {
+        self.mamba.d_model = d;
+        self
+    }
+
+    /// Modes K.
+    pub fn modes(&self) -> usize {
+        self.decoder.modes
+    }
+
+    /// Features per agent and step the embedding reads.
+    pub fn d_input(&self) -> usize {
+        if self.agent_features { 8 } else { 4 }
     }
 
     /// The residuals the anchors are fitted to (`local_i(Y_i) − CV_i` of every real agent, in
@@ -263,37 +191,8 @@ impl SgmConfig {
             mask,
             self.t_obs,
             self.heading_min_step,
-            self.decoder_heading,
+            self.decoder.heading,
         )
-    }
-
-    /// Features per agent and step the embedding reads.
-    pub fn d_input(&self) -> usize {
-        if self.agent_features { 8 } else { 4 }
-    }
-
-    /// The ablation "minimal": graph + embedding + decoder only.
-    pub fn minimal(self) -> Self {
-        self.with_global_scan(false)
-            .with_community(false)
-            .with_triplet(false)
-            .with_neighbourhood(false)
-    }
-
-    /// The mixer configuration every Mamba block uses.
-    pub fn mamba(&self) -> MambaConfig {
-        MambaConfig::new(self.d_model)
-            .with_d_state(self.d_state)
-            .with_d_conv(self.d_conv)
-            .with_expand(self.expand)
-            .with_scan(self.scan)
-            .with_fused_mixer(self.fused_mixer)
-    }
-
-    /// Whether the model mixes agents at every step with `g` (`global_scan` on and
-    /// `global_interaction` set to `g`).
-    pub fn mixes_agents_by(&self, g: GlobalInteraction) -> bool {
-        self.global_scan && self.global_interaction == g
     }
 
     /// Analytic floating-point operations of the Mamba mixers in one forward over a batch of one
@@ -305,226 +204,119 @@ impl SgmConfig {
     /// the model's arithmetic; the embedding, graph, community encoder, gate, attention
     /// baseline and decoder are not counted.
     pub fn mixer_flops(&self, n_agents: usize) -> u64 {
-        let m = self.mamba();
+        let m = &self.mamba;
         let t = self.t_obs;
-        let triplet = if self.triplet {
-            self.triplet_layers as u64
+        let triplet = if self.triplet.enabled {
+            self.triplet.layers as u64
                 * (m.cycle_forward_flops(n_agents, t) + 2 * m.cycle_forward_flops(n_agents, t + 1))
         } else {
             0
         };
-        let global = if self.mixes_agents_by(GlobalInteraction::Scan) {
-            self.eval_orderings.max(1) as u64 * m.forward_flops(t, n_agents)
+        let global = if self.global_scan.mixes_agents_by(GlobalInteraction::Scan) {
+            self.prioritizer.eval_orderings.max(1) as u64 * m.forward_flops(t, n_agents)
         } else {
             0
         };
-        let scans_neighbours =
-            self.neighbourhood && self.neighbourhood_mixer == NeighbourMixer::Scan;
-        let neighbourhood = if scans_neighbours && n_agents > 1 {
-            m.forward_flops(n_agents, self.neighbourhood_k)
+        let nb = &self.neighbourhood;
+        let neighbourhood = if nb.enabled && nb.mixer == NeighbourMixer::Scan && n_agents > 1 {
+            m.forward_flops(n_agents, nb.neighbours)
         } else {
             0
         };
         triplet + global + neighbourhood
     }
 
-    /// Checks sizes; the message names the offending field.
+    /// Checks sizes; the message names the offending key (`model.triplet.layers`).
     pub fn validate(&self) -> Result<(), String> {
-        let positive = [
-            ("d_model", self.d_model),
-            ("d_embed", self.d_embed),
-            ("d_state", self.d_state),
-            ("expand", self.expand),
-            ("modes", self.modes),
-            ("decoder_hidden", self.decoder_hidden),
-            ("t_obs", self.t_obs),
-            ("t_pred", self.t_pred),
-            ("max_communities", self.max_communities),
-            ("eval_orderings", self.eval_orderings),
-            ("goal_steps", self.goal_steps),
-            ("graph.top_k", self.graph.top_k),
-            ("attention_heads", self.attention_heads),
-            ("neighbourhood_k", self.neighbourhood_k),
+        let (m, tr, c, g, nb, dec) = (
+            &self.mamba,
+            &self.triplet,
+            &self.community,
+            &self.global_scan,
+            &self.neighbourhood,
+            &self.decoder,
+        );
+        // Each size with the largest this project supports: sizes far beyond any model it
+        // trains are refused as a damaged or hostile config rather than allocated (d_model
+        // 100000 would ask for tens of GiB).
+        let sizes = [
+            ("mamba.d_model", m.d_model, 8192),
+            ("d_embed", self.d_embed, 8192),
+            ("mamba.d_state", m.d_state, 1024),
+            ("mamba.expand", m.expand, 16),
+            ("decoder.modes", dec.modes, 1024),
+            ("decoder.d_hidden", dec.d_hidden, 16384),
+            ("t_obs", self.t_obs, 4096),
+            ("t_pred", self.t_pred, 4096),
+            ("community.max_communities", c.max_communities, 1024),
+            (
+                "prioritizer.eval_orderings",
+                self.prioritizer.eval_orderings,
+                1024,
+            ),
+            ("triplet.goal_steps", tr.goal_steps, 4096),
+            ("graph.top_k", self.graph.top_k, 1 << 20),
+            ("global_scan.attention_heads", g.attention_heads, 256),
+            ("neighbourhood.neighbours", nb.neighbours, 1024),
         ];
-        if let Some((name, _)) = positive.iter().find(|(_, v)| *v == 0) {
+        if let Some((name, _, _)) = sizes.iter().find(|(_, v, _)| *v == 0) {
             return Err(format!("model.{name} must be at least 1"));
         }
-        if self.d_conv < 2 {
-            return Err("model.d_conv must be at least 2".into());
+        let limits = sizes.into_iter().chain([
+            ("mamba.d_conv", m.d_conv, 64),
+            ("triplet.layers", tr.layers, 64),
+        ]);
+        if let Some((name, v, max)) = limits.into_iter().find(|(_, v, max)| v > max) {
+            return Err(format!(
+                "model.{name} is {v}, above the largest supported ({max})"
+            ));
         }
-        if self.global_interaction == GlobalInteraction::Attention
-            && !self.d_model.is_multiple_of(self.attention_heads)
+        if m.d_conv < 2 {
+            return Err("model.mamba.d_conv must be at least 2".into());
+        }
+        if m.d_model * m.expand > 32768 {
+            return Err(format!(
+                "model.mamba.d_model × model.mamba.expand is {}, above the largest supported \
+                 (32768)",
+                m.d_model * m.expand
+            ));
+        }
+        if g.interaction == GlobalInteraction::Attention
+            && !m.d_model.is_multiple_of(g.attention_heads)
         {
             return Err(format!(
-                "model.attention_heads ({}) must divide model.d_model ({})",
-                self.attention_heads, self.d_model
+                "model.global_scan.attention_heads ({}) must divide model.mamba.d_model ({})",
+                g.attention_heads, m.d_model
             ));
         }
         // The experiment-only settings, where the crate is built without them.
         #[cfg(not(feature = "experiments"))]
         {
-            if self.mixes_agents_by(GlobalInteraction::Attention) {
-                return Err("model.global_interaction = \"attention\" is the latency \
+            if g.mixes_agents_by(GlobalInteraction::Attention) {
+                return Err(
+                    "model.global_scan.interaction = \"attention\" is the latency \
                             baseline, built with sgm-model's `experiments` feature only"
-                    .into());
+                        .into(),
+                );
             }
-            if self.eval_orderings > 1 {
+            if self.prioritizer.eval_orderings > 1 {
                 return Err(format!(
-                    "model.eval_orderings = {}: averaging orderings at evaluation is built \
-                     with sgm-model's `experiments` feature only",
-                    self.eval_orderings
+                    "model.prioritizer.eval_orderings = {}: averaging orderings at evaluation \
+                     is built with sgm-model's `experiments` feature only",
+                    self.prioritizer.eval_orderings
                 ));
             }
         }
-        if self.triplet && self.triplet_layers == 0 {
-            return Err("model.triplet_layers must be at least 1 when the triplet is on".into());
-        }
-        // Sizes far beyond any model this project trains are refused as a damaged or hostile
-        // config rather than allocated (d_model 100000 would ask for tens of GiB).
-        let limits = [
-            ("d_model", self.d_model, 8192),
-            ("d_embed", self.d_embed, 8192),
-            ("d_state", self.d_state, 1024),
-            ("d_conv", self.d_conv, 64),
-            ("expand", self.expand, 16),
-            ("modes", self.modes, 1024),
-            ("decoder_hidden", self.decoder_hidden, 16384),
-            ("t_obs", self.t_obs, 4096),
-            ("t_pred", self.t_pred, 4096),
-            ("max_communities", self.max_communities, 1024),
-            ("eval_orderings", self.eval_orderings, 1024),
-            ("goal_steps", self.goal_steps, 4096),
-            ("triplet_layers", self.triplet_layers, 64),
-            ("attention_heads", self.attention_heads, 256),
-            ("graph.top_k", self.graph.top_k, 1 << 20),
-            ("neighbourhood_k", self.neighbourhood_k, 1024),
-        ];
-        if let Some((name, v, max)) = limits.iter().find(|(_, v, max)| v > max) {
-            return Err(format!(
-                "model.{name} is {v}, above the largest supported ({max})"
-            ));
-        }
-        if self.d_model * self.expand > 32768 {
-            return Err(format!(
-                "model.d_model × model.expand is {}, above the largest supported (32768)",
-                self.d_model * self.expand
-            ));
+        if tr.enabled && tr.layers == 0 {
+            return Err("model.triplet.layers must be at least 1 when the triplet is on".into());
         }
         positive_f32("model.dt", self.dt)?;
         positive_f32("model.position_scale", self.position_scale)?;
-        non_negative_f32(
-            "model.community_orthogonality",
-            self.community_orthogonality,
-        )?;
-        non_negative_f32("model.community_collapse", self.community_collapse)?;
-        positive_f32("model.community_init_scale", self.community_init_scale)?;
-        positive_f32("model.community_temperature", self.community_temperature)?;
-        positive_f32(
-            "model.community_affinity.sigma_d",
-            self.community_affinity.sigma_d,
-        )?;
-        positive_f32(
-            "model.community_affinity.sigma_v",
-            self.community_affinity.sigma_v,
-        )?;
-        non_negative_f32(
-            "model.community_affinity.moving_speed",
-            self.community_affinity.moving_speed,
-        )?;
-        let floor = self.community_affinity.floor;
-        if !(0.0..1.0).contains(&floor) {
-            return Err(format!(
-                "model.community_affinity.floor must be in [0, 1) (the kernel's values lie in \
-                 [0, 1]), got {floor}"
-            ));
-        }
-        self.community_kmeans.validate("model.community_kmeans")?;
+        c.validate("model.community")?;
         non_negative_f32("model.heading_min_step", self.heading_min_step)?;
-        non_negative_f32("model.anchor_max_speed", self.anchor_max_speed)?;
-        non_negative_f32("model.perm_noise", self.perm_noise)?;
+        non_negative_f32("model.decoder.anchor_max_speed", dec.anchor_max_speed)?;
+        non_negative_f32("model.prioritizer.perm_noise", self.prioritizer.perm_noise)?;
         self.graph.validate()
-    }
-
-    /// Builds the model (panics only on a config that [`validate`](Self::validate) rejects).
-    pub fn init(&self, device: &Device) -> Sgm {
-        if let Err(e) = self.validate() {
-            panic!("invalid SgmConfig: {e}");
-        }
-        let d = self.d_model;
-        let mamba = self.mamba();
-        Sgm {
-            graph: self.graph.init(),
-            embed: EmbeddingConfig::new(self.d_embed, d)
-                .with_d_input(self.d_input())
-                .init(device),
-            community: self.community.then(|| {
-                CommunityEncoderConfig::new(d)
-                    .with_max_communities(self.max_communities)
-                    .with_orthogonality(self.community_orthogonality)
-                    .with_loss(self.community_loss)
-                    .with_collapse(self.community_collapse)
-                    .with_graph(self.community_graph)
-                    .with_affinity(self.community_affinity.clone())
-                    .with_log_degree(self.community_log_degree)
-                    .with_message_passing(self.community_message_passing)
-                    .with_init_scale(self.community_init_scale)
-                    .with_temperature(self.community_temperature)
-                    .with_assignment(self.community_assignment)
-                    .with_kmeans(self.community_kmeans.clone())
-                    .init(device)
-            }),
-            prioritizer: NodePrioritizerConfig::new()
-                .with_perm_noise(self.perm_noise)
-                .init(),
-            triplet: self.triplet.then(|| {
-                SocialTripletConfig::new(mamba.clone())
-                    .with_layers(self.triplet_layers)
-                    .with_goal_steps(self.goal_steps)
-                    .with_edge_token(self.edge_token)
-                    .init(device)
-            }),
-            gate: self.triplet.then(|| SocialGateConfig::new(d).init(device)),
-            neighbourhood: self.neighbourhood.then(|| {
-                NeighbourhoodEncoderConfig::new(mamba.clone())
-                    .with_neighbours(self.neighbourhood_k)
-                    .with_mixer(self.neighbourhood_mixer)
-                    .with_position_scale(self.position_scale)
-                    .init(device)
-            }),
-            social_in: self
-                .neighbourhood
-                .then(|| LinearConfig::new(d, d).init(device)),
-            global_scan: self
-                .mixes_agents_by(GlobalInteraction::Scan)
-                .then(|| GlobalInteractionScanConfig::new(mamba.clone()).init(device)),
-            #[cfg(feature = "experiments")]
-            global_attention: self.mixes_agents_by(GlobalInteraction::Attention).then(|| {
-                AgentAttentionConfig::new(d)
-                    .with_heads(self.attention_heads)
-                    .init(device)
-            }),
-            decoder: MultimodalDecoderConfig::new(d)
-                .with_d_hidden(self.decoder_hidden)
-                .with_modes(self.modes)
-                .with_t_pred(self.t_pred)
-                .with_communities(self.community.then_some(self.max_communities))
-                .with_motion_prior(self.motion_prior)
-                .with_social(self.neighbourhood)
-                .with_d_motion(if self.agent_features {
-                    4 * self.t_obs
-                } else {
-                    0
-                })
-                .init(device),
-            dt: self.dt,
-            position_scale: self.position_scale,
-            ego_heading: self.ego_heading,
-            agent_features: self.agent_features,
-            decoder_heading: self.decoder_heading,
-            heading_min_step: self.heading_min_step,
-            ego_mode: self.ego,
-            eval_orderings: self.eval_orderings,
-        }
     }
 }
 
@@ -576,87 +368,6 @@ impl std::str::FromStr for Preset {
     }
 }
 
-/// A key laid over an [`SgmConfig`] that it does not have, or a value the key cannot take.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct KeyError {
-    /// The key's path, dotted where the config nests (`community_kmeans.radius`).
-    pub path: String,
-    /// What is wrong with it.
-    pub message: String,
-}
-
-impl std::fmt::Display for KeyError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "model.{}: {}", self.path, self.message)
-    }
-}
-
-impl std::error::Error for KeyError {}
-
-/// Key tables: a TOML or JSON object of field names to values.
-pub type Keys = serde_json::Map<String, serde_json::Value>;
-
-impl SgmConfig {
-    /// This config with `keys` laid over it, one field per key and a nested table for a nested
-    /// config (`community_kmeans = { radius = 2.0 }` sets one field of it and keeps the rest).
-    /// A key the config does not have is an error naming it and the nearest key it has; a
-    /// value of the wrong type is an error naming its path. The result is not validated
-    /// ([`validate`](Self::validate) is).
-    pub fn with_keys(&self, keys: &Keys) -> Result<Self, KeyError> {
-        let mut base = self.to_keys();
-        overlay(&mut base, keys, "")?;
-        serde_path_to_error::deserialize(serde_json::Value::Object(base)).map_err(|e| KeyError {
-            path: e.path().to_string(),
-            message: e.inner().to_string(),
-        })
-    }
-
-    /// The config as a key table (what [`with_keys`](Self::with_keys) reads).
-    pub fn to_keys(&self) -> Keys {
-        match serde_json::to_value(self).expect("an SgmConfig serialises to JSON") {
-            serde_json::Value::Object(map) => map,
-            _ => unreachable!("an SgmConfig serialises to a JSON object"),
-        }
-    }
-}
-
-/// Lays `keys` over `base` key by key, recursing into nested tables; `prefix` is the path of
-/// `base` (empty at the top).
-fn overlay(base: &mut Keys, keys: &Keys, prefix: &str) -> Result<(), KeyError> {
-    for (key, value) in keys {
-        let path = if prefix.is_empty() {
-            key.clone()
-        } else {
-            format!("{prefix}.{key}")
-        };
-        let Some(slot) = base.get_mut(key) else {
-            let nearest = base
-                .keys()
-                .map(|k| (strsim::jaro_winkler(k, key), k))
-                .max_by(|a, b| a.0.total_cmp(&b.0))
-                .filter(|(score, _)| *score > 0.8);
-            let message = match nearest {
-                Some((_, k)) => format!("unknown key (did you mean `{k}`?)"),
-                None => "unknown key".to_string(),
-            };
-            return Err(KeyError { path, message });
-        };
-        match (slot, value) {
-            (serde_json::Value::Object(inner), serde_json::Value::Object(value)) => {
-                overlay(inner, value, &path)?
-            }
-            (serde_json::Value::Object(_), _) => {
-                return Err(KeyError {
-                    path,
-                    message: "expected a table of its keys".into(),
-                });
-            }
-            (slot, value) => *slot = value.clone(),
-        }
-    }
-    Ok(())
-}
-
 /// `v` is a positive number that stays positive and finite in the f32 the tensors use (1e-300
 /// is positive as f64 and 0 as f32, 1e39 is finite as f64 and inf as f32).
 pub(crate) fn positive_f32(name: &str, v: f64) -> Result<(), String> {
@@ -685,10 +396,16 @@ mod tests {
     #[test]
     fn validation_names_the_field() {
         assert!(SgmConfig::paper().validate().is_ok());
-        let e = SgmConfig::cpu().with_modes(0).validate().unwrap_err();
-        assert!(e.contains("model.modes"), "{e}");
+        let mut c = SgmConfig::cpu();
+        c.decoder.modes = 0;
+        let e = c.validate().unwrap_err();
+        assert!(e.contains("model.decoder.modes"), "{e}");
         let e = SgmConfig::cpu().with_dt(-1.0).validate().unwrap_err();
         assert!(e.contains("model.dt"), "{e}");
+        let mut c = SgmConfig::cpu();
+        c.community.affinity.floor = 1.0;
+        let e = c.validate().unwrap_err();
+        assert!(e.starts_with("model.community.affinity.floor"), "{e}");
     }
 
     #[test]
@@ -698,15 +415,16 @@ mod tests {
         let path = dir.path().join("model_config.json");
         cfg.save(&path).unwrap();
         let back = SgmConfig::load(&path).unwrap();
-        assert_eq!(back.d_model, 64);
-        assert!(!back.community && !back.triplet && !back.global_scan);
+        assert_eq!(back.d_model(), 64);
+        assert!(!back.community.enabled && !back.triplet.enabled && !back.global_scan.enabled);
         assert_eq!(back.ego, EgoMode::MostCentral);
+        assert_eq!(back.to_keys(), cfg.to_keys());
     }
 
     #[test]
     fn mixer_flops_count_every_mixer_call() {
         let cfg = SgmConfig::new();
-        let m = cfg.mamba();
+        let m = cfg.mamba.clone();
         let (n, t) = (50, cfg.t_obs);
         // Two layers × (temporal over the 2T cycle + two branches over 2(T + 1), in_proj and
         // out_proj over half of each) + the global scan + the
@@ -716,7 +434,8 @@ mod tests {
             + m.forward_flops(n, 8);
         assert_eq!(cfg.mixer_flops(n), want);
         assert_eq!(cfg.clone().minimal().mixer_flops(n), 0);
-        let attention = cfg.with_global_interaction(GlobalInteraction::Attention);
+        let mut attention = cfg;
+        attention.global_scan.interaction = GlobalInteraction::Attention;
         assert_eq!(attention.mixer_flops(n), want - m.forward_flops(t, n));
     }
 }

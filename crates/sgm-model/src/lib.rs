@@ -27,6 +27,7 @@
 //! and inside Mamba: b batch, l length, i inner (expand·d), n state, r dt rank, k conv width.
 
 pub mod config;
+pub mod keys;
 pub mod model;
 pub mod names;
 
@@ -91,14 +92,17 @@ pub use community::{
     CommunityAssignment, CommunityEncoder, CommunityEncoderConfig, CommunityGraph, CommunityLoss,
     CommunityOutput,
 };
-pub use config::{EgoMode, GlobalInteraction, KeyError, Keys, Preset, SgmConfig};
-pub use decoder::{DecoderBase, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig};
+pub use config::{EgoMode, Preset, SgmConfig};
+pub use decoder::{
+    DecoderBase, DecoderInputs, DecoderOutput, MultimodalDecoder, MultimodalDecoderConfig,
+};
 pub use embed::{Embedding, EmbeddingConfig};
 pub use flow::{FlowSums, PairKind};
 pub use frame::AgentFrames;
 pub use gate::{SocialGate, SocialGateConfig};
-pub use global_scan::{GlobalInteractionScan, GlobalInteractionScanConfig};
+pub use global_scan::{GlobalInteraction, GlobalInteractionScan, GlobalInteractionScanConfig};
 pub use graph::{InteractionGraph, InteractionGraphConfig};
+pub use keys::{KeyError, Keys};
 pub use loss::{BestOfK, LossConfig, LossTerms, ProbTarget, best_of_k, total_loss};
 pub use mamba::{
     CycleMamba, CycleMambaConfig, CycleMambaLayer, MambaBlock, MambaConfig, MambaLayer, MambaState,

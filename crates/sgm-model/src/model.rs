@@ -26,47 +26,49 @@
 //! Dimension legend: B scenes, N agents, T observed steps, T' predicted steps, d model,
 //! K modes, C communities.
 
-use burn::nn::Linear;
+use burn::nn::{Linear, LinearConfig};
 use burn::prelude::*;
 use burn::tensor::activation::softmax;
 
 use crate::anchors::local_constant_velocity;
 #[cfg(feature = "experiments")]
 use crate::attention::AgentAttention;
+#[cfg(feature = "experiments")]
+use crate::attention::AgentAttentionConfig;
 use crate::community::{CommunityEncoder, CommunityOutput};
-use crate::config::EgoMode;
-use crate::decoder::{DecoderBase, MultimodalDecoder};
-use crate::embed::Embedding;
+use crate::config::{EgoMode, SgmConfig};
+use crate::decoder::{DecoderBase, DecoderInputs, MultimodalDecoder};
+use crate::embed::{Embedding, EmbeddingConfig};
 use crate::frame::AgentFrames;
-use crate::gate::SocialGate;
-use crate::global_scan::GlobalInteractionScan;
+use crate::gate::{SocialGate, SocialGateConfig};
+use crate::global_scan::{GlobalInteraction, GlobalInteractionScan};
 use crate::graph::{InteractionGraph, velocities};
 use crate::neighbourhood::NeighbourhoodEncoder;
 use crate::prioritize::NodePrioritizer;
 use crate::triplet::SocialTriplet;
 
-/// Social Graph Mamba; build it with [`SgmConfig::init`](crate::SgmConfig::init).
+/// Social Graph Mamba; build it with [`SgmConfig::init`].
 #[derive(Module, Debug)]
 pub struct Sgm {
     /// Dynamic interaction graph (no parameters).
     pub graph: InteractionGraph,
     /// `[p̄, v]` embedding and input projection.
     pub embed: Embedding,
-    /// Community-aware encoding (switch `community`).
+    /// Community-aware encoding (switch `community.enabled`).
     pub community: Option<CommunityEncoder>,
     /// Node prioritization.
     pub prioritizer: NodePrioritizer,
-    /// Social triplet (switch `triplet`).
+    /// Social triplet (switch `triplet.enabled`).
     pub triplet: Option<SocialTriplet>,
     /// Social gate (with the triplet).
     pub gate: Option<SocialGate>,
-    /// Each agent's neighbourhood context (switch `neighbourhood`).
+    /// Each agent's neighbourhood context (switch `neighbourhood.enabled`).
     pub neighbourhood: Option<NeighbourhoodEncoder>,
     /// The context's projection added to every step's features (with the neighbourhood).
     pub social_in: Option<Linear>,
-    /// Global interaction scan (switch `global_scan`).
+    /// Global interaction scan (switch `global_scan.enabled`).
     pub global_scan: Option<GlobalInteractionScan>,
-    /// The attention baseline in its place (`global_interaction = Attention`; the
+    /// The attention baseline in its place (`global_scan.interaction = Attention`; the
     /// `experiments` feature).
     #[cfg(feature = "experiments")]
     pub global_attention: Option<AgentAttention>,
@@ -89,6 +91,70 @@ pub struct Sgm {
     pub decoder_heading: bool,
     /// Shortest step that defines a heading (model units).
     pub heading_min_step: f64,
+}
+
+impl SgmConfig {
+    /// Builds the model (panics only on a config that [`validate`](SgmConfig::validate)
+    /// rejects).
+    pub fn init(&self, device: &Device) -> Sgm {
+        if let Err(e) = self.validate() {
+            panic!("invalid SgmConfig: {e}");
+        }
+        let (d, mamba) = (self.d_model(), &self.mamba);
+        let (community, triplet) = (&self.community, &self.triplet);
+        let (neighbourhood, global) = (&self.neighbourhood, &self.global_scan);
+        Sgm {
+            graph: self.graph.init(),
+            embed: EmbeddingConfig::new(self.d_embed, d)
+                .with_d_input(self.d_input())
+                .init(device),
+            community: community.enabled.then(|| community.init(d, device)),
+            prioritizer: self.prioritizer.init(),
+            triplet: triplet.enabled.then(|| triplet.init(mamba, device)),
+            gate: triplet
+                .enabled
+                .then(|| SocialGateConfig::new(d).init(device)),
+            neighbourhood: neighbourhood
+                .enabled
+                .then(|| neighbourhood.init(mamba, self.position_scale, device)),
+            social_in: neighbourhood
+                .enabled
+                .then(|| LinearConfig::new(d, d).init(device)),
+            global_scan: global
+                .mixes_agents_by(GlobalInteraction::Scan)
+                .then(|| global.init(mamba, device)),
+            #[cfg(feature = "experiments")]
+            global_attention: global
+                .mixes_agents_by(GlobalInteraction::Attention)
+                .then(|| {
+                    AgentAttentionConfig::new(d)
+                        .with_heads(global.attention_heads)
+                        .init(device)
+                }),
+            decoder: self.decoder.init(
+                DecoderInputs {
+                    d_model: d,
+                    t_pred: self.t_pred,
+                    communities: community.enabled.then_some(community.max_communities),
+                    social: neighbourhood.enabled,
+                    d_motion: if self.agent_features {
+                        4 * self.t_obs
+                    } else {
+                        0
+                    },
+                },
+                device,
+            ),
+            dt: self.dt,
+            position_scale: self.position_scale,
+            ego_heading: self.ego_heading,
+            agent_features: self.agent_features,
+            decoder_heading: self.decoder.heading,
+            heading_min_step: self.heading_min_step,
+            ego_mode: self.ego,
+            eval_orderings: self.prioritizer.eval_orderings,
+        }
+    }
 }
 
 /// What the model reads.
@@ -414,15 +480,7 @@ pub(crate) mod tests {
     use burn::tensor::{Distribution, Tolerance};
 
     pub(crate) fn tiny() -> SgmConfig {
-        SgmConfig::cpu()
-            .with_d_model(16)
-            .with_d_embed(8)
-            .with_d_state(4)
-            .with_modes(3)
-            .with_decoder_hidden(8)
-            .with_t_obs(4)
-            .with_t_pred(3)
-            .with_max_communities(3)
+        SgmConfig::tiny().with_t_obs(4).with_t_pred(3)
     }
 
     /// Walkers with random starts and velocities: positions `[b, n, t, 2]`.
@@ -474,7 +532,7 @@ pub(crate) mod tests {
         // A robot alone in its scene (sgm-sim navigate asks for such forecasts), and C = 1.
         let device = device();
         device.seed(72);
-        for cfg in [tiny(), tiny().with_max_communities(1)] {
+        for cfg in [tiny(), tiny().edited(|c| c.community.max_communities = 1)] {
             let model = cfg.init(&device);
             let out = model.forward(SgmInput::new(
                 walkers(1, 1, 4, 3, &device),
@@ -490,14 +548,14 @@ pub(crate) mod tests {
     #[cfg(feature = "experiments")]
     #[test]
     fn the_attention_baseline_replaces_the_scan_and_ignores_agent_order() {
-        use crate::config::GlobalInteraction;
         let device = device();
         device.seed(73);
-        let cfg = tiny()
-            .with_global_interaction(GlobalInteraction::Attention)
-            .with_attention_heads(2)
-            .with_community(false)
-            .with_triplet(false);
+        let cfg = tiny().edited(|c| {
+            c.global_scan.interaction = GlobalInteraction::Attention;
+            c.global_scan.attention_heads = 2;
+            c.community.enabled = false;
+            c.triplet.enabled = false;
+        });
         let model = cfg.init(&device);
         assert!(model.global_scan.is_none() && model.global_attention.is_some());
         let x = walkers(1, 4, 4, 5, &device);
@@ -513,9 +571,10 @@ pub(crate) mod tests {
         assert_close(out.trajectories.select(1, perm), swapped.trajectories, 1e-4);
         // The scan variant's model has no attention; heads must divide d.
         assert!(tiny().init(&device).global_attention.is_none());
-        let bad = tiny()
-            .with_global_interaction(GlobalInteraction::Attention)
-            .with_attention_heads(3);
+        let bad = tiny().edited(|c| {
+            c.global_scan.interaction = GlobalInteraction::Attention;
+            c.global_scan.attention_heads = 3;
+        });
         assert!(bad.validate().unwrap_err().contains("attention_heads"));
     }
 
@@ -541,11 +600,9 @@ pub(crate) mod tests {
     fn padding_invariant() {
         // Scene A (3 agents) alone, then batched after scene B (5 agents): A is padded to 5.
         let device = device();
-        let ad = device.clone().autodiff();
-        ad.seed(72);
         // Moved off its initialisation, where the motion prior's zero layers would make every
         // output a function of the agent's own track alone.
-        let model = trained(tiny().init(&ad), 2, &ad).valid();
+        let model = trained_tiny(72);
         let a = walkers(1, 3, 4, 3, &device);
         let bscene = walkers(1, 5, 4, 4, &device);
         let alone = model.forward(SgmInput::new(a.clone(), all_real(1, 3, &device)));
@@ -583,9 +640,7 @@ pub(crate) mod tests {
     #[test]
     fn permutation_equivariant_at_eval() {
         let device = device();
-        let ad = device.clone().autodiff();
-        ad.seed(73);
-        let model = trained(tiny().init(&ad), 2, &ad).valid();
+        let model = trained_tiny(73);
         let x = walkers(1, 5, 4, 5, &device);
         let perm = [3i64, 0, 4, 1, 2];
         let index = Tensor::<1, Int>::from_data(TensorData::new(perm.to_vec(), [5]), &device);
@@ -616,25 +671,14 @@ pub(crate) mod tests {
             dt: None,
             noise_seed: None,
         });
-        let used: Vec<i64> = out
-            .ego
-            .into_data()
-            .convert::<i64>()
-            .try_to_vec::<i64>()
-            .unwrap();
+        let used = ints(out.ego);
         assert_eq!(used[0], 2);
         let vel = velocities(x.clone(), Tensor::full([2], 0.4, &device));
         let degree = model
             .graph
             .forward(x, vel, all_real(2, 4, &device))
             .last_degree();
-        let central: Vec<i64> = degree
-            .argmax(1)
-            .into_data()
-            .convert::<i64>()
-            .try_to_vec::<i64>()
-            .unwrap();
-        assert_eq!(used[1], central[1]);
+        assert_eq!(used[1], ints(degree.argmax(1).flatten::<1>(0, 1))[1]);
     }
 
     #[test]
@@ -643,17 +687,17 @@ pub(crate) mod tests {
         let x = walkers(1, 4, 4, 7, &device);
         for cfg in [
             tiny().minimal(),
-            tiny().with_global_scan(false),
-            tiny().with_community(false),
-            tiny().with_triplet(false),
+            tiny().edited(|c| c.global_scan.enabled = false),
+            tiny().edited(|c| c.community.enabled = false),
+            tiny().edited(|c| c.triplet.enabled = false),
             #[cfg(feature = "experiments")]
-            tiny().with_eval_orderings(3),
+            tiny().edited(|c| c.prioritizer.eval_orderings = 3),
         ] {
             device.seed(75);
             let model = cfg.init(&device);
             let out = model.forward(SgmInput::new(x.clone(), all_real(1, 4, &device)));
             assert_eq!(out.trajectories.dims(), [1, 4, 3, 3, 2]);
-            assert_eq!(out.assignments.is_some(), cfg.community);
+            assert_eq!(out.assignments.is_some(), cfg.community.enabled);
             let v = out.trajectories.abs().sum().into_scalar::<f32>();
             assert!(v.is_finite() && v > 0.0);
         }
@@ -687,7 +731,9 @@ pub(crate) mod tests {
         // The scan stands in as a function of its (seed, noisy) arguments, so the mean is known:
         // seeds 7, 8, 9 → (7 + 8 + 9) / 3 = 8, each ordering noisy.
         let device = device();
-        let model = tiny().with_eval_orderings(3).init(&device);
+        let model = tiny()
+            .edited(|c| c.prioritizer.eval_orderings = 3)
+            .init(&device);
         let calls = std::cell::RefCell::new(Vec::new());
         let scan = |seed: Option<u64>, noisy: bool| {
             calls.borrow_mut().push((seed, noisy));
@@ -702,7 +748,9 @@ pub(crate) mod tests {
         assert!(values.iter().all(|&v| (v - 8.0).abs() < 1e-6), "{values:?}");
         // One ordering: the noiseless scan, once.
         calls.borrow_mut().clear();
-        let one = tiny().with_eval_orderings(1).init(&device);
+        let one = tiny()
+            .edited(|c| c.prioritizer.eval_orderings = 1)
+            .init(&device);
         one.scan_agents(scan, Some(7), &device);
         assert_eq!(*calls.borrow(), [(Some(7), false)]);
     }
@@ -752,6 +800,18 @@ pub(crate) mod tests {
         (input, full.narrow(2, 4, 3), mask)
     }
 
+    /// The default training loss of `out` against [`batch`]'s target.
+    fn loss_on(out: SgmOutput, target: &Tensor<4>, mask: &Tensor<2, Bool>) -> crate::LossTerms {
+        total_loss(
+            out.trajectories,
+            out.logits,
+            out.community_loss,
+            target.clone(),
+            mask.clone(),
+            &LossConfig::new(),
+        )
+    }
+
     /// Collects every parameter's gradient, in visiting order.
     struct GradCollect<'a> {
         grads: &'a burn::tensor::Gradients,
@@ -774,12 +834,17 @@ pub(crate) mod tests {
         // One draw of weights and batch (the seeded RNG is shared with concurrent tests) and no
         // ordering noise; the scan kind is not part of a record, so loading keeps each model's own.
         device.seed(76);
-        let weights = tiny().with_perm_noise(0.0).init(&device).into_record();
+        let weights = tiny()
+            .edited(|c| c.prioritizer.perm_noise = 0.0)
+            .init(&device)
+            .into_record();
         let (input, target, mask) = batch(&device);
         let run = |scan: ScanKind| {
             let model = tiny()
-                .with_perm_noise(0.0)
-                .with_scan(scan)
+                .edited(|c| {
+                    c.prioritizer.perm_noise = 0.0;
+                    c.mamba.scan = scan;
+                })
                 .init(&device)
                 .load_record(weights.clone());
             let out = model.forward(input.clone());
@@ -787,14 +852,7 @@ pub(crate) mod tests {
                 out.trajectories.clone().into_data(),
                 out.logits.clone().into_data(),
             ];
-            let loss = total_loss(
-                out.trajectories,
-                out.logits,
-                out.community_loss,
-                target.clone(),
-                mask.clone(),
-                &LossConfig::new(),
-            );
+            let loss = loss_on(out, &target, &mask);
             let grads = loss.total.backward();
             let mut collect = GradCollect {
                 grads: &grads,
@@ -819,18 +877,23 @@ pub(crate) mod tests {
         let (input, target, mask) = batch(device);
         for _ in 0..steps {
             let out = model.forward(input.clone());
-            let loss = total_loss(
-                out.trajectories,
-                out.logits,
-                out.community_loss,
-                target.clone(),
-                mask.clone(),
-                &LossConfig::new(),
-            );
+            let loss = loss_on(out, &target, &mask);
             let grads = GradientsParams::from_grads(loss.total.backward(), &model);
             model = optim.step(1e-2, model, grads);
         }
         model
+    }
+
+    /// The tiny model from seed `seed` after two AdamW steps, as its inference copy.
+    fn trained_tiny(seed: u64) -> Sgm {
+        let ad = device().autodiff();
+        ad.seed(seed);
+        trained(tiny().init(&ad), 2, &ad).valid()
+    }
+
+    /// The values of an integer vector.
+    fn ints(t: Tensor<1, Int>) -> Vec<i64> {
+        t.into_data().convert::<i64>().try_to_vec().unwrap()
     }
 
     #[test]
@@ -841,14 +904,7 @@ pub(crate) mod tests {
             let model = trained(cfg.init(&device), 1, &device);
             let (input, target, mask) = batch(&device);
             let out = model.forward(input);
-            let loss = total_loss(
-                out.trajectories,
-                out.logits,
-                out.community_loss,
-                target,
-                mask,
-                &LossConfig::new(),
-            );
+            let loss = loss_on(out, &target, &mask);
             let grads = loss.total.backward();
             let mut check = GradCheck {
                 grads: &grads,
@@ -884,7 +940,12 @@ pub(crate) mod tests {
         // off its initialisation, so that every part of it contributes.
         let ad = device().autodiff();
         ad.seed(78);
-        let model = trained(tiny().with_perm_noise(0.0).init(&ad), 3, &ad).valid();
+        let model = trained(
+            tiny().edited(|c| c.prioritizer.perm_noise = 0.0).init(&ad),
+            3,
+            &ad,
+        )
+        .valid();
         let device = device();
         let x = walkers(2, 5, 4, 9, &device);
         let mask = all_real(2, 5, &device);
@@ -919,7 +980,7 @@ pub(crate) mod tests {
         device.seed(79);
         let cfg = tiny();
         let mut model = cfg.init(&device);
-        let (k, tp) = (cfg.modes, cfg.t_pred);
+        let (k, tp) = (cfg.modes(), cfg.t_pred);
         let anchors = crate::anchors::Anchors {
             modes: k,
             t_pred: tp,
@@ -973,14 +1034,7 @@ pub(crate) mod tests {
         let mut losses = Vec::new();
         for _ in 0..10 {
             let out = model.forward(input.clone());
-            let loss = total_loss(
-                out.trajectories,
-                out.logits,
-                out.community_loss,
-                target.clone(),
-                mask.clone(),
-                &LossConfig::new(),
-            );
+            let loss = loss_on(out, &target, &mask);
             losses.push(loss.total.clone().into_scalar::<f32>());
             let grads = GradientsParams::from_grads(loss.total.backward(), &model);
             model = optim.step(3e-3, model, grads);

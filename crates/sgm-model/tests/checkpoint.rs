@@ -13,12 +13,7 @@ fn device() -> Device {
 }
 
 fn config() -> SgmConfig {
-    SgmConfig::cpu()
-        .with_d_model(16)
-        .with_d_embed(8)
-        .with_d_state(4)
-        .with_modes(4)
-        .with_decoder_hidden(8)
+    SgmConfig::tiny()
 }
 
 #[test]
@@ -34,7 +29,7 @@ fn save_then_load_reproduces_predictions() {
 
     device.seed(91); // a different init, overwritten by the record
     let (back_cfg, back) = load_model(dir.path(), &device).unwrap();
-    assert_eq!(back_cfg.modes, 4);
+    assert_eq!(back_cfg.modes(), 3);
     let x = Tensor::<4>::random([1, 3, 8, 2], Distribution::Uniform(-3.0, 3.0), &device);
     let mask = Tensor::<2>::ones([1, 3], &device).equal_elem(1.0);
     let a = model.forward(SgmInput::new(x.clone(), mask.clone()));
@@ -76,27 +71,28 @@ fn errors_name_the_file() {
 
 #[test]
 fn a_config_written_before_a_key_existed_loads_with_its_default() {
-    // Checkpoints written before `community_orthogonality` (and any later key) keep loading.
+    // Checkpoints written before `community.orthogonality` (and any later key) keep loading.
     let device = device();
     device.seed(92);
-    let cfg = config().with_max_communities(5);
+    let cfg = config().edited(|c| c.community.max_communities = 5);
     let dir = tempfile::tempdir().unwrap();
     save_model(dir.path(), &cfg, &cfg.init(&device)).unwrap();
     let path = dir.path().join("model_config.json");
     let mut json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
-    json.as_object_mut()
+    json["community"]
+        .as_object_mut()
         .unwrap()
-        .remove("community_orthogonality")
+        .remove("orthogonality")
         .expect("the key is written");
     json["graph"].as_object_mut().unwrap().remove("top_k");
     std::fs::write(&path, serde_json::to_string(&json).unwrap()).unwrap();
     // Checkpoints from before the manifest have none.
     std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
     let (back, _) = load_model(dir.path(), &device).unwrap();
-    assert_eq!(back.community_orthogonality, 0.0);
+    assert_eq!(back.community.orthogonality, 0.0);
     assert_eq!(back.graph.top_k, SgmConfig::new().graph.top_k);
-    assert_eq!(back.max_communities, 5, "keys present are kept");
+    assert_eq!(back.community.max_communities, 5, "keys present are kept");
 }
 
 #[test]
@@ -115,12 +111,17 @@ fn a_checkpoint_written_before_the_new_frames_loads_as_the_papers_reading() {
         "position_scale",
         "ego_heading",
         "agent_features",
-        "decoder_heading",
-        "motion_prior",
-        "edge_token",
+        "decoder.heading",
+        "decoder.motion_prior",
+        "triplet.edge_token",
         "heading_min_step",
     ] {
-        json.as_object_mut()
+        let (table, key) = match key.split_once('.') {
+            Some((table, key)) => (&mut json[table], key),
+            None => (&mut json, key),
+        };
+        table
+            .as_object_mut()
             .unwrap()
             .remove(key)
             .unwrap_or_else(|| panic!("{key} is written"));
@@ -129,7 +130,7 @@ fn a_checkpoint_written_before_the_new_frames_loads_as_the_papers_reading() {
     // Checkpoints from before the manifest have none.
     std::fs::remove_file(dir.path().join("SHA256SUMS")).unwrap();
     let (back, model) = load_model(dir.path(), &device).unwrap();
-    assert!(!back.motion_prior && !back.agent_features && !back.ego_heading);
+    assert!(!back.decoder.motion_prior && !back.agent_features && !back.ego_heading);
     assert_eq!(back.position_scale, 1.0);
     assert!(model.decoder.anchors.is_none());
 }
@@ -140,7 +141,7 @@ fn fitted_anchors_and_their_shares_travel_with_the_checkpoint() {
     device.seed(94);
     let cfg = config();
     let mut model = cfg.init(&device);
-    let (k, tp) = (cfg.modes, cfg.t_pred);
+    let (k, tp) = (cfg.modes(), cfg.t_pred);
     let anchors = sgm_model::Anchors {
         modes: k,
         t_pred: tp,
@@ -151,22 +152,10 @@ fn fitted_anchors_and_their_shares_travel_with_the_checkpoint() {
     let dir = tempfile::tempdir().unwrap();
     save_model(dir.path(), &cfg, &model).unwrap();
     let (_, back) = load_model(dir.path(), &device).unwrap();
-    let got: Vec<f32> = back
-        .decoder
-        .anchors
-        .as_ref()
-        .unwrap()
-        .val()
-        .into_data()
-        .try_to_vec()
-        .unwrap();
-    assert_eq!(got, anchors.offsets);
-    let bias: Vec<f32> = back
-        .decoder
-        .prob
-        .linears
-        .last()
-        .unwrap()
+    let offsets = back.decoder.anchors.as_ref().unwrap().val().into_data();
+    assert_eq!(offsets.try_to_vec::<f32>().unwrap(), anchors.offsets);
+    let last = back.decoder.prob.linears.last().unwrap();
+    let bias: Vec<f32> = last
         .bias
         .as_ref()
         .unwrap()
@@ -305,7 +294,7 @@ fn a_directory_parked_by_an_interrupted_swap_is_put_back() {
     std::fs::rename(&best, root.path().join(".best.old")).unwrap();
     save_model(root.path().join(".best.staging"), &cfg, &cfg.init(&device)).unwrap();
     let (back, _) = load_model(&best, &device).unwrap();
-    assert_eq!(back.modes, cfg.modes);
+    assert_eq!(back.modes(), cfg.modes());
     assert!(best.is_dir() && !root.path().join(".best.old").exists());
 }
 
@@ -331,40 +320,38 @@ fn every_model_config_written_so_far_still_loads() {
             .unwrap_or_else(|e| panic!("{}: {e}", file.display()));
         let written: sgm_model::Keys =
             serde_json::from_str(&std::fs::read_to_string(&file).unwrap()).unwrap();
-        let loaded = config.to_keys();
+        let loaded = leaves(&config.to_keys());
         let spelled = |v: &serde_json::Value| match v {
             serde_json::Value::String(s) => {
                 serde_json::Value::String(s.to_lowercase().replace('_', ""))
             }
             other => other.clone(),
         };
+        // Every value written, flat keys read where they now live.
+        let mut set = Vec::new();
         for (key, value) in &written {
-            if let serde_json::Value::Object(inner) = value {
-                for (k, v) in inner {
-                    assert_eq!(
-                        spelled(&loaded[key][k]),
-                        spelled(v),
-                        "{}: {key}.{k}",
-                        file.display()
-                    );
-                }
-            } else {
+            let path = sgm_model::keys::current_path(key, value);
+            let mut one = sgm_model::Keys::new();
+            one.insert(path, value.clone());
+            for (path, v) in leaves(&one) {
+                let got = loaded
+                    .iter()
+                    .find(|(p, _)| *p == path)
+                    .unwrap_or_else(|| panic!("{}: {key} lands on no key", file.display()));
                 assert_eq!(
-                    spelled(&loaded[key]),
-                    spelled(value),
-                    "{}: {key}",
+                    spelled(&got.1),
+                    spelled(&v),
+                    "{}: {key} ({path})",
                     file.display()
                 );
+                set.push(path);
             }
         }
-        for (key, value) in &paper {
-            if !written.contains_key(key) {
-                assert_eq!(
-                    &loaded[key],
-                    value,
-                    "{}: {key} takes the paper's",
-                    file.display()
-                );
+        // Every key it lacks takes the paper's.
+        for (path, value) in leaves(&paper) {
+            if !set.contains(&path) {
+                let got = &loaded.iter().find(|(p, _)| *p == path).unwrap().1;
+                assert_eq!(got, &value, "{}: {path} takes the paper's", file.display());
             }
         }
         let again = tempfile::tempdir().unwrap();
@@ -374,8 +361,30 @@ fn every_model_config_written_so_far_still_loads() {
         )
         .unwrap();
         let back = sgm_model::checkpoint::load_config(again.path()).unwrap();
-        assert_eq!(back.to_keys(), loaded, "{}", file.display());
+        assert_eq!(back.to_keys(), config.to_keys(), "{}", file.display());
     }
+}
+
+/// Every leaf of a key table as (dotted path, value); a path with dots is split into tables.
+fn leaves(keys: &sgm_model::Keys) -> Vec<(String, serde_json::Value)> {
+    fn walk(prefix: &str, v: &serde_json::Value, out: &mut Vec<(String, serde_json::Value)>) {
+        match v {
+            serde_json::Value::Object(map) => {
+                for (k, v) in map {
+                    let path = if prefix.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{prefix}.{k}")
+                    };
+                    walk(&path, v, out);
+                }
+            }
+            other => out.push((prefix.to_string(), other.clone())),
+        }
+    }
+    let mut out = Vec::new();
+    walk("", &serde_json::Value::Object(keys.clone()), &mut out);
+    out
 }
 
 /// A key this version does not know is refused, naming it, rather than dropped.

@@ -22,15 +22,6 @@ use sgm_model::{SgmConfig, SgmInput, load_model, save_model};
 /// Cases per property.
 const CASES: u32 = 96;
 
-fn config() -> Config {
-    Config {
-        cases: CASES,
-        rng_seed: RngSeed::Fixed(0x5eed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
 fn device() -> Device {
     #[allow(deprecated)]
     let device = Device::ndarray();
@@ -43,14 +34,7 @@ fn base() -> &'static (tempfile::TempDir, Value) {
     BASE.get_or_init(|| {
         let device = device();
         device.seed(5);
-        let mut cfg = SgmConfig::cpu()
-            .with_d_model(16)
-            .with_d_embed(8)
-            .with_d_state(4)
-            .with_modes(4)
-            .with_decoder_hidden(8);
-        cfg.t_obs = 4;
-        cfg.t_pred = 3;
+        let cfg = SgmConfig::tiny().with_t_obs(4).with_t_pred(3);
         let dir = tempfile::tempdir().unwrap();
         save_model(dir.path(), &cfg, &cfg.init(&device)).unwrap();
         let text = std::fs::read_to_string(dir.path().join(CONFIG_FILE)).unwrap();
@@ -107,29 +91,44 @@ fn value() -> impl Strategy<Value = Value> {
     ]
 }
 
-/// One edit of the config object: set a key (top level or under `graph`) or remove it.
+/// One edit of the config object: set a key of one of its tables (the top, a module's table
+/// such as `community`, or one nested deeper such as `community.kmeans`), or remove it.
 #[derive(Debug, Clone)]
 enum Edit {
-    Set(usize, bool, Value),
-    Remove(usize, bool),
+    Set(usize, usize, Value),
+    Remove(usize, usize),
 }
 
 fn edit() -> impl Strategy<Value = Edit> {
     prop_oneof![
-        4 => (any::<usize>(), prop::bool::weighted(0.3), value()).prop_map(|(k, g, v)| Edit::Set(k, g, v)),
-        1 => (any::<usize>(), prop::bool::weighted(0.3)).prop_map(|(k, g)| Edit::Remove(k, g)),
+        4 => (any::<usize>(), any::<usize>(), value()).prop_map(|(k, t, v)| Edit::Set(k, t, v)),
+        1 => (any::<usize>(), any::<usize>()).prop_map(|(k, t)| Edit::Remove(k, t)),
     ]
 }
 
+/// The table at `path` (keys from the top) of `config` and every table under it, depth first.
+fn tables(config: &Value, path: Vec<String>, out: &mut Vec<Vec<String>>) {
+    if let Value::Object(map) = config {
+        out.push(path.clone());
+        for (k, v) in map {
+            let mut inner = path.clone();
+            inner.push(k.clone());
+            tables(v, inner, out);
+        }
+    }
+}
+
 fn apply(config: &mut Value, edit: &Edit) {
-    let (k, graph) = match edit {
-        Edit::Set(k, g, _) | Edit::Remove(k, g) => (*k, *g),
+    let (k, t) = match edit {
+        Edit::Set(k, t, _) | Edit::Remove(k, t) => (*k, *t),
     };
-    // `graph` may itself have been replaced by an earlier edit.
-    let obj = match config.get("graph") {
-        Some(Value::Object(_)) if graph => config["graph"].as_object_mut().unwrap(),
-        _ => config.as_object_mut().unwrap(),
-    };
+    // The tables as they are now: an earlier edit may have replaced one.
+    let mut all = Vec::new();
+    tables(config, Vec::new(), &mut all);
+    let mut obj = config.as_object_mut().unwrap();
+    for part in &all[t % all.len()] {
+        obj = obj.get_mut(part).unwrap().as_object_mut().unwrap();
+    }
     if obj.is_empty() {
         return;
     }
@@ -188,7 +187,7 @@ fn check_forecast(dir: &Path) -> Result<(), TestCaseError> {
 }
 
 proptest! {
-    #![proptest_config(config())]
+    #![proptest_config(Config { rng_seed: RngSeed::Fixed(0x5eed), failure_persistence: None, ..Config::with_cases(CASES) })]
 
     #[test]
     fn an_edited_config_loads_to_a_finite_model_or_fails_naming_it(

@@ -6,65 +6,23 @@
 //! frame the predictor refuses (time going back, a NaN, an id twice, a jump) leaves it as it
 //! was, so the forecasts of the rest of the stream are those of the stream without it.
 
-use burn::prelude::*;
+mod common;
+
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
-use sgm_model::{Predictor, PredictorSettings, SgmConfig};
-use sgm_predict::{OutputFormat, StreamOptions, run};
+use sgm_predict::{OutputFormat, StreamOptions};
 
 /// Cases per property.
 const CASES: u32 = 64;
 
-fn config() -> Config {
-    Config {
-        cases: CASES,
-        rng_seed: RngSeed::Fixed(0x57_4ea7),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
-fn predictor() -> Predictor {
-    #[allow(deprecated)]
-    let device = Device::ndarray();
-    device.seed(3);
-    let config = SgmConfig::cpu()
-        .with_d_model(16)
-        .with_d_embed(8)
-        .with_d_state(4)
-        .with_modes(3)
-        .with_t_obs(4)
-        .with_t_pred(2)
-        .with_decoder_hidden(8)
-        .with_dt(0.4);
-    Predictor::new(
-        config.init(&device),
-        &config,
-        &device,
-        PredictorSettings::default(),
-    )
-}
-
-/// `(stats, stdout, stderr)` of `input`.
+/// `(stats, stdout, stderr)` of `input`, JSON out.
 fn go(input: &str, strict: bool) -> (anyhow::Result<sgm_predict::StreamStats>, String, String) {
     let opts = StreamOptions {
         format: OutputFormat::Json,
         strict,
         ..StreamOptions::default()
     };
-    let (mut out, mut err) = (Vec::new(), Vec::new());
-    let r = run(
-        &mut predictor(),
-        input.as_bytes(),
-        &mut out,
-        &mut err,
-        &opts,
-    );
-    (
-        r,
-        String::from_utf8(out).unwrap(),
-        String::from_utf8(err).unwrap(),
-    )
+    common::go(input, &opts)
 }
 
 /// Frame `k` of three walkers (ids 1, "b", 3), one row each, in CSV or as JSON.
@@ -111,7 +69,7 @@ fn bad_lines(json: bool) -> Vec<String> {
 }
 
 proptest! {
-    #![proptest_config(config())]
+    #![proptest_config(Config { rng_seed: RngSeed::Fixed(0x57_4ea7), failure_persistence: None, ..Config::with_cases(CASES) })]
 
     #[test]
     fn hostile_lines_never_panic_and_every_bad_line_is_reported(

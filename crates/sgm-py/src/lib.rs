@@ -146,7 +146,7 @@ impl Predictor {
             inner: Box::new(Mutex::new(sgm_model::Predictor::new(
                 model, &config, &device, settings,
             ))),
-            modes: config.modes,
+            modes: config.modes(),
             t_pred: config.t_pred,
             dt: config.dt,
         })
@@ -288,7 +288,7 @@ fn predict<'py>(
     }
     let flat: Vec<f32> = positions.iter().copied().collect();
     let mask: Vec<bool> = mask.iter().copied().collect();
-    let (k, tp) = (config.modes, config.t_pred);
+    let (k, tp) = (config.modes(), config.t_pred);
     let run = || -> Result<(Vec<f32>, Vec<f32>), String> {
         let mut paths = Vec::with_capacity(b * n * k * tp * 2);
         let mut probs = Vec::with_capacity(b * n * k);
@@ -377,12 +377,13 @@ fn evaluate(
     let device = self::device(device)?;
     let data_dir = PathBuf::from(data_dir);
     let run = || -> anyhow::Result<String> {
-        let scored = match &data {
-            Some(data) => {
-                sgm_core::score_run_on(&dir, data, &data_dir, split, &device, None, 64, compare)?
-            }
-            None => sgm_core::score_run(&dir, &data_dir, split, &device, None, 64, compare)?,
+        let options = sgm_core::ScoreOptions {
+            dataset: data,
+            split,
+            compare,
+            ..Default::default()
         };
+        let scored = sgm_core::score_run(&dir, &data_dir, &device, &options)?;
         Ok(serde_json::to_string(&scored.report.json())?)
     };
     py.detach(run).map_err(data_error)

@@ -20,7 +20,7 @@ mod common;
 use anyhow::Result;
 use burn::prelude::*;
 use clap::Parser;
-use common::{Args, best, block_rows, cpu_name, values};
+use common::{Args, best, block_rows, cpu_name, one_thread, values};
 use sgm_model::kernels::gemm::gemm_rows;
 
 fn main() -> Result<()> {
@@ -38,17 +38,8 @@ fn main() -> Result<()> {
         ("global in_proj", global, d, 2 * i),
         ("global out_proj", global, i, d),
     ];
-    // One thread for every candidate, as a block of the mixer runs: matrixmultiply reads
-    // MATMUL_NUM_THREADS at its first call, Burn's backends use rayon's global pool.
-    // SAFETY: no other thread exists yet to read the environment concurrently.
-    #[allow(unsafe_code)]
-    unsafe {
-        std::env::set_var("MATMUL_NUM_THREADS", "1")
-    };
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build_global()
-        .ok();
+    // One thread for every candidate.
+    one_thread();
     let cpu = cpu_name();
     println!(
         "GEMM GFLOP/s, one thread, best of {} calls, paper preset shapes at N = {}; {cpu}",

@@ -73,7 +73,9 @@ struct Args {
 
 fn preset(name: &str) -> Result<SgmConfig> {
     if name == "attention" {
-        return Ok(SgmConfig::new().with_global_interaction(GlobalInteraction::Attention));
+        return Ok(
+            SgmConfig::new().edited(|c| c.global_scan.interaction = GlobalInteraction::Attention)
+        );
     }
     let preset: sgm_model::Preset = name
         .parse()
@@ -155,7 +157,7 @@ fn train_throughput(
     model_file.preset = preset.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
     let cfg = model_file
         .resolve(t_obs, t_pred, data.dt as f64)?
-        .with_fused_mixer(fused_mixer);
+        .edited(|c| c.mamba.fused_mixer = fused_mixer);
     let device = device.clone().autodiff();
     device.seed(0);
     let mut model = cfg.init(&device);

@@ -16,7 +16,7 @@ mod common;
 
 use anyhow::Result;
 use clap::Parser;
-use common::{Args, best, block_rows, cpu_name, values};
+use common::{Args, best, block_rows, cpu_name, one_thread, values};
 use sgm_model::kernels::kernel::{ScanDims, ScanSlices, scan_backward, scan_forward};
 
 fn main() -> Result<()> {
@@ -26,10 +26,7 @@ fn main() -> Result<()> {
         ("triplet cycle", block_rows(args.agents, 9), 18),
         ("global scan", block_rows(8, args.agents), args.agents),
     ];
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build_global()
-        .ok();
+    one_thread();
     let cpu = cpu_name();
     println!(
         "Fused scan, one thread, best of {} calls, paper preset blocks at N = {}; {cpu}",

@@ -102,7 +102,7 @@ fn model_key_line(text: &str, path: &str) -> Option<usize> {
     Some(text[..span?.start].matches('\n').count() + 1)
 }
 
-/// Where `message` (a validation error such as `model.community_kmeans.radius must be ...`)
+/// Where `message` (a validation error such as `model.community.kmeans.radius must be ...`)
 /// names a `[model]` key, that key's path.
 fn named_model_key(message: &str) -> Option<&str> {
     let key = message.strip_prefix("model.")?;
@@ -342,9 +342,16 @@ impl TrainFile {
     pub fn parse(text: &str, origin: &str) -> Result<Self> {
         let file: TrainFile = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
         file.train.validate().with_context(|| origin.to_string())?;
-        let at = |path: &str| match model_key_line(text, path) {
-            Some(line) => format!("{origin}:{line}"),
-            None => origin.to_string(),
+        // A key's line, where the text spells it as its path now or as a config written
+        // before the nesting did (`community_kmeans.radius` for `community.kmeans.radius`).
+        let at = |path: &str| {
+            let line = model_key_line(text, path).or_else(|| {
+                sgm_model::keys::legacy_path(path).and_then(|old| model_key_line(text, &old))
+            });
+            match line {
+                Some(line) => format!("{origin}:{line}"),
+                None => origin.to_string(),
+            }
         };
         let model = file
             .model
@@ -382,9 +389,9 @@ mod tests {
         assert_eq!(f.train.batch_size, 64);
         assert_eq!(f.train.clip_norm, 0.75);
         let m = f.model.resolve(8, 12, 0.4).unwrap();
-        assert_eq!((m.d_model, m.modes, m.triplet_layers), (256, 20, 2));
+        assert_eq!((m.d_model(), m.modes(), m.triplet.layers), (256, 20, 2));
         assert!(
-            m.neighbourhood && m.motion_prior,
+            m.neighbourhood.enabled && m.decoder.motion_prior,
             "no preset: this project's model"
         );
     }
@@ -407,9 +414,10 @@ mod tests {
             .model
             .resolve(8, 12, 0.4)
             .unwrap();
-        assert!(!paper.neighbourhood && !paper.motion_prior && !paper.agent_features);
+        assert!(!paper.neighbourhood.enabled && !paper.decoder.motion_prior);
+        assert!(!paper.agent_features);
         assert_eq!(paper.position_scale, 1.0);
-        assert_eq!(paper.edge_token, sgm_model::EdgeToken::Scaled);
+        assert_eq!(paper.triplet.edge_token, sgm_model::EdgeToken::Scaled);
     }
 
     /// `text`'s error, with `BASE` above it (so `[model]` is on line 4).
@@ -424,8 +432,34 @@ mod tests {
     fn unknown_keys_and_bad_values_name_the_file_line_and_key() {
         assert!(error("[train]\nepochz = 3\n").contains("epochz"));
         assert_eq!(
+            error("[model]\ndecoder = { modes = 5 }\nd_embd = 3\n"),
+            "x.toml:6: model.d_embd: unknown key (did you mean `d_embed`?)"
+        );
+        assert_eq!(
+            error("[model.community.kmeans]\nradiuss = 2.0\n"),
+            "x.toml:5: model.community.kmeans.radiuss: unknown key (did you mean `radius`?)"
+        );
+        assert_eq!(
+            error("[model.community.kmeans]\nbandwidth = 0.5\nradius = \"far\"\n"),
+            "x.toml:6: model.community.kmeans.radius: invalid type: string \"far\", expected f64"
+        );
+        assert_eq!(
+            error("[model]\ncommunity = 2.0\n"),
+            "x.toml:5: model.community: expected a table of its keys"
+        );
+        assert_eq!(
+            error("[model.mamba]\n\nscan = \"fast\"\n"),
+            "x.toml:6: model.mamba.scan: unknown variant `fast`, expected one of `prefix`, \
+             `sequential`, `fused`"
+        );
+        assert_eq!(
+            error("[model.mamba]\nd_model = -3\n"),
+            "x.toml:5: model.mamba.d_model: invalid value: integer `-3`, expected usize"
+        );
+        // The flat keys of configs written before the nesting, named as written.
+        assert_eq!(
             error("[model]\nmodes = 5\nd_modle = 3\n"),
-            "x.toml:6: model.d_modle: unknown key (did you mean `d_model`?)"
+            "x.toml:6: model.d_modle: unknown key (did you mean `mamba.d_model`?)"
         );
         assert_eq!(
             error("[model]\ncommunity_kmeans = { radiuss = 2.0 }\n"),
@@ -436,35 +470,46 @@ mod tests {
             "x.toml:6: model.community_kmeans.radius: invalid type: string \"far\", expected f64"
         );
         assert_eq!(
-            error("[model]\ncommunity_kmeans = 2.0\n"),
-            "x.toml:5: model.community_kmeans: expected a table of its keys"
-        );
-        assert_eq!(
             error("[model]\n\nscan = \"fast\"\n"),
             "x.toml:6: model.scan: unknown variant `fast`, expected one of `prefix`, \
              `sequential`, `fused`"
         );
         assert_eq!(
-            error("[model]\nd_model = -3\n"),
-            "x.toml:5: model.d_model: invalid value: integer `-3`, expected usize"
+            error("[model]\ntriplet_layers = 2\n[model.triplet]\nlayers = 3\n"),
+            "x.toml:5: model.triplet_layers: set twice (also as `triplet.layers`)"
         );
         assert!(error("[model]\npreset = \"papr\"\n").contains("papr"));
         assert_eq!(
             error("[model]\nt_obs = 10\n"),
             "x.toml:5: model.t_obs: set by the data (`t_obs` in [data]), not by [model]"
         );
-        // Validation: the value's key and line.
-        assert_eq!(
-            error("[model]\nmodes = 0\n"),
-            "x.toml:5: model.modes must be at least 1"
-        );
-        let e = error("[model]\ncommunity_kmeans = { radius = -1.0 }\n");
-        assert!(
-            e.starts_with("x.toml:5: model.community_kmeans.radius"),
-            "{e}"
-        );
-        let e = error("[model]\nanchor_max_speed = -3.0\n");
-        assert!(e.starts_with("x.toml:5: model.anchor_max_speed"), "{e}");
+        // Validation: the value's key and line, nested or flat (a flat key is named where it
+        // lives now).
+        for (model, start) in [
+            (
+                "[model.decoder]\nmodes = 0",
+                "model.decoder.modes must be at least 1",
+            ),
+            (
+                "[model]\nmodes = 0",
+                "model.decoder.modes must be at least 1",
+            ),
+            (
+                "[model]\ncommunity = { kmeans = { radius = -1.0 } }",
+                "model.community.kmeans.radius",
+            ),
+            (
+                "[model]\ncommunity_kmeans = { radius = -1.0 }",
+                "model.community.kmeans.radius",
+            ),
+            (
+                "[model]\nanchor_max_speed = -3.0",
+                "model.decoder.anchor_max_speed",
+            ),
+        ] {
+            let e = error(&format!("{model}\n"));
+            assert!(e.starts_with(&format!("x.toml:5: {start}")), "{model}: {e}");
+        }
         // [train]
         assert!(error("[train]\nlr = -1.0\n").contains("train.lr"));
         for bad in ["[0.0, 2.0]", "[2.0, 1.0]", "[1.0, inf]"] {
@@ -492,23 +537,23 @@ mod tests {
     #[test]
     fn keys_set_their_field_nested_ones_keep_their_siblings_and_round_trip() {
         let text = format!(
-            "{BASE}[model]\npreset = \"cpu\"\nmodes = 5\nposition_scale = 2\n\
-             ego = \"most_central\"\ncommunity_kmeans = {{ radius = 2.5 }}\n\
-             [model.community_affinity]\nfloor = 0.3\n"
+            "{BASE}[model]\npreset = \"cpu\"\ndecoder = {{ modes = 5 }}\nposition_scale = 2\n\
+             ego = \"most_central\"\ncommunity = {{ kmeans = {{ radius = 2.5 }} }}\n\
+             [model.community.affinity]\nfloor = 0.3\n"
         );
         let f = TrainFile::parse(&text, "x.toml").unwrap();
         let m = f.model.resolve(10, 20, 0.1).unwrap();
-        assert_eq!((m.d_model, m.modes, m.position_scale), (64, 5, 2.0));
+        assert_eq!((m.d_model(), m.modes(), m.position_scale), (64, 5, 2.0));
         assert_eq!((m.t_obs, m.t_pred, m.dt), (10, 20, 0.1));
         assert_eq!(m.ego, sgm_model::EgoMode::MostCentral);
-        assert_eq!(m.community_kmeans.radius, 2.5);
-        let kmeans = SgmConfig::cpu().community_kmeans;
+        assert_eq!(m.community.kmeans.radius, 2.5);
+        let kmeans = SgmConfig::cpu().community.kmeans;
         assert_eq!(
-            m.community_kmeans.bandwidth, kmeans.bandwidth,
+            m.community.kmeans.bandwidth, kmeans.bandwidth,
             "a sibling kept"
         );
-        assert_eq!(m.community_affinity.floor, 0.3);
-        assert_eq!(m.anchor_max_speed, 3.0, "the preset's");
+        assert_eq!(m.community.affinity.floor, 0.3);
+        assert_eq!(m.decoder.anchor_max_speed, 3.0, "the preset's");
         let back = TrainFile::parse(&f.to_toml().unwrap(), "resolved").unwrap();
         assert_eq!(back, f);
         assert_eq!(
@@ -518,7 +563,7 @@ mod tests {
         // The spelling Burn's derive gave the enums (old checkpoints) is read too.
         let f = TrainFile::parse(&format!("{BASE}[model]\nscan = \"Sequential\"\n"), "x.toml");
         assert_eq!(
-            f.unwrap().model.resolve(8, 12, 0.4).unwrap().scan,
+            f.unwrap().model.resolve(8, 12, 0.4).unwrap().mamba.scan,
             sgm_model::ScanKind::Sequential
         );
     }

@@ -7,7 +7,6 @@ use std::sync::atomic::AtomicBool;
 
 use anyhow::Result;
 use clap::Parser;
-use sgm_data::Split;
 use sgm_train::train_loop::default_run_dir;
 use sgm_train::{TrainFile, TrainOptions, train};
 use signal_hook::consts::{SIGINT, SIGTERM};
@@ -130,16 +129,12 @@ fn run() -> Result<()> {
     }
     if evaluate_test && summary.best.is_some() {
         let device = sgm_core::device(&device_name)?;
-        let report = sgm_core::score_run(
-            &summary.run_dir,
-            &data_dir,
-            Split::Test,
-            &device,
-            Some(20),
-            64,
-            true,
-        )?
-        .report;
+        let options = sgm_core::ScoreOptions {
+            k: Some(20),
+            compare: true,
+            ..Default::default()
+        };
+        let report = sgm_core::score_run(&summary.run_dir, &data_dir, &device, &options)?.report;
         println!("\nbest/ on the test split (train.evaluate_test):");
         print!("{}", report.text());
     }

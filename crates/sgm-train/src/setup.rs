@@ -286,7 +286,7 @@ impl RunSetup {
         write_atomic(&self.paths.config(), file.to_toml()?.as_bytes())?;
         self.ad.seed(tc.seed);
         let mut model = self.model_cfg.init(&self.ad);
-        if self.model_cfg.motion_prior {
+        if self.model_cfg.decoder.motion_prior {
             let (anchors, dropped) = sgm_core::anchors::fit_on_windows(
                 &self.model_cfg,
                 &self.train_windows,
@@ -297,8 +297,8 @@ impl RunSetup {
             if dropped > 0 {
                 eprintln!(
                     "anchors: {dropped} training agents left out of the fit (their future \
-                     leaves constant velocity faster than model.anchor_max_speed = {} m/s)",
-                    self.model_cfg.anchor_max_speed
+                     leaves constant velocity faster than model.decoder.anchor_max_speed = {} m/s)",
+                    self.model_cfg.decoder.anchor_max_speed
                 );
             }
             model.set_anchors(&anchors);

@@ -441,10 +441,7 @@ mod tests {
     fn working_copy_in_f32_is_the_model_itself() {
         #[allow(deprecated)]
         let device = Device::ndarray();
-        let model = sgm_model::SgmConfig::cpu()
-            .with_d_model(16)
-            .with_d_embed(8)
-            .init(&device);
+        let model = sgm_model::SgmConfig::tiny().init(&device);
         let scan = |m: &Sgm| {
             m.global_scan
                 .as_ref()

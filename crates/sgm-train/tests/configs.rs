@@ -24,7 +24,8 @@ fn every_shipped_config_parses_and_resolves() {
         orth.model
             .resolve(10, 20, 0.1)
             .unwrap()
-            .community_orthogonality,
+            .community
+            .orthogonality,
         1.0
     );
     let dmon = TrainFile::load(&root.join("sim_dmon.toml"))
@@ -32,41 +33,41 @@ fn every_shipped_config_parses_and_resolves() {
         .model
         .resolve(10, 20, 0.1)
         .unwrap();
-    assert_eq!(dmon.community_loss, sgm_model::CommunityLoss::Dmon);
-    assert_eq!(dmon.community_graph, sgm_model::CommunityGraph::Affinity);
-    assert!(dmon.community_log_degree && dmon.community_message_passing);
-    assert_eq!(dmon.community_temperature, 0.25);
+    assert_eq!(dmon.community.loss, sgm_model::CommunityLoss::Dmon);
+    assert_eq!(dmon.community.graph, sgm_model::CommunityGraph::Affinity);
+    assert!(dmon.community.log_degree && dmon.community.message_passing);
+    assert_eq!(dmon.community.temperature, 0.25);
     assert_eq!(
-        dmon.community_assignment,
+        dmon.community.assignment,
         sgm_model::CommunityAssignment::Mlp
     );
     // The paper's module where sim_orthogonality.toml says so.
     let orth = orth.model.resolve(10, 20, 0.1).unwrap();
-    assert_eq!(orth.community_loss, sgm_model::CommunityLoss::Paper);
+    assert_eq!(orth.community.loss, sgm_model::CommunityLoss::Paper);
     assert_eq!(
-        orth.community_assignment,
+        orth.community.assignment,
         sgm_model::CommunityAssignment::Mlp
     );
-    assert_eq!(orth.community_graph, sgm_model::CommunityGraph::Interaction);
+    assert_eq!(orth.community.graph, sgm_model::CommunityGraph::Interaction);
     // The presets take the community module of design §13 (design §13); paper_reading the paper's.
     let cpu = sgm_model::SgmConfig::cpu();
-    assert_eq!(cpu.community_loss, sgm_model::CommunityLoss::Dmon);
-    assert_eq!(cpu.community_graph, sgm_model::CommunityGraph::Affinity);
+    assert_eq!(cpu.community.loss, sgm_model::CommunityLoss::Dmon);
+    assert_eq!(cpu.community.graph, sgm_model::CommunityGraph::Affinity);
     assert_eq!(
-        cpu.community_assignment,
+        cpu.community.assignment,
         sgm_model::CommunityAssignment::KMeans
     );
     let paper = cpu.paper_reading();
-    assert_eq!(paper.community_loss, sgm_model::CommunityLoss::Paper);
+    assert_eq!(paper.community.loss, sgm_model::CommunityLoss::Paper);
     assert_eq!(
-        paper.community_graph,
+        paper.community.graph,
         sgm_model::CommunityGraph::Interaction
     );
     assert_eq!(
-        paper.community_assignment,
+        paper.community.assignment,
         sgm_model::CommunityAssignment::Mlp
     );
-    assert!(!paper.community_log_degree && !paper.community_message_passing);
+    assert!(!paper.community.log_degree && !paper.community.message_passing);
 }
 
 /// The configs rewritten when `[model]` came to take `SgmConfig`'s keys directly still resolve
@@ -116,8 +117,8 @@ fn rewritten_configs_keep_their_models() {
     }
     let dmon = TrainFile::load(&root.join("sim_dmon.toml")).unwrap();
     let dmon = dmon.model.resolve(10, 20, 0.1).unwrap();
-    assert_eq!(dmon.community_affinity.floor, 0.0);
-    assert_eq!(dmon.community_affinity.sigma_d, 1.5, "its siblings kept");
+    assert_eq!(dmon.community.affinity.floor, 0.0);
+    assert_eq!(dmon.community.affinity.sigma_d, 1.5, "its siblings kept");
 }
 
 /// configs/README.md's `[model]` table names every key of `SgmConfig`, nested ones included.
@@ -143,10 +144,17 @@ fn the_readme_lists_every_model_key() {
     }
     let mut all = Vec::new();
     leaves(&sgm_model::SgmConfig::new().to_keys(), &mut all);
+    // Every `code span` of the section, indentation (a nested table's keys) trimmed.
+    let named: Vec<&str> = section
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(str::trim)
+        .collect();
     let missing: Vec<&String> = all
         .iter()
         .filter(|k| !["t_obs", "t_pred", "dt"].contains(&k.as_str()))
-        .filter(|k| !section.contains(&format!("`{k}`")) && !section.contains(&format!("`  {k}`")))
+        .filter(|k| !named.contains(&k.as_str()))
         .collect();
     assert!(
         missing.is_empty(),

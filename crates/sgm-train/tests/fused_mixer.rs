@@ -28,7 +28,12 @@ fn the_whole_models_gradients_equal_the_reference_paths_on_both_cpu_backends() {
         let ad = device.clone().autodiff();
         let run = |fused: bool| {
             ad.seed(11);
-            let model = off_init(model_config().with_fused_mixer(fused).init(&ad), &ad);
+            let model = off_init(
+                model_config()
+                    .edited(|c| c.mamba.fused_mixer = fused)
+                    .init(&ad),
+                &ad,
+            );
             let batches = shard_batches(&windows(), 1, &ad).unwrap();
             let (losses, grads) = gradients(&model, &batches, &step_config(3), 1.0).unwrap();
             (losses, grads_by_param(&model, &grads))

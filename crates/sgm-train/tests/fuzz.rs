@@ -18,15 +18,6 @@ use toml::{Table, Value};
 /// Cases per property.
 const CASES: u32 = 256;
 
-fn config() -> Config {
-    Config {
-        cases: CASES,
-        rng_seed: RngSeed::Fixed(0x5eed),
-        failure_persistence: None,
-        ..Config::default()
-    }
-}
-
 /// The shipped configs, as (file name, text).
 fn shipped() -> &'static [(String, String)] {
     static FILES: OnceLock<Vec<(String, String)>> = OnceLock::new();
@@ -156,7 +147,7 @@ fn check(text: &str, origin: &str) -> Result<Option<String>, TestCaseError> {
 }
 
 proptest! {
-    #![proptest_config(config())]
+    #![proptest_config(Config { rng_seed: RngSeed::Fixed(0x5eed), failure_persistence: None, ..Config::with_cases(CASES) })]
 
     #[test]
     fn an_edited_config_never_panics_and_names_unknown_keys(

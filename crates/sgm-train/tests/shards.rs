@@ -82,7 +82,7 @@ fn a_sharded_step_with_permutation_noise_is_deterministic() {
     let device = ndarray();
     device.seed(6);
     let ad = device.autodiff();
-    let cfg = model_config().with_perm_noise(0.5);
+    let cfg = model_config().edited(|c| c.prioritizer.perm_noise = 0.5);
     let model = common::off_init(cfg.init(&ad), &ad);
     let (loss_a, grads_a) = run(&model, 2, 9, &ad);
     for _ in 0..3 {

@@ -9,6 +9,7 @@
 mod common;
 
 use sgm_data::{DatasetConfig, Split};
+use sgm_model::SgmConfig;
 use sgm_train::train_loop::prepare_data;
 use sgm_train::{TrainFile, train};
 
@@ -66,9 +67,9 @@ fn check_accuracy_ablation(dir: &str, reference: &str) {
         [
             m.ego_heading,
             m.agent_features,
-            m.decoder_heading,
-            m.motion_prior,
-            m.edge_token == sgm_model::EdgeToken::Feature,
+            m.decoder.heading,
+            m.decoder.motion_prior,
+            m.triplet.edge_token == sgm_model::EdgeToken::Feature,
             m.position_scale != 1.0,
             f.train.prob_target == sgm_model::ProbTarget::Soft,
         ]
@@ -162,7 +163,10 @@ fn the_triplet_ablations_are_the_cpu_recipes_with_the_triplet_off() {
             "{dir}/full.toml"
         );
         let off = TrainFile::load(&configs.join(&dir).join("no_triplet.toml")).unwrap();
-        assert!(!off.model.resolve(10, 20, 0.1).unwrap().triplet, "{dir}");
+        assert!(
+            !off.model.resolve(10, 20, 0.1).unwrap().triplet.enabled,
+            "{dir}"
+        );
     }
 }
 
@@ -179,18 +183,25 @@ fn check_module_ablation(dir: &str, suffix: &str, names: &[&str]) {
         assert_eq!(f.train, full.train, "{}", path.display());
         let model = |f: &TrainFile| f.model.resolve(10, 20, 0.1).unwrap();
         let (a, b) = (model(&full), model(&f));
-        let differences = [
-            a.global_scan != b.global_scan,
-            a.community != b.community,
-            a.triplet != b.triplet,
-            a.neighbourhood != b.neighbourhood,
-            a.modes != b.modes,
-        ];
+        let switches = |m: &SgmConfig| {
+            [
+                m.global_scan.enabled,
+                m.community.enabled,
+                m.triplet.enabled,
+                m.neighbourhood.enabled,
+            ]
+        };
+        let mut differences: Vec<bool> = switches(&a)
+            .iter()
+            .zip(switches(&b))
+            .map(|(x, y)| *x != y)
+            .collect();
+        differences.push(a.modes() != b.modes());
         let name = path.file_stem().unwrap().to_string_lossy().into_owned();
         match name.strip_suffix(suffix).unwrap_or(&name) {
             "full" => assert!(!differences.iter().any(|&d| d)),
             "minimal" => {
-                assert!(!b.global_scan && !b.community && !b.triplet && !b.neighbourhood)
+                assert_eq!(switches(&b), [false; 4])
             }
             _ => assert_eq!(differences.iter().filter(|&&d| d).count(), 1, "{name}"),
         }
@@ -242,7 +253,13 @@ evaluate_test = true
     assert_eq!(std::fs::read(&meta).unwrap(), first);
     #[allow(deprecated)]
     let device = burn::prelude::Device::ndarray();
-    let report = sgm_core::score_run(&out, data.path(), Split::Test, &device, Some(20), 16, true)
+    let options = sgm_core::ScoreOptions {
+        k: Some(20),
+        batch_size: 16,
+        compare: true,
+        ..Default::default()
+    };
+    let report = sgm_core::score_run(&out, data.path(), &device, &options)
         .unwrap()
         .report;
     let scene = &report.scenes[0];

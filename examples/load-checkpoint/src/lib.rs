@@ -107,7 +107,7 @@ mod tests {
         let out = model.valid().forward(SgmInput::new(positions, mask));
         let probs = out.probabilities().into_data().try_to_vec::<f32>().unwrap();
         let traj = out.trajectories.into_data().try_to_vec::<f32>().unwrap();
-        let (k, tp) = (config.modes, config.t_pred);
+        let (k, tp) = (config.modes(), config.t_pred);
         for (i, f) in got.iter().enumerate() {
             let p = &probs[i * k..(i + 1) * k];
             let best = (0..k).fold(0, |b, m| if p[m] > p[b] { m } else { b });

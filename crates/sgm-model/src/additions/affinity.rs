@@ -73,6 +73,22 @@ impl GroupAffinityConfig {
             floor: self.floor,
         }
     }
+
+    /// Checks the bandwidths (> 0), the speed (≥ 0) and the floor (in [0, 1)); the message
+    /// names the key under `prefix`.
+    pub fn validate(&self, prefix: &str) -> Result<(), String> {
+        use crate::config::{non_negative_f32, positive_f32};
+        positive_f32(&format!("{prefix}.sigma_d"), self.sigma_d)?;
+        positive_f32(&format!("{prefix}.sigma_v"), self.sigma_v)?;
+        non_negative_f32(&format!("{prefix}.moving_speed"), self.moving_speed)?;
+        let floor = self.floor;
+        if !(0.0..1.0).contains(&floor) {
+            return Err(format!(
+                "{prefix}.floor must be in [0, 1) (the kernel's values lie in [0, 1]), got {floor}"
+            ));
+        }
+        Ok(())
+    }
 }
 
 impl GroupAffinity {

@@ -451,8 +451,8 @@ mod tests {
     fn a_bad_value_names_its_field() {
         let e = SoftKMeansConfig::new()
             .with_radius(0.0)
-            .validate("model.community_kmeans")
+            .validate("model.community.kmeans")
             .unwrap_err();
-        assert!(e.contains("model.community_kmeans.radius"), "{e}");
+        assert!(e.contains("model.community.kmeans.radius"), "{e}");
     }
 }

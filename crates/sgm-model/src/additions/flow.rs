@@ -270,7 +270,12 @@ mod tests {
         // Ten steps move the decoder's zero-initialised last layers far enough for a margin
         // over the bound below whatever the shared generator draws (three left it at 0.9e-4 in
         // one CI run).
-        let model = trained(tiny().with_perm_noise(0.0).init(&ad), 10, &ad).valid();
+        let model = trained(
+            tiny().edited(|c| c.prioritizer.perm_noise = 0.0).init(&ad),
+            10,
+            &ad,
+        )
+        .valid();
         let device = device();
         let input = SgmInput::new(walkers(1, 5, 4, 11, &device), all_real(1, 5, &device));
         let mut sums = FlowSums::default();

@@ -50,11 +50,14 @@ pub enum NeighbourMixer {
 
 crate::config_enum!(NeighbourMixer { Scan => "scan", Pool => "pool" });
 
-/// Configuration of the [`NeighbourhoodEncoder`].
+/// Configuration of the [`NeighbourhoodEncoder`], the `[model.neighbourhood]` table of a
+/// config. Its scan uses the model's mixer and its positions the model's scale
+/// ([`init`](Self::init) takes both).
 #[derive(Config, Debug)]
 pub struct NeighbourhoodEncoderConfig {
-    /// The scan's mixer (its `d_model` is the model width d).
-    pub mamba: MambaConfig,
+    /// The encoder on (off: the paper's channels only, the ego token and the global scan).
+    #[config(default = true)]
+    pub enabled: bool,
     /// Neighbours read per agent, the strongest edges of its graph row (at most the graph's
     /// top-k; fewer where the row has fewer edges).
     #[config(default = 8)]
@@ -62,9 +65,6 @@ pub struct NeighbourhoodEncoderConfig {
     /// The mixer over the neighbour tokens.
     #[config(default = "NeighbourMixer::Scan")]
     pub mixer: NeighbourMixer,
-    /// Positions are divided by this (the model's `position_scale`).
-    #[config(default = 4.0)]
-    pub position_scale: f64,
     /// Horizon (s) of the closest-approach feature.
     #[config(default = 4.0)]
     pub approach_horizon: f64,
@@ -88,16 +88,22 @@ pub struct NeighbourhoodEncoder {
 }
 
 impl NeighbourhoodEncoderConfig {
-    /// Builds the encoder.
-    pub fn init(&self, device: &Device) -> NeighbourhoodEncoder {
-        let d = self.mamba.d_model;
+    /// Builds the encoder: its scan with the mixer `mamba` (whose `d_model` is the model width
+    /// d), positions divided by `position_scale` (the model's).
+    pub fn init(
+        &self,
+        mamba: &MambaConfig,
+        position_scale: f64,
+        device: &Device,
+    ) -> NeighbourhoodEncoder {
+        let d = mamba.d_model;
         NeighbourhoodEncoder {
             token: MlpConfig::new(GEOMETRY_FEATURES + d, d, d).init(device),
-            scan: (self.mixer == NeighbourMixer::Scan).then(|| self.mamba.init_layer(device)),
+            scan: (self.mixer == NeighbourMixer::Scan).then(|| mamba.init_layer(device)),
             pool: (self.mixer == NeighbourMixer::Pool)
                 .then(|| LinearConfig::new(2 * d, d).init(device)),
             neighbours: self.neighbours,
-            position_scale: self.position_scale,
+            position_scale,
             approach_horizon: self.approach_horizon,
         }
     }
@@ -322,9 +328,11 @@ mod tests {
         );
         let v = tensor(vec![0.0, 1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0], [1, 2, 2, 2]);
         let frames = AgentFrames::new(p.clone(), 0.01);
-        let enc = NeighbourhoodEncoderConfig::new(MambaConfig::new(8).with_d_state(4))
-            .with_position_scale(1.0)
-            .init(&device);
+        let enc = NeighbourhoodEncoderConfig::new().init(
+            &MambaConfig::new(8).with_d_state(4),
+            1.0,
+            &device,
+        );
         let w = tensor(vec![0.0, 1.0, 1.0, 0.0], [1, 2, 2]);
         let nb = Neighbours::strongest(w, 1).unwrap();
         let g: Vec<f32> = enc
@@ -349,9 +357,11 @@ mod tests {
         let device = device();
         for mixer in [NeighbourMixer::Scan, NeighbourMixer::Pool] {
             device.seed(91);
-            let enc = NeighbourhoodEncoderConfig::new(MambaConfig::new(8).with_d_state(4))
-                .with_mixer(mixer)
-                .init(&device);
+            let enc = NeighbourhoodEncoderConfig::new().with_mixer(mixer).init(
+                &MambaConfig::new(8).with_d_state(4),
+                4.0,
+                &device,
+            );
             let p = Tensor::<4>::random([1, 4, 3, 2], Distribution::Uniform(-3.0, 3.0), &device);
             let v = Tensor::<4>::random([1, 4, 3, 2], Distribution::Uniform(-1.0, 1.0), &device);
             let z = Tensor::<3>::random([1, 4, 8], Distribution::Normal(0.0, 1.0), &device);

@@ -35,7 +35,7 @@ use burn::prelude::*;
 use rayon::prelude::*;
 
 use super::fused::{HostWriter, host_kernels_available, read_f32};
-use super::kernel::{sigmoid_fast as sigmoid, sigmoid_poly, simd_dispatch, transpose};
+use super::kernel::{sigmoid_fast as sigmoid, sigmoid_poly, simd_fn, transpose};
 
 /// Sizes of one conv.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,29 +133,25 @@ pub fn conv_silu_forward_into(s: ConvDims, inp: ConvSlices<'_>, u: &mut [f32]) {
         .for_each(|(row, u)| forward_row(&inp, s, &w_ki, row, u));
 }
 
-/// One row of [`conv_silu_forward_into`], compiled for the widest of AVX-512 and AVX2 + FMA
-/// the CPU has.
-fn forward_row(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32]) {
-    #[inline(always)]
-    fn body<const FMA: bool>(
-        inp: &ConvSlices<'_>,
-        s: ConvDims,
-        w_ki: &[f32],
-        row: usize,
-        u: &mut [f32],
-    ) {
-        inp.pre_activation(s, w_ki, row, u);
-        for v in u.iter_mut() {
-            *v *= sigmoid_poly::<FMA>(*v);
-        }
+simd_fn! {
+    /// One row of [`conv_silu_forward_into`], compiled for the widest of AVX-512 and AVX2 + FMA
+    /// the CPU has.
+    fn forward_row(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32])
+        => forward_row_impl
+}
+
+#[inline(always)]
+fn forward_row_impl<const FMA: bool>(
+    inp: &ConvSlices<'_>,
+    s: ConvDims,
+    w_ki: &[f32],
+    row: usize,
+    u: &mut [f32],
+) {
+    inp.pre_activation(s, w_ki, row, u);
+    for v in u.iter_mut() {
+        *v *= sigmoid_poly::<FMA>(*v);
     }
-    simd_dispatch!(body(
-        inp: &ConvSlices<'_>,
-        s: ConvDims,
-        w_ki: &[f32],
-        row: usize,
-        u: &mut [f32],
-    ))
 }
 
 /// Gradients of [`conv_silu_forward`]'s inputs.

@@ -43,34 +43,44 @@ macro_rules! simd_dispatch {
     ($body:ident($($arg:ident: $ty:ty),* $(,)?)) => {{
         #[cfg(target_arch = "x86_64")]
         {
-            use $crate::kernels::kernel::{SimdLevel, simd_level};
-            if simd_level() == SimdLevel::Avx512 {
-                #[target_feature(enable = "avx512f,avx2,fma")]
-                #[allow(clippy::too_many_arguments)]
-                fn avx512($($arg: $ty),*) {
-                    $body::<true>($($arg),*)
-                }
-                // SAFETY: `avx512` needs only the AVX-512F, AVX2 and FMA instructions, which
-                // `simd_level` detected.
-                #[allow(unsafe_code)]
-                return unsafe { avx512($($arg),*) };
-            }
-            if simd_level() == SimdLevel::Avx2 {
-                #[target_feature(enable = "avx2,fma")]
-                #[allow(clippy::too_many_arguments)]
-                fn avx2($($arg: $ty),*) {
-                    $body::<true>($($arg),*)
-                }
-                // SAFETY: `avx2` needs only the AVX2 and FMA instructions, which `simd_level`
-                // detected.
-                #[allow(unsafe_code)]
-                return unsafe { avx2($($arg),*) };
-            }
+            $crate::kernels::kernel::simd_dispatch!(
+                @build avx512, Avx512, "avx512f,avx2,fma", $body($($arg: $ty),*)
+            );
+            $crate::kernels::kernel::simd_dispatch!(
+                @build avx2, Avx2, "avx2,fma", $body($($arg: $ty),*)
+            );
         }
         $body::<false>($($arg),*)
     }};
+    // The build `$name` of `$body` for the instructions `$features`, called when
+    // `simd_level()` is `$level`.
+    (@build $name:ident, $level:ident, $features:literal, $body:ident($($arg:ident: $ty:ty),*)) => {
+        if $crate::kernels::kernel::simd_level() == $crate::kernels::kernel::SimdLevel::$level {
+            #[target_feature(enable = $features)]
+            #[allow(clippy::too_many_arguments)]
+            fn $name($($arg: $ty),*) {
+                $body::<true>($($arg),*)
+            }
+            // SAFETY: `$name` needs only the instructions `$features`, which `simd_level`
+            // detected for `$level`.
+            #[allow(unsafe_code)]
+            return unsafe { $name($($arg),*) };
+        }
+    };
 }
 pub(crate) use simd_dispatch;
+
+/// `fn $name(args…)` whose body is [`simd_dispatch`]`!($body(args…))`: a host kernel's entry
+/// point, written once for all its builds.
+macro_rules! simd_fn {
+    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+        $(#[$meta])*
+        $vis fn $name($($arg: $ty),*) {
+            $crate::kernels::kernel::simd_dispatch!($body($($arg: $ty),*))
+        }
+    };
+}
+pub(crate) use simd_fn;
 
 /// Sizes of one scan.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -420,20 +430,11 @@ pub fn simd_level() -> SimdLevel {
 /// States and decays of one row for the backward, state-major: `[l+1, n, i]` and `[l, n, i]`.
 type RowStates<'a> = Option<(&'a mut [f32], &'a mut [f32])>;
 
-/// One batch row of the forward, compiled for AVX2 + FMA when the CPU has them (the portable
-/// build targets x86-64 v1, where the state loops get 4-wide SSE and no FMA).
-#[allow(clippy::too_many_arguments)]
-fn forward_row(
-    s: ScanDims,
-    inp: &ScanSlices<'_>,
-    a2_ni: &[f32],
-    delta: &[f32],
-    row: usize,
-    h: &mut [f32],
-    y: &mut [f32],
-    states: RowStates<'_>,
-) {
-    simd_dispatch!(forward_row_impl(
+simd_fn! {
+    /// One batch row of the forward, compiled for AVX2 + FMA when the CPU has them (the portable
+    /// build targets x86-64 v1, where the state loops get 4-wide SSE and no FMA).
+    #[allow(clippy::too_many_arguments)]
+    fn forward_row(
         s: ScanDims,
         inp: &ScanSlices<'_>,
         a2_ni: &[f32],
@@ -442,7 +443,7 @@ fn forward_row(
         h: &mut [f32],
         y: &mut [f32],
         states: RowStates<'_>,
-    ))
+    ) => forward_row_impl
 }
 
 /// One batch row, state-major: the loops run over the i channels (long, vectorised, no
@@ -737,17 +738,9 @@ pub fn scan_backward(
     grads
 }
 
-/// One batch row of the backward, dispatched like [`forward_row`].
-fn backward_row(
-    s: ScanDims,
-    inp: &ScanSlices<'_>,
-    rates: Rates<'_>,
-    row: usize,
-    up: Upstream<'_>,
-    out: RowOut<'_>,
-    st: &mut BlockState,
-) {
-    simd_dispatch!(backward_row_impl(
+simd_fn! {
+    /// One batch row of the backward, dispatched like [`forward_row`].
+    fn backward_row(
         s: ScanDims,
         inp: &ScanSlices<'_>,
         rates: Rates<'_>,
@@ -755,7 +748,7 @@ fn backward_row(
         up: Upstream<'_>,
         out: RowOut<'_>,
         st: &mut BlockState,
-    ))
+    ) => backward_row_impl
 }
 
 /// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state

@@ -83,40 +83,47 @@ pub enum CommunityAssignment {
 
 crate::config_enum!(CommunityAssignment { Mlp => "mlp", KMeans => "kmeans" });
 
-/// Configuration of the [`CommunityEncoder`].
+/// Configuration of the [`CommunityEncoder`], the `[model.community]` table of a config. Its
+/// defaults are this project's reading (design §13); [`paper_reading`](Self::paper_reading) is
+/// the paper's. The model width d is the model's ([`init`](Self::init) takes it).
 #[derive(Config, Debug)]
 pub struct CommunityEncoderConfig {
-    /// Model width d.
-    pub d_model: usize,
+    /// The module on (the module ablation's `community` switch; off: no communities, and the
+    /// decoder reads no prototype context).
+    #[config(default = true)]
+    pub enabled: bool,
     /// Maximum number of communities C.
     #[config(default = 8)]
     pub max_communities: usize,
     /// ε in the MinCut denominator.
     #[config(default = 1e-8)]
     pub eps: f64,
-    /// Weight w_o of the orthogonality loss in L_comm (0: the paper's loss).
+    /// Weight w_o of MinCutPool's orthogonality loss in L_comm (0: the paper's loss, which lets
+    /// every agent fall into one community).
     #[config(default = 0.0)]
     pub orthogonality: f64,
-    /// The clustering objective.
-    #[config(default = "CommunityLoss::Paper")]
+    /// The clustering objective L_comm (the paper's, or DMoN's modularity with its collapse
+    /// regulariser; design §13).
+    #[config(default = "CommunityLoss::Dmon")]
     pub loss: CommunityLoss,
     /// Weight w_c of DMoN's collapse regulariser (with [`CommunityLoss::Dmon`]); 0.1 is the
     /// DMoN reference's.
     #[config(default = 0.1)]
     pub collapse: f64,
-    /// The graph S is computed on.
-    #[config(default = "CommunityGraph::Interaction")]
+    /// The graph S is computed on: the group-affinity graph ([`crate::affinity`]) or the
+    /// interaction graph (the paper's reading).
+    #[config(default = "CommunityGraph::Affinity")]
     pub graph: CommunityGraph,
     /// The affinity kernel's bandwidths (with [`CommunityGraph::Affinity`]).
     #[config(default = "GroupAffinityConfig::new()")]
     pub affinity: GroupAffinityConfig,
     /// The degree feature as log(1 + d) rather than d (the paper's), which grows to tens for
     /// busy agents and pushes every logit the same way.
-    #[config(default = false)]
+    #[config(default = true)]
     pub log_degree: bool,
     /// One normalised message-passing step, D̂^−½ (A + I) D̂^−½ Z_last with D̂ = D + I, added to
     /// the assignment MLP's input (MinCutPool and DMoN compute S from GNN embeddings).
-    #[config(default = false)]
+    #[config(default = true)]
     pub message_passing: bool,
     /// Scale of the assignment MLP's last layer at initialisation (1: Burn's default); small
     /// values start S near uniform, before any slot saturates.
@@ -126,12 +133,36 @@ pub struct CommunityEncoderConfig {
     /// below 1 sharpens S, whose near-uniform start is a stationary point of the DMoN loss.
     #[config(default = 1.0)]
     pub temperature: f64,
-    /// How S is computed: per-slot logits (the paper's) or soft k-means.
-    #[config(default = "CommunityAssignment::Mlp")]
+    /// How S is computed: soft k-means on graph-smoothed geometry ([`crate::clustering`];
+    /// design §13) or per-slot logits (the paper's).
+    #[config(default = "CommunityAssignment::KMeans")]
     pub assignment: CommunityAssignment,
     /// The soft k-means layer (with [`CommunityAssignment::KMeans`]).
     #[config(default = "SoftKMeansConfig::new()")]
     pub kmeans: SoftKMeansConfig,
+}
+
+impl CommunityEncoderConfig {
+    /// The paper's reading (design §7): S = softmax(MLP([Z; d])) on the interaction graph with
+    /// the raw degree, L_cut + 0.5·L_conf; the sizes and weights are kept.
+    pub fn paper_reading(self) -> Self {
+        self.with_loss(CommunityLoss::Paper)
+            .with_graph(CommunityGraph::Interaction)
+            .with_log_degree(false)
+            .with_message_passing(false)
+            .with_assignment(CommunityAssignment::Mlp)
+    }
+
+    /// Checks the weights and bandwidths; `prefix` is the table's path (`model.community`).
+    pub fn validate(&self, prefix: &str) -> Result<(), String> {
+        use crate::config::{non_negative_f32, positive_f32};
+        non_negative_f32(&format!("{prefix}.orthogonality"), self.orthogonality)?;
+        non_negative_f32(&format!("{prefix}.collapse"), self.collapse)?;
+        positive_f32(&format!("{prefix}.init_scale"), self.init_scale)?;
+        positive_f32(&format!("{prefix}.temperature"), self.temperature)?;
+        self.affinity.validate(&format!("{prefix}.affinity"))?;
+        self.kmeans.validate(&format!("{prefix}.kmeans"))
+    }
 }
 
 /// Soft community discovery and feature enrichment.
@@ -199,9 +230,10 @@ impl CommunityOutput {
 }
 
 impl CommunityEncoderConfig {
-    /// Builds the module; prototypes start like a linear layer's weights, U(±1/√C).
-    pub fn init(&self, device: &Device) -> CommunityEncoder {
-        let (d, c) = (self.d_model, self.max_communities);
+    /// Builds the module for model width `d_model`; prototypes start like a linear layer's
+    /// weights, U(±1/√C).
+    pub fn init(&self, d_model: usize, device: &Device) -> CommunityEncoder {
+        let (d, c) = (d_model, self.max_communities);
         let bound = 1.0 / (c as f64).sqrt();
         let inputs = if self.message_passing {
             2 * d + 1
@@ -793,13 +825,14 @@ mod tests {
     fn dmon_with_message_passing_starts_near_uniform_and_trains() {
         let device = device().autodiff();
         device.seed(23);
-        let enc = CommunityEncoderConfig::new(8)
+        let enc = CommunityEncoderConfig::new()
+            .paper_reading()
             .with_max_communities(4)
             .with_loss(CommunityLoss::Dmon)
             .with_log_degree(true)
             .with_message_passing(true)
             .with_init_scale(0.01)
-            .init(&device);
+            .init(8, &device);
         assert_eq!(enc.assign.linears[0].weight.dims(), [17, 8]);
         let z = Tensor::<4>::random([2, 6, 3, 8], Distribution::Normal(0.0, 1.0), &device);
         let a = Tensor::<3>::random([2, 6, 6], Distribution::Uniform(0.0, 3.0), &device);
@@ -851,9 +884,10 @@ mod tests {
         let a = Tensor::<3>::zeros([1, 4, 4], &device);
         let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 4], [1, 4]), &device);
         device.seed(25);
-        let plain = CommunityEncoderConfig::new(8)
+        let plain = CommunityEncoderConfig::new()
+            .paper_reading()
             .with_max_communities(3)
-            .init(&device);
+            .init(8, &device);
         let mut sharp = plain.clone();
         sharp.temperature = 0.5;
         let s = |enc: &CommunityEncoder| enc.forward(z.clone(), a.clone(), None, mask.clone());
@@ -879,9 +913,10 @@ mod tests {
     fn forward_shapes_and_centrality_range() {
         let device = device();
         device.seed(22);
-        let enc = CommunityEncoderConfig::new(8)
+        let enc = CommunityEncoderConfig::new()
+            .paper_reading()
             .with_max_communities(3)
-            .init(&device);
+            .init(8, &device);
         let z = Tensor::<4>::random([2, 4, 5, 8], Distribution::Normal(0.0, 1.0), &device);
         let a = Tensor::<3>::random([2, 4, 4], Distribution::Uniform(0.0, 1.0), &device);
         let a = (a.clone() + a.swap_dims(1, 2)) * 0.5;

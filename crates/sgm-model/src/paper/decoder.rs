@@ -31,33 +31,71 @@ use burn::tensor::activation::relu;
 use crate::anchors::Anchors;
 use crate::mlp::{Mlp, MlpConfig};
 
-/// Configuration of the [`MultimodalDecoder`].
+/// Configuration of the [`MultimodalDecoder`], the `[model.decoder]` table of a config. What
+/// the rest of the model fixes (its width, horizon and inputs) comes to [`init`](Self::init) as
+/// [`DecoderInputs`].
 #[derive(Config, Debug)]
 pub struct MultimodalDecoderConfig {
-    /// Model width d.
-    pub d_model: usize,
     /// Hidden width of each mode head d_h.
     #[config(default = 128)]
     pub d_hidden: usize,
     /// Modes K.
     #[config(default = 20)]
     pub modes: usize,
-    /// Predicted steps T'.
-    #[config(default = 12)]
-    pub t_pred: usize,
-    /// Community slots C; `None` disables the conditioning (community module off).
-    #[config(default = "Some(8)")]
-    pub communities: Option<usize>,
-    /// Modes as constant velocity + anchor + residual (true), or the paper's cumsum of deltas.
+    /// Modes as constant velocity + fitted anchor + learned residual (off: the paper's cumsum
+    /// of predicted deltas). The anchors are fitted by the trainer on the training split.
     #[config(default = true)]
     pub motion_prior: bool,
-    /// Features d_m of the shallow motion skip into MLP_enc; 0: no skip (the paper).
-    #[config(default = 0)]
-    pub d_motion: usize,
+    /// Decode each agent's future in its own heading frame (off: origin at its last position,
+    /// the world's axes, which is what the paper's cumsum onto p^T amounts to; the model turns
+    /// the frames, [`crate::frame`]).
+    #[config(default = true)]
+    pub heading: bool,
+    /// The anchors are fitted on the training agents whose future stays within this speed
+    /// (model units per second, averaged from the last observation to each step) of their
+    /// constant-velocity line, leaving tracking glitches out (crate::anchors); 0 fits on every
+    /// agent, as design §13 first did. No ETH/UCY or simulated training agent exceeds 3.
+    #[config(default = 3.0)]
+    pub anchor_max_speed: f64,
+}
+
+impl MultimodalDecoderConfig {
+    /// The paper's reading (design §8): the cumsum of predicted deltas in the world's axes; the
+    /// sizes are kept.
+    pub fn paper_reading(self) -> Self {
+        self.with_motion_prior(false).with_heading(false)
+    }
+}
+
+/// What the rest of the model fixes about the decoder: its width, its horizon and the inputs
+/// MLP_enc reads beside Z^global.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DecoderInputs {
+    /// Model width d.
+    pub d_model: usize,
+    /// Predicted steps T'.
+    pub t_pred: usize,
+    /// Community slots C; `None`: no community conditioning (the module off).
+    pub communities: Option<usize>,
     /// MLP_enc also reads each agent's social context c_i `[B, N, d]`
     /// (crate::neighbourhood); off: the paper's inputs.
-    #[config(default = false)]
     pub social: bool,
+    /// Features d_m of the shallow motion skip into MLP_enc; 0: no skip (the paper).
+    pub d_motion: usize,
+}
+
+impl DecoderInputs {
+    /// Width `d_model` and horizon `t_pred`, reading Z^global alone (the paper's decoder
+    /// without communities).
+    pub fn new(d_model: usize, t_pred: usize) -> Self {
+        Self {
+            d_model,
+            t_pred,
+            communities: None,
+            social: false,
+            d_motion: 0,
+        }
+    }
 }
 
 /// K trajectory heads and the mode classifier.
@@ -115,12 +153,18 @@ fn linear_init(fan_in: usize) -> Initializer {
 }
 
 impl MultimodalDecoderConfig {
-    /// Builds the decoder.
-    pub fn init(&self, device: &Device) -> MultimodalDecoder {
-        let (d, h, k, out) = (self.d_model, self.d_hidden, self.modes, self.t_pred * 2);
-        let extra = usize::from(self.communities.is_some())
-            + usize::from(self.social)
-            + usize::from(self.d_motion > 0);
+    /// Builds the decoder for `inputs`.
+    pub fn init(&self, inputs: DecoderInputs, device: &Device) -> MultimodalDecoder {
+        let DecoderInputs {
+            d_model: d,
+            t_pred,
+            communities,
+            social,
+            d_motion,
+        } = inputs;
+        let (h, k, out) = (self.d_hidden, self.modes, t_pred * 2);
+        let extra =
+            usize::from(communities.is_some()) + usize::from(social) + usize::from(d_motion > 0);
         let d_enc = d * (1 + extra);
         let last = if self.motion_prior {
             Initializer::Zeros
@@ -138,20 +182,17 @@ impl MultimodalDecoderConfig {
         }
         MultimodalDecoder {
             encoder: MlpConfig::new(d_enc, d, d).init(device),
-            motion: (self.d_motion > 0).then(|| MlpConfig::new(self.d_motion, d, d).init(device)),
+            motion: (d_motion > 0).then(|| MlpConfig::new(d_motion, d, d).init(device)),
             head_w1: linear_init(d).init([k, d, h], device),
             head_b1: linear_init(d).init([k, 1, h], device),
             head_w2: last.clone().init([k, h, out], device),
             head_b2: last.init([k, 1, out], device),
             prob,
-            mode_bias: self
-                .communities
-                .map(|c| Initializer::Zeros.init([c, k], device)),
+            mode_bias: communities.map(|c| Initializer::Zeros.init([c, k], device)),
             anchors: self.motion_prior.then(|| {
-                Param::from_tensor(Tensor::zeros([k, self.t_pred, 2], device))
-                    .set_require_grad(false)
+                Param::from_tensor(Tensor::zeros([k, t_pred, 2], device)).set_require_grad(false)
             }),
-            t_pred: self.t_pred,
+            t_pred,
         }
     }
 }
@@ -268,13 +309,11 @@ mod tests {
     fn heads_are_independent_mlps_anchored_at_the_last_position() {
         let device = device();
         device.seed(61);
-        let dec = MultimodalDecoderConfig::new(6)
+        let dec = MultimodalDecoderConfig::new()
             .with_d_hidden(5)
             .with_modes(3)
-            .with_t_pred(4)
-            .with_communities(None)
             .with_motion_prior(false)
-            .init(&device);
+            .init(DecoderInputs::new(6, 4), &device);
         let z = Tensor::<3>::random([2, 2, 6], Distribution::Normal(0.0, 1.0), &device);
         let last = Tensor::<3>::random([2, 2, 2], Distribution::Normal(0.0, 1.0), &device);
         let out = dec.forward(
@@ -303,12 +342,14 @@ mod tests {
     fn community_members_share_mode_preferences() {
         let device = device();
         device.seed(62);
-        let mut dec = MultimodalDecoderConfig::new(4)
+        let inputs = DecoderInputs {
+            communities: Some(2),
+            ..DecoderInputs::new(4, 1)
+        };
+        let mut dec = MultimodalDecoderConfig::new()
             .with_d_hidden(4)
             .with_modes(2)
-            .with_t_pred(1)
-            .with_communities(Some(2))
-            .init(&device);
+            .init(inputs, &device);
         let m = Tensor::<2>::from_data(
             TensorData::new(vec![5.0f32, 0.0, 0.0, 5.0], [2, 2]),
             &device,
@@ -348,13 +389,15 @@ mod tests {
         let device = device();
         device.seed(63);
         let (k, tp) = (3, 2);
-        let mut dec = MultimodalDecoderConfig::new(6)
+        let inputs = DecoderInputs {
+            communities: Some(2),
+            d_motion: 4,
+            ..DecoderInputs::new(6, tp)
+        };
+        let mut dec = MultimodalDecoderConfig::new()
             .with_d_hidden(5)
             .with_modes(k)
-            .with_t_pred(tp)
-            .with_communities(Some(2))
-            .with_d_motion(4)
-            .init(&device);
+            .init(inputs, &device);
         let anchors = Anchors {
             modes: k,
             t_pred: tp,
@@ -389,10 +432,9 @@ mod tests {
         }
         // The anchors are frozen: no gradient on an autodiff device.
         let ad = device.autodiff();
-        let dec = MultimodalDecoderConfig::new(6)
+        let dec = MultimodalDecoderConfig::new()
             .with_modes(k)
-            .with_t_pred(tp)
-            .init(&ad);
+            .init(DecoderInputs::new(6, tp), &ad);
         assert!(!dec.anchors.as_ref().unwrap().is_require_grad());
         assert!(dec.head_w1.is_require_grad());
     }

@@ -15,11 +15,38 @@ use burn::prelude::*;
 use crate::mamba::{MambaConfig, MambaLayer};
 use crate::prioritize::Ordering;
 
-/// Configuration of the [`GlobalInteractionScan`].
+/// What mixes information across agents at every step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GlobalInteraction {
+    /// The paper's global interaction scan: a Mamba layer along the prioritized agents, O(N).
+    Scan,
+    /// Multi-head self-attention over the agents, O(N²): the baseline of the latency table
+    /// (not the paper's method; `crate::attention`, built with the `experiments` feature).
+    Attention,
+}
+
+crate::config_enum!(GlobalInteraction { Scan => "scan", Attention => "attention" });
+
+/// Configuration of the global interaction, the `[model.global_scan]` table of a config. The
+/// scan uses the model's mixer ([`init`](Self::init) takes it).
 #[derive(Config, Debug)]
 pub struct GlobalInteractionScanConfig {
-    /// The mixer (its `d_model` is d).
-    pub mamba: MambaConfig,
+    /// The global interaction on (the module ablation's `global_scan` switch).
+    #[config(default = true)]
+    pub enabled: bool,
+    /// What mixes the agents when it is on.
+    #[config(default = "GlobalInteraction::Scan")]
+    pub interaction: GlobalInteraction,
+    /// Heads of the attention baseline (`interaction = Attention`; must divide d).
+    #[config(default = 4)]
+    pub attention_heads: usize,
+}
+
+impl GlobalInteractionScanConfig {
+    /// Whether the model mixes agents at every step with `g` (on, and `interaction` is `g`).
+    pub fn mixes_agents_by(&self, g: GlobalInteraction) -> bool {
+        self.enabled && self.interaction == g
+    }
 }
 
 /// A pre-norm residual Mamba layer run along the agent axis.
@@ -30,10 +57,10 @@ pub struct GlobalInteractionScan {
 }
 
 impl GlobalInteractionScanConfig {
-    /// Builds the scan.
-    pub fn init(&self, device: &Device) -> GlobalInteractionScan {
+    /// Builds the scan with the mixer `mamba` (its `d_model` is d).
+    pub fn init(&self, mamba: &MambaConfig, device: &Device) -> GlobalInteractionScan {
         GlobalInteractionScan {
-            layer: self.mamba.init_layer(device),
+            layer: mamba.init_layer(device),
         }
     }
 }
@@ -62,7 +89,7 @@ mod tests {
         let device = device();
         device.seed(51);
         let scan =
-            GlobalInteractionScanConfig::new(MambaConfig::new(8).with_d_state(4)).init(&device);
+            GlobalInteractionScanConfig::new().init(&MambaConfig::new(8).with_d_state(4), &device);
         let z = Tensor::<4>::random([1, 3, 1, 8], Distribution::Normal(0.0, 1.0), &device);
         let scores =
             Tensor::<3>::from_data(TensorData::new(vec![2.0f32, 0.0, 1.0], [1, 1, 3]), &device);

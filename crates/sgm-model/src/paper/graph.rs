@@ -150,6 +150,15 @@ pub(crate) fn real_pairs(mask: Tensor<2, Bool>) -> Tensor<3, Bool> {
         .bool_and(off_diagonal)
 }
 
+/// `[B, N, T]` of the graph's inputs (`positions` and `velocities` `[B, N, T, 2]`, `mask`
+/// `[B, N]`), checked against each other.
+fn input_dims(positions: &Tensor<4>, velocities: &Tensor<4>, mask: &Tensor<2, Bool>) -> [usize; 3] {
+    let [b, n, t, _] = positions.dims();
+    assert_shape!(velocities, [b, n, t, 2]);
+    assert_shape!(mask, [b, n]);
+    [b, n, t]
+}
+
 /// Finite-difference velocities (design §1): `v_t = (p_t − p_{t−1}) / dt`, and `v_1 = v_2`.
 ///
 /// # Shapes
@@ -256,9 +265,7 @@ impl InteractionGraph {
         velocities: Tensor<4>,
         mask: Tensor<2, Bool>,
     ) -> GraphOutput {
-        let [b, n, t, _] = positions.dims();
-        assert_shape!(velocities, [b, n, t, 2]);
-        assert_shape!(mask, [b, n]);
+        let [b, n, t] = input_dims(&positions, &velocities, &mask);
         let device = positions.device();
         let host = |x: Tensor<4>| -> Vec<f32> {
             x.detach()
@@ -359,9 +366,7 @@ impl InteractionGraph {
         velocities: Tensor<4>,
         mask: Tensor<2, Bool>,
     ) -> GraphOutput {
-        let [b, n, t, _] = positions.dims();
-        assert_shape!(velocities, [b, n, t, 2]);
-        assert_shape!(mask, [b, n]);
+        let [b, n, t] = input_dims(&positions, &velocities, &mask);
         let p = positions.detach().swap_dims(1, 2); // [b, t, n, 2]
         let v = velocities.detach().swap_dims(1, 2);
         let (w, dist) = self.pair_weights(p, v);

@@ -27,12 +27,16 @@ use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use rand_distr::StandardNormal;
 
-/// Configuration of the [`NodePrioritizer`].
+/// Configuration of the [`NodePrioritizer`], the `[model.prioritizer]` table of a config.
 #[derive(Config, Debug)]
 pub struct NodePrioritizerConfig {
     /// Std of the training noise on scores, as a fraction of the scene's score std.
     #[config(default = 0.1)]
     pub perm_noise: f64,
+    /// Noisy orderings averaged at evaluation (1: the noiseless order only; more needs the
+    /// `experiments` feature).
+    #[config(default = 1)]
+    pub eval_orderings: usize,
 }
 
 /// Sorts agents by centrality per step.

@@ -36,11 +36,14 @@ pub enum EdgeToken {
 
 crate::config_enum!(EdgeToken { Scaled => "scaled", Feature => "feature" });
 
-/// Configuration of the [`SocialTriplet`].
+/// Configuration of the [`SocialTriplet`], the `[model.triplet]` table of a config. Its Cycle
+/// Mamba layers use the model's mixer ([`init`](Self::init) takes it).
 #[derive(Config, Debug)]
 pub struct SocialTripletConfig {
-    /// Mixer of every Cycle Mamba layer (its `d_model` is the model width d).
-    pub mamba: MambaConfig,
+    /// The triplet on (the module ablation's `triplet` switch; off: the fused features are the
+    /// projected features, and there is no social gate).
+    #[config(default = true)]
+    pub enabled: bool,
     /// Cycle Mamba layers per branch (paper: 2).
     #[config(default = 2)]
     pub layers: usize,
@@ -83,11 +86,12 @@ pub struct TripletOutput {
 }
 
 impl SocialTripletConfig {
-    /// Builds the triplet.
-    pub fn init(&self, device: &Device) -> SocialTriplet {
-        let d = self.mamba.d_model;
+    /// Builds the triplet, every Cycle Mamba layer with the mixer `mamba` (its `d_model` is
+    /// the model width d).
+    pub fn init(&self, mamba: &MambaConfig, device: &Device) -> SocialTriplet {
+        let d = mamba.d_model;
         let branch = || {
-            CycleMambaConfig::new(self.mamba.clone())
+            CycleMambaConfig::new(mamba.clone())
                 .with_layers(self.layers)
                 .init(device)
         };
@@ -172,10 +176,10 @@ mod tests {
     fn shapes_and_ego_token_reaches_every_agent() {
         let device = device();
         device.seed(31);
-        let cfg = SocialTripletConfig::new(MambaConfig::new(8).with_d_state(4))
+        let triplet = SocialTripletConfig::new()
             .with_layers(1)
-            .with_edge_token(EdgeToken::Scaled);
-        let triplet = cfg.init(&device);
+            .with_edge_token(EdgeToken::Scaled)
+            .init(&MambaConfig::new(8).with_d_state(4), &device);
         let z = Tensor::<4>::random([1, 3, 2, 8], Distribution::Normal(0.0, 1.0), &device);
         let ego = Tensor::<1, Int>::from_data(TensorData::new(vec![0i64], [1]), &device);
         let w = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 0.5, 0.0], [1, 3]), &device);
@@ -210,10 +214,10 @@ mod tests {
         let weights =
             |w: f32| Tensor::<2>::from_data(TensorData::new(vec![1.0f32, w, 0.3], [1, 3]), &device);
         let change = |kind: EdgeToken| {
-            let triplet = SocialTripletConfig::new(MambaConfig::new(8).with_d_state(4))
+            let triplet = SocialTripletConfig::new()
                 .with_layers(1)
                 .with_edge_token(kind)
-                .init(&device);
+                .init(&MambaConfig::new(8).with_d_state(4), &device);
             let a = triplet.forward(z.clone(), ego.clone(), weights(0.5));
             let b = triplet.forward(z.clone(), ego.clone(), weights(2.0));
             let diff = |x: Tensor<4>, y: Tensor<4>| {

@@ -95,10 +95,7 @@ mod tests {
 
     #[test]
     fn selects_the_projections_of_every_mixer_and_nothing_else() {
-        let model = SgmConfig::cpu()
-            .with_d_model(16)
-            .with_d_embed(8)
-            .init(&device());
+        let model = SgmConfig::tiny().init(&device());
         let mut v = Selection {
             rule: HalfMixers {
                 depth: 0,

@@ -35,7 +35,7 @@
 //! # #[allow(deprecated)]
 //! let device = Device::ndarray();
 //! // `Predictor::load("models/zara1", &device)?` for a shipped model; here an untrained one.
-//! let config = SgmConfig::cpu().with_d_model(16).with_d_embed(8).with_modes(3);
+//! let config = SgmConfig::tiny();
 //! let settings = PredictorSettings { robot: Some(0), ..PredictorSettings::default() };
 //! let mut predictor = Predictor::new(config.init(&device), &config, &device, settings);
 //! for k in 0..10 {

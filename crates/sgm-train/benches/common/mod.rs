@@ -1,5 +1,5 @@
 //! What the kernel benches (`gemm`, `scan`) share: their arguments, the timing, the inputs,
-//! the CPU's name, and the block the host mixer hands one thread.
+//! the CPU's name, one thread, and the block the host mixer hands it.
 
 use std::time::Instant;
 
@@ -48,6 +48,21 @@ pub fn cpu_name() -> String {
                 .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
         })
         .unwrap_or_else(|| "unknown CPU".into())
+}
+
+/// Runs every kernel on the calling thread, as one block of the host mixer runs: rayon's
+/// global pool (Burn's CPU backends) gets one thread, and matrixmultiply (NdArray's GEMM), which
+/// reads `MATMUL_NUM_THREADS` at its first call, is told one. Call it first in `main`.
+pub fn one_thread() {
+    // SAFETY: called before any other thread exists to read the environment concurrently.
+    #[allow(unsafe_code)]
+    unsafe {
+        std::env::set_var("MATMUL_NUM_THREADS", "1")
+    };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build_global()
+        .ok();
 }
 
 /// Sequences per block when the host mixer splits `seqs` sequences of `len` tokens on the

@@ -103,7 +103,7 @@ pub fn model_config() -> SgmConfig {
         .with_t_obs(8)
         .with_t_pred(12)
         .with_dt(0.4)
-        .with_perm_noise(0.0)
+        .edited(|c| c.prioritizer.perm_noise = 0.0)
 }
 
 /// A step of the default losses and clip at lr 1e-3 in f32, its permutation noise seeded by
