@@ -146,7 +146,11 @@ fn fitted_anchors_and_their_shares_travel_with_the_checkpoint() {
         modes: k,
         t_pred: tp,
         offsets: (0..k * tp * 2).map(|v| v as f32 * 0.01).collect(),
-        weights: vec![0.4, 0.3, 0.2, 0.1],
+        // Shares k, k − 1, …, 1 over their sum: distinct, and summing to 1.
+        weights: (1..=k)
+            .rev()
+            .map(|w| w as f32 / (k * (k + 1) / 2) as f32)
+            .collect(),
     };
     assert!(model.set_anchors(&anchors));
     let dir = tempfile::tempdir().unwrap();

@@ -538,7 +538,7 @@ mod tests {
     fn keys_set_their_field_nested_ones_keep_their_siblings_and_round_trip() {
         let text = format!(
             "{BASE}[model]\npreset = \"cpu\"\ndecoder = {{ modes = 5 }}\nposition_scale = 2\n\
-             ego = \"most_central\"\ncommunity = {{ kmeans = {{ radius = 2.5 }} }}\n\
+             ego = \"most_central\"\n[model.community]\nkmeans = {{ radius = 2.5 }}\n\
              [model.community.affinity]\nfloor = 0.3\n"
         );
         let f = TrainFile::parse(&text, "x.toml").unwrap();
