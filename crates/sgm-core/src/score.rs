@@ -198,16 +198,16 @@ pub fn score_run(
         compare,
         ..
     } = *options;
+    let run = RunDir::open(dir)?;
     let dataset = match &options.dataset {
         Some(dataset) => dataset.clone(),
-        None => RunDir::open(dir)?.dataset()?.with_context(|| {
+        None => run.dataset()?.with_context(|| {
             format!(
                 "{}: no config.toml, so the dataset is unknown",
                 dir.display()
             )
         })?,
     };
-    let run = RunDir::open(dir)?;
     let windows = dataset
         .load(data_dir, split)
         .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?

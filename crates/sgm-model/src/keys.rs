@@ -120,9 +120,11 @@ impl SgmConfig {
         for (key, value) in keys {
             let target = current_path(key, value);
             leaf_paths(&target, key, value, &mut leaves);
+            // Only a renamed key is laid at a dotted path; a key as written (even one with a
+            // dot in it) is laid at the top, where an unknown one is an error.
             let (parents, last) = match target.rsplit_once('.') {
-                Some((parents, last)) => (Some(parents), last),
-                None => (None, target.as_str()),
+                Some((parents, last)) if target != *key => (Some(parents), last),
+                _ => (None, target.as_str()),
             };
             let mut table = &mut base;
             for part in parents.into_iter().flat_map(|p| p.split('.')) {
@@ -321,6 +323,10 @@ mod tests {
         assert_eq!(
             e(r#"{"triplet": 1}"#),
             "model.triplet: expected a table of its keys"
+        );
+        assert_eq!(
+            e(r#"{"triplet.layers": 3}"#),
+            "model.triplet.layers: unknown key (did you mean `triplet`?)"
         );
     }
 }

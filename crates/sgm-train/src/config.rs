@@ -470,9 +470,17 @@ mod tests {
             "x.toml:6: model.community_kmeans.radius: invalid type: string \"far\", expected f64"
         );
         assert_eq!(
+            error("[model]\ncommunity_kmeans = 2.0\n"),
+            "x.toml:5: model.community_kmeans: expected a table of its keys"
+        );
+        assert_eq!(
             error("[model]\n\nscan = \"fast\"\n"),
             "x.toml:6: model.scan: unknown variant `fast`, expected one of `prefix`, \
              `sequential`, `fused`"
+        );
+        assert_eq!(
+            error("[model]\nd_model = -3\n"),
+            "x.toml:5: model.d_model: invalid value: integer `-3`, expected usize"
         );
         assert_eq!(
             error("[model]\ntriplet_layers = 2\n[model.triplet]\nlayers = 3\n"),
