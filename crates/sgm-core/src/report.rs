@@ -7,49 +7,45 @@ use crate::collision::CollisionRates;
 use crate::community::CommunityScores;
 use crate::metrics::Metrics;
 
-/// Published minADE_20 / minFDE_20 (paper Tables I and II).
+/// Published minADE_20 / minFDE_20 (paper Tables I and II), one row per scene ("average" is
+/// the ETH/UCY mean, "sdd" is SDD in pixels): SGM's (minADE, minFDE), then MART's.
+const PAPER_TABLE: [(&str, [(f64, f64); 2]); 7] = [
+    ("eth", [(0.37, 0.52), (0.35, 0.47)]),
+    ("hotel", [(0.13, 0.21), (0.14, 0.22)]),
+    ("univ", [(0.25, 0.47), (0.25, 0.45)]),
+    ("zara1", [(0.22, 0.35), (0.17, 0.29)]),
+    ("zara2", [(0.20, 0.32), (0.13, 0.22)]),
+    ("average", [(0.23, 0.37), (0.21, 0.33)]),
+    ("sdd", [(5.98, 10.05), (7.43, 11.82)]),
+];
+
+/// One method's column of the paper's tables.
 pub struct Published {
     /// Row label.
     pub method: &'static str,
-    /// (scene, minADE, minFDE); "average" for the ETH/UCY mean, "sdd" for SDD (pixels).
-    pub scores: &'static [(&'static str, f64, f64)],
+    /// Its column in [`PAPER_TABLE`].
+    column: usize,
 }
 
 /// The paper's SGM row ("Ours").
 pub const PAPER_SGM: Published = Published {
     method: "SGM (paper)",
-    scores: &[
-        ("eth", 0.37, 0.52),
-        ("hotel", 0.13, 0.21),
-        ("univ", 0.25, 0.47),
-        ("zara1", 0.22, 0.35),
-        ("zara2", 0.20, 0.32),
-        ("average", 0.23, 0.37),
-        ("sdd", 5.98, 10.05),
-    ],
+    column: 0,
 };
 
 /// MART, the strongest peer in the paper's tables.
 pub const PAPER_MART: Published = Published {
     method: "MART (paper)",
-    scores: &[
-        ("eth", 0.35, 0.47),
-        ("hotel", 0.14, 0.22),
-        ("univ", 0.25, 0.45),
-        ("zara1", 0.17, 0.29),
-        ("zara2", 0.13, 0.22),
-        ("average", 0.21, 0.33),
-        ("sdd", 7.43, 11.82),
-    ],
+    column: 1,
 };
 
 impl Published {
     /// The published (minADE, minFDE) of a scene, if the paper has one.
     pub fn get(&self, scene: &str) -> Option<(f64, f64)> {
-        self.scores
+        PAPER_TABLE
             .iter()
-            .find(|(s, _, _)| *s == scene)
-            .map(|&(_, a, f)| (a, f))
+            .find(|(s, _)| *s == scene)
+            .map(|(_, columns)| columns[self.column])
     }
 }
 
@@ -142,16 +138,18 @@ impl Report {
         self.rows()
             .into_iter()
             .map(|(scene, m, ms)| {
-                vec![
-                    scene.clone(),
-                    format!("{:.3}", m.min_ade),
-                    format!("{:.3}", m.min_fde),
-                    format!("{:.3}", m.ade),
-                    format!("{:.3}", m.fde),
-                    format!("{:.3}", m.medoid_ade),
-                    format!("{:.3}", m.medoid_fde),
-                    format!("{:.3}", m.joint_min_ade),
-                    format!("{:.3}", m.joint_min_fde),
+                let mut row = vec![scene.clone()];
+                row.extend(fixed3([
+                    m.min_ade,
+                    m.min_fde,
+                    m.ade,
+                    m.fde,
+                    m.medoid_ade,
+                    m.medoid_fde,
+                    m.joint_min_ade,
+                    m.joint_min_fde,
+                ]));
+                row.extend([
                     percent(m.collisions, |c| c.col_i),
                     percent(m.collisions, |c| c.col_ii),
                     percent(m.collisions, |c| c.truth),
@@ -160,7 +158,8 @@ impl Report {
                     format!("{ms:.2}"),
                     published(&PAPER_SGM, &scene),
                     published(&PAPER_MART, &scene),
-                ]
+                ]);
+                row
             })
             .collect()
     }
@@ -231,17 +230,11 @@ impl Report {
         for (scene, _, _) in &methods[0].1 {
             for (report, rows) in &methods {
                 if let Some((_, m, _)) = rows.iter().find(|(s, _, _)| s == scene) {
-                    cells.push(vec![
-                        scene.clone(),
-                        report.method.clone(),
-                        report.k.to_string(),
-                        format!("{:.3}", m.min_ade),
-                        format!("{:.3}", m.min_fde),
-                        format!("{:.3}", m.ade),
-                        format!("{:.3}", m.fde),
-                        percent(m.collisions, |c| c.col_i),
-                        percent(m.collisions, |c| c.col_ii),
-                    ]);
+                    let mut row = vec![scene.clone(), report.method.clone(), report.k.to_string()];
+                    row.extend(fixed3([m.min_ade, m.min_fde, m.ade, m.fde]));
+                    row.push(percent(m.collisions, |c| c.col_i));
+                    row.push(percent(m.collisions, |c| c.col_ii));
+                    cells.push(row);
                 }
             }
         }
@@ -318,6 +311,11 @@ impl Report {
             "scenes": scenes, "average": average, "baselines": baselines,
         })
     }
+}
+
+/// Each value with three decimals.
+fn fixed3<const N: usize>(values: [f64; N]) -> [String; N] {
+    values.map(|v| format!("{v:.3}"))
 }
 
 /// A collision rate as a percentage with one decimal, `-` where there is none.

@@ -311,6 +311,11 @@ mod tests {
             .collect()
     }
 
+    /// [`track`] for each of `agents`, all at the same frames.
+    fn tracks(agents: &[i64], frames: &[i64]) -> Vec<Row> {
+        agents.iter().flat_map(|&a| track(a, frames)).collect()
+    }
+
     #[test]
     fn counts_follow_sliding_unique_frames() {
         // 6 frames, T = 3: starts 0..=3, both agents everywhere.
@@ -330,8 +335,7 @@ mod tests {
     #[test]
     fn an_agent_missing_one_frame_is_left_out() {
         let frames: Vec<i64> = (0..5).map(|f| f * 10).collect();
-        let mut rows = track(1, &frames);
-        rows.extend(track(2, &frames));
+        let mut rows = tracks(&[1, 2], &frames);
         rows.extend(track(3, &[0, 10, 30, 40])); // misses 20
         let w = cut(&rows, &spec(2, 1, 1), &src());
         assert_eq!(w.len(), 3);
@@ -356,8 +360,7 @@ mod tests {
     #[test]
     fn unique_mode_spans_gaps_and_grid_mode_does_not() {
         let frames = [0, 10, 20, 100, 110, 120];
-        let mut rows = track(1, &frames);
-        rows.extend(track(2, &frames));
+        let rows = tracks(&[1, 2], &frames);
         let unique = cut(&rows, &spec(2, 1, 2), &src());
         assert_eq!(unique.len(), 4, "Social-GAN cuts across the gap");
         let grid = WindowSpec {
@@ -374,8 +377,7 @@ mod tests {
     fn grid_mode_uses_every_phase_of_dense_tracks() {
         // Annotated every frame, step 2: windows start at every frame.
         let frames: Vec<i64> = (0..7).collect();
-        let mut rows = track(1, &frames);
-        rows.extend(track(2, &frames));
+        let rows = tracks(&[1, 2], &frames);
         let grid = WindowSpec {
             frames: FrameIndexing::Grid { frame_step: 2 },
             ..spec(2, 1, 2)
@@ -392,8 +394,7 @@ mod tests {
     #[test]
     fn skip_strides_window_starts() {
         let frames: Vec<i64> = (0..8).collect();
-        let mut rows = track(1, &frames);
-        rows.extend(track(2, &frames));
+        let rows = tracks(&[1, 2], &frames);
         let s = WindowSpec {
             skip: 3,
             ..spec(2, 1, 2)

@@ -239,35 +239,26 @@ impl Sgm {
         }
     }
 
-    /// The global scan along the agents' ordering.
-    #[cfg(not(feature = "experiments"))]
+    /// The global scan along the agents' ordering; with the `experiments` feature and at eval
+    /// with `eval_orderings` > 1, the mean over that many noisy orderings.
     fn scan_agents(
         &self,
         scan_in_order: impl Fn(Option<u64>, bool) -> Tensor<4>,
         noise_seed: Option<u64>,
-        _device: &Device,
+        #[cfg_attr(not(feature = "experiments"), allow(unused_variables))] device: &Device,
     ) -> Tensor<4> {
-        scan_in_order(noise_seed, false)
-    }
-
-    /// The global scan along the agents' ordering, or at eval with `eval_orderings` > 1 the
-    /// mean over that many noisy orderings.
-    #[cfg(feature = "experiments")]
-    fn scan_agents(
-        &self,
-        scan_in_order: impl Fn(Option<u64>, bool) -> Tensor<4>,
-        noise_seed: Option<u64>,
-        device: &Device,
-    ) -> Tensor<4> {
-        let runs = self.eval_orderings;
-        if runs <= 1 || self.prioritizer.is_training(device) {
-            return scan_in_order(noise_seed, false);
+        #[cfg(feature = "experiments")]
+        {
+            let runs = self.eval_orderings;
+            if runs > 1 && !self.prioritizer.is_training(device) {
+                return (0..runs)
+                    .map(|run| scan_in_order(noise_seed.map(|s| s.wrapping_add(run as u64)), true))
+                    .reduce(|acc, y| acc + y)
+                    .expect("at least two orderings")
+                    / runs as f64;
+            }
         }
-        (0..runs)
-            .map(|run| scan_in_order(noise_seed.map(|s| s.wrapping_add(run as u64)), true))
-            .reduce(|acc, y| acc + y)
-            .expect("at least two orderings")
-            / runs as f64
+        scan_in_order(noise_seed, false)
     }
 
     /// Installs anchors fitted on the training split (see [`crate::anchors`] and

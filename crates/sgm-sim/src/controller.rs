@@ -166,13 +166,16 @@ mod tests {
 
     use super::cruising_robot as robot;
 
+    /// A repulsion of 3 m/s² at contact that falls off over 0.4 m.
+    fn short_range() -> ControllerParams {
+        let mut c = ControllerParams::default();
+        (c.strength, c.range) = (3.0, 0.4);
+        c
+    }
+
     #[test]
     fn repulsion_is_a_at_contact_and_decays_with_range() {
-        let c = ControllerParams {
-            strength: 3.0,
-            range: 0.4,
-            ..Default::default()
-        };
+        let c = short_range();
         let f = c.repulsion(DVec2::ZERO, DVec2::new(0.65, 0.0), 0.65);
         assert!((f - DVec2::new(-3.0, 0.0)).length() < 1e-12, "{f}");
         let g = c.repulsion(DVec2::ZERO, DVec2::new(1.05, 0.0), 0.65);
@@ -198,11 +201,7 @@ mod tests {
     #[test]
     fn a_forecast_into_the_robots_path_pushes_earlier_than_the_present_position() {
         // A pedestrian 3 m to the side, forecast to walk into the robot's path 1 m ahead.
-        let c = ControllerParams {
-            strength: 3.0,
-            range: 0.4,
-            ..Default::default()
-        };
+        let c = short_range();
         let p = Perceived {
             pos: DVec2::new(1.0, 3.0),
             radius: 0.3,

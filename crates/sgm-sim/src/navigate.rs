@@ -818,17 +818,22 @@ mod tests {
         }
     }
 
-    #[test]
-    fn head_on_collisions_are_detected() {
-        // A controller with no repulsion drives straight into a pedestrian walking at it.
-        let cfg = NavConfig {
+    /// A run of `time_limit` seconds whose controller has no repulsion.
+    fn unrepelled(time_limit: f64) -> NavConfig {
+        NavConfig {
             controller: ControllerParams {
                 strength: 0.0,
                 ..Default::default()
             },
-            time_limit: 6.0,
+            time_limit,
             ..Default::default()
-        };
+        }
+    }
+
+    #[test]
+    fn head_on_collisions_are_detected() {
+        // A controller with no repulsion drives straight into a pedestrian walking at it.
+        let cfg = unrepelled(6.0);
         let mut w = scripted();
         w.agents[1] = agent(1, [6.0, 0.0], [-20.0, 0.0], 1.0, false);
         w.agents[1].vel = DVec2::new(-1.0, 0.0);
@@ -851,13 +856,8 @@ mod tests {
         // either): the goal force alone meets the walker; the planner, told the walker's
         // constant-velocity future, steps aside and still reaches the goal.
         let cfg = NavConfig {
-            controller: ControllerParams {
-                strength: 0.0,
-                ..Default::default()
-            },
             steering: Steering::Planner,
-            time_limit: 20.0,
-            ..Default::default()
+            ..unrepelled(20.0)
         };
         let mut w = scripted();
         w.agents[1] = agent(1, [6.0, 0.0], [-20.0, 0.0], 1.0, false);

@@ -244,31 +244,29 @@ impl TrainConfig {
         if self.shards == 0 {
             bail!("train.shards must be at least 1 (1: no data parallelism)");
         }
-        for (name, v) in [
-            ("lr", self.lr),
-            ("clip_norm", self.clip_norm),
-            ("prob_temperature", self.prob_temperature),
-            ("col_distance", self.col_distance),
+        // (key, value, whether 0 is allowed)
+        for (name, v, zero_ok) in [
+            ("lr", self.lr, false),
+            ("clip_norm", self.clip_norm, false),
+            ("prob_temperature", self.prob_temperature, false),
+            ("col_distance", self.col_distance, false),
+            ("min_lr", self.min_lr, true),
+            ("warmup_epochs", self.warmup_epochs, true),
+            ("weight_decay", self.weight_decay, true),
+            ("max_angle_deg", self.max_angle_deg, true),
+            ("lambda_ade", self.lambda_ade, true),
+            ("lambda_fde", self.lambda_fde, true),
+            ("lambda_prob", self.lambda_prob, true),
+            ("lambda_comm", self.lambda_comm, true),
+            ("lambda_top", self.lambda_top, true),
+            ("lambda_col", self.lambda_col, true),
+            ("select_top1_weight", self.select_top1_weight, true),
         ] {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("train.{name} must be a positive number, found {v}");
-            }
-        }
-        for (name, v) in [
-            ("min_lr", self.min_lr),
-            ("warmup_epochs", self.warmup_epochs),
-            ("weight_decay", self.weight_decay),
-            ("max_angle_deg", self.max_angle_deg),
-            ("lambda_ade", self.lambda_ade),
-            ("lambda_fde", self.lambda_fde),
-            ("lambda_prob", self.lambda_prob),
-            ("lambda_comm", self.lambda_comm),
-            ("lambda_top", self.lambda_top),
-            ("lambda_col", self.lambda_col),
-            ("select_top1_weight", self.select_top1_weight),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                bail!("train.{name} must be ≥ 0, found {v}");
+            match (v.is_finite() && v >= 0.0, zero_ok) {
+                (true, true) => {}
+                (true, false) if v > 0.0 => {}
+                (_, false) => bail!("train.{name} must be a positive number, found {v}"),
+                (false, true) => bail!("train.{name} must be ≥ 0, found {v}"),
             }
         }
         if self.min_lr > self.lr {

@@ -170,6 +170,15 @@ mod tests {
         Tensor::from_data(TensorData::new(values, shape), &device())
     }
 
+    /// Random tracks `[2, 3, 4, 2]` drawn from `seed`, and their frames.
+    fn random_frames(seed: u64) -> (Tensor<4>, AgentFrames) {
+        let device = device();
+        device.seed(seed);
+        let obs = Tensor::<4>::random([2, 3, 4, 2], Distribution::Uniform(-3.0, 3.0), &device);
+        let frames = AgentFrames::new(obs.clone(), 1e-4);
+        (obs, frames)
+    }
+
     #[test]
     fn headings_follow_the_last_step_then_the_whole_track_then_x() {
         // Agent 0 walks +y; agent 1 stands still at the last step after walking −x; agent 2
@@ -188,10 +197,8 @@ mod tests {
 
     #[test]
     fn local_and_world_are_inverses_and_the_heading_becomes_x() {
+        let (obs, frames) = random_frames(5);
         let device = device();
-        device.seed(5);
-        let obs = Tensor::<4>::random([2, 3, 4, 2], Distribution::Uniform(-3.0, 3.0), &device);
-        let frames = AgentFrames::new(obs.clone(), 1e-4);
         let q = Tensor::<5>::random([2, 3, 5, 6, 2], Distribution::Normal(0.0, 2.0), &device);
         frames
             .to_world(frames.to_local(q.clone()))
@@ -212,10 +219,8 @@ mod tests {
 
     #[test]
     fn a_selected_frame_broadcasts_over_agents() {
+        let (obs, frames) = random_frames(6);
         let device = device();
-        device.seed(6);
-        let obs = Tensor::<4>::random([2, 3, 4, 2], Distribution::Uniform(-3.0, 3.0), &device);
-        let frames = AgentFrames::new(obs.clone(), 1e-4);
         let index = Tensor::<1, Int>::from_data(TensorData::new(vec![2i64, 0], [2]), &device);
         let ego = frames.select(index);
         assert_eq!(ego.origin.dims(), [2, 1, 2]);

@@ -137,20 +137,11 @@ simd_fn! {
     /// One row of [`conv_silu_forward_into`], compiled for the widest of AVX-512 and AVX2 + FMA
     /// the CPU has.
     fn forward_row(inp: &ConvSlices<'_>, s: ConvDims, w_ki: &[f32], row: usize, u: &mut [f32])
-        => forward_row_impl
-}
-
-#[inline(always)]
-fn forward_row_impl<const FMA: bool>(
-    inp: &ConvSlices<'_>,
-    s: ConvDims,
-    w_ki: &[f32],
-    row: usize,
-    u: &mut [f32],
-) {
-    inp.pre_activation(s, w_ki, row, u);
-    for v in u.iter_mut() {
-        *v *= sigmoid_poly::<FMA>(*v);
+    => fn forward_row_impl<const FMA: bool> {
+        inp.pre_activation(s, w_ki, row, u);
+        for v in u.iter_mut() {
+            *v *= sigmoid_poly::<FMA>(*v);
+        }
     }
 }
 

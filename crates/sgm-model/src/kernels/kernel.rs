@@ -70,14 +70,22 @@ macro_rules! simd_dispatch {
 }
 pub(crate) use simd_dispatch;
 
-/// `fn $name(args…)` whose body is [`simd_dispatch`]`!($body(args…))`: a host kernel's entry
-/// point, written once for all its builds.
+/// `fn $name(args…)`, a host kernel's entry point, and the generic body it dispatches to with
+/// [`simd_dispatch`], `fn $body<const FMA: bool>(args…)` (inlined into each build), with the
+/// arguments written once for both.
 macro_rules! simd_fn {
-    ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?) => $body:ident) => {
+    (
+        $(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident: $ty:ty),* $(,)?)
+        $(#[$body_meta:meta])* => fn $body:ident<const $fma:ident: bool> $block:block
+    ) => {
         $(#[$meta])*
         $vis fn $name($($arg: $ty),*) {
             $crate::kernels::kernel::simd_dispatch!($body($($arg: $ty),*))
         }
+
+        $(#[$body_meta])*
+        #[inline(always)]
+        fn $body<const $fma: bool>($($arg: $ty),*) $block
     };
 }
 pub(crate) use simd_fn;
@@ -443,80 +451,70 @@ simd_fn! {
         h: &mut [f32],
         y: &mut [f32],
         states: RowStates<'_>,
-    ) => forward_row_impl
-}
-
-/// One batch row, state-major: the loops run over the i channels (long, vectorised, no
-/// horizontal sums) with B_t and C_t broadcast, rather than over the n = 16 states of each
-/// channel. Δ is the row's `[l, i]` (after softplus where that applies), `a2_ni` is Aᵀ·log₂e
-/// `[n, i]` ([`decay_rates`]), the output is the one before the gate: `h` `[n, i]` holds h₀
-/// on entry and h_{l−1} on exit; when `states` is given it receives `[h₀, h₁, …, h_{l−1}]`
-/// `[l+1, n, i]` and the decays `[l, n, i]` for the backward.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn forward_row_impl<const FMA: bool>(
-    s: ScanDims,
-    inp: &ScanSlices<'_>,
-    a2_ni: &[f32],
-    delta: &[f32],
-    row: usize,
-    h: &mut [f32],
-    y: &mut [f32],
-    mut states: RowStates<'_>,
-) {
-    let ScanDims { b: _, l, i, n } = s;
-    if let Some((hs, _)) = states.as_mut() {
-        hs[..n * i].copy_from_slice(h);
-    }
-    let mut drive = vec![0.0f32; i];
-    for t in 0..l {
-        let at = (row * l + t) * i;
-        let x_t = &inp.x[at..at + i];
-        let dt_t = &delta[t * i..(t + 1) * i];
-        let bn = (row * l + t) * n;
-        let y_t = &mut y[t * i..(t + 1) * i];
-        for (((dr, yv), &dt), (&xv, &d)) in drive
-            .iter_mut()
-            .zip(y_t.iter_mut())
-            .zip(dt_t)
-            .zip(x_t.iter().zip(inp.d))
-        {
-            *dr = dt * xv;
-            *yv = d * xv;
+    )
+    /// One batch row, state-major: the loops run over the i channels (long, vectorised, no
+    /// horizontal sums) with B_t and C_t broadcast, rather than over the n = 16 states of each
+    /// channel. Δ is the row's `[l, i]` (after softplus where that applies), `a2_ni` is Aᵀ·log₂e
+    /// `[n, i]` ([`decay_rates`]), the output is the one before the gate: `h` `[n, i]` holds h₀
+    /// on entry and h_{l−1} on exit; when `states` is given it receives `[h₀, h₁, …, h_{l−1}]`
+    /// `[l+1, n, i]` and the decays `[l, n, i]` for the backward.
+    #[allow(clippy::too_many_arguments)]
+    => fn forward_row_impl<const FMA: bool> {
+        let mut states = states;
+        let ScanDims { b: _, l, i, n } = s;
+        if let Some((hs, _)) = states.as_mut() {
+            hs[..n * i].copy_from_slice(h);
         }
-        for k in 0..n {
-            let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
-            let a_k = &a2_ni[k * i..(k + 1) * i];
-            let h_k = &mut h[k * i..(k + 1) * i];
-            match states.as_mut() {
-                None => {
-                    for ((((h, yv), &a), &dt), &dr) in h_k
-                        .iter_mut()
-                        .zip(y_t.iter_mut())
-                        .zip(a_k)
-                        .zip(dt_t)
-                        .zip(&drive)
-                    {
-                        *h = madd::<FMA>(exp2_poly::<FMA>(dt * a), *h, dr * bk);
-                        *yv = madd::<FMA>(*h, ck, *yv);
+        let mut drive = vec![0.0f32; i];
+        for t in 0..l {
+            let at = (row * l + t) * i;
+            let x_t = &inp.x[at..at + i];
+            let dt_t = &delta[t * i..(t + 1) * i];
+            let bn = (row * l + t) * n;
+            let y_t = &mut y[t * i..(t + 1) * i];
+            for (((dr, yv), &dt), (&xv, &d)) in drive
+                .iter_mut()
+                .zip(y_t.iter_mut())
+                .zip(dt_t)
+                .zip(x_t.iter().zip(inp.d))
+            {
+                *dr = dt * xv;
+                *yv = d * xv;
+            }
+            for k in 0..n {
+                let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
+                let a_k = &a2_ni[k * i..(k + 1) * i];
+                let h_k = &mut h[k * i..(k + 1) * i];
+                match states.as_mut() {
+                    None => {
+                        for ((((h, yv), &a), &dt), &dr) in h_k
+                            .iter_mut()
+                            .zip(y_t.iter_mut())
+                            .zip(a_k)
+                            .zip(dt_t)
+                            .zip(&drive)
+                        {
+                            *h = madd::<FMA>(exp2_poly::<FMA>(dt * a), *h, dr * bk);
+                            *yv = madd::<FMA>(*h, ck, *yv);
+                        }
                     }
-                }
-                Some((hs, es)) => {
-                    // The same update, keeping each decay and the new state for the backward.
-                    let e_k = &mut es[(t * n + k) * i..(t * n + k + 1) * i];
-                    for (((((h, e), yv), &a), &dt), &dr) in h_k
-                        .iter_mut()
-                        .zip(e_k.iter_mut())
-                        .zip(y_t.iter_mut())
-                        .zip(a_k)
-                        .zip(dt_t)
-                        .zip(&drive)
-                    {
-                        *e = exp2_poly::<FMA>(dt * a);
-                        *h = madd::<FMA>(*e, *h, dr * bk);
-                        *yv = madd::<FMA>(*h, ck, *yv);
+                    Some((hs, es)) => {
+                        // The same update, keeping each decay and the new state for the backward.
+                        let e_k = &mut es[(t * n + k) * i..(t * n + k + 1) * i];
+                        for (((((h, e), yv), &a), &dt), &dr) in h_k
+                            .iter_mut()
+                            .zip(e_k.iter_mut())
+                            .zip(y_t.iter_mut())
+                            .zip(a_k)
+                            .zip(dt_t)
+                            .zip(&drive)
+                        {
+                            *e = exp2_poly::<FMA>(dt * a);
+                            *h = madd::<FMA>(*e, *h, dr * bk);
+                            *yv = madd::<FMA>(*h, ck, *yv);
+                        }
+                        hs[((t + 1) * n + k) * i..((t + 1) * n + k + 1) * i].copy_from_slice(h_k);
                     }
-                    hs[((t + 1) * n + k) * i..((t + 1) * n + k + 1) * i].copy_from_slice(h_k);
                 }
             }
         }
@@ -748,159 +746,149 @@ simd_fn! {
         up: Upstream<'_>,
         out: RowOut<'_>,
         st: &mut BlockState,
-    ) => backward_row_impl
-}
-
-/// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state
-/// k one vectorised pass over the channels, in groups of [`LANES`], that also takes the two
-/// sums over channels (∂B_t, ∂C_t) in as many partial sums and carries g back through the
-/// decay (one pass where there were four, each reading g again). Writes the row's ∂x, ∂Δ,
-/// ∂B, ∂C, ∂h₀ (and ∂z) into `out` and adds its ∂A, ∂D to the block's.
-#[inline(always)]
-fn backward_row_impl<const FMA: bool>(
-    s: ScanDims,
-    inp: &ScanSlices<'_>,
-    rates: Rates<'_>,
-    row: usize,
-    up: Upstream<'_>,
-    out: RowOut<'_>,
-    st: &mut BlockState,
-) {
-    let ScanDims { b: _, l, i, n } = s;
-    let BlockState {
-        hs,
-        es,
-        h,
-        g,
-        delta,
-        y,
-        dy_pre,
-        dtx,
-        qa,
-        gb,
-        da_ni,
-        dd,
-    } = st;
-    // Recompute this row's Δ, states h₀ … h_{l−1}, decays and pre-gate output.
-    inp.row_delta_into(s, row, delta);
-    match inp.h0 {
-        Some(h0) => state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, h),
-        None => h.fill(0.0),
-    }
-    forward_row_impl::<FMA>(s, inp, rates.a2, delta, row, h, y, Some((hs, es)));
-    let a_ni = rates.a;
-    // Through the gate: ∂y_pre and ∂z.
-    let rows = rows_of(s, row);
-    let dy: &[f32] = match (inp.z, out.z) {
-        (Some(z), Some(dz)) => {
-            for (((p, dz), (&gv, &zv)), &yv) in dy_pre
-                .iter_mut()
-                .zip(dz.iter_mut())
-                .zip(up.dy[rows.clone()].iter().zip(&z[rows]))
-                .zip(y.iter())
-            {
-                let sig = sigmoid_fast(zv);
-                *p = gv * zv * sig;
-                *dz = gv * yv * sig * (1.0 + zv * (1.0 - sig));
-            }
-            dy_pre
+    )
+    /// One batch row of the backward, state-major as [`forward_row_impl`]: per step t and state
+    /// k one vectorised pass over the channels, in groups of [`LANES`], that also takes the two
+    /// sums over channels (∂B_t, ∂C_t) in as many partial sums and carries g back through the
+    /// decay (one pass where there were four, each reading g again). Writes the row's ∂x, ∂Δ,
+    /// ∂B, ∂C, ∂h₀ (and ∂z) into `out` and adds its ∂A, ∂D to the block's.
+    => fn backward_row_impl<const FMA: bool> {
+        let ScanDims { b: _, l, i, n } = s;
+        let BlockState {
+            hs,
+            es,
+            h,
+            g,
+            delta,
+            y,
+            dy_pre,
+            dtx,
+            qa,
+            gb,
+            da_ni,
+            dd,
+        } = st;
+        // Recompute this row's Δ, states h₀ … h_{l−1}, decays and pre-gate output.
+        inp.row_delta_into(s, row, delta);
+        match inp.h0 {
+            Some(h0) => state_major_into(&h0[row * i * n..(row + 1) * i * n], i, n, h),
+            None => h.fill(0.0),
         }
-        _ => &up.dy[rows],
-    };
-
-    // g = ∂L/∂h, state-major [n, i]; ∂A accumulated as [n, i].
-    match up.dh_last {
-        Some(dh) => state_major_into(&dh[row * i * n..(row + 1) * i * n], i, n, g),
-        None => g.fill(0.0),
-    }
-    for t in (0..l).rev() {
-        let at = t * i;
-        let x_t = &inp.x[row * l * i + at..row * l * i + at + i];
-        let dt_t = &delta[at..at + i];
-        let dy_t = &dy[at..at + i];
-        let bn = (row * l + t) * n;
-        for ((d, &x), &dt) in dtx.iter_mut().zip(x_t).zip(dt_t) {
-            *d = dt * x;
-        }
-        qa.fill(0.0);
-        gb.fill(0.0);
-        for k in 0..n {
-            let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
-            let off = (t * n + k) * i;
-            let e_k = &es[off..off + i];
-            let h_prev = &hs[off..off + i];
-            let h_t = &hs[off + n * i..off + n * i + i];
-            let a_k = &a_ni[k * i..(k + 1) * i];
-            let g_k = &mut g[k * i..(k + 1) * i];
-            let da_k = &mut da_ni[k * i..(k + 1) * i];
-            // One pass over the channels: g ← ∂L/∂h_t; q = g ⊙ e_t ⊙ h_{t−1}; the per-channel
-            // accumulations; the two sums over channels, ∂B_t = ⟨Δx, g⟩ and ∂C_t = ⟨∂y, h_t⟩,
-            // in [`LANES`] partial sums; and g ← g ⊙ e_t (∂L/∂h_{t−1}).
-            let mut sum_b = [0.0f32; LANES];
-            let mut sum_c = [0.0f32; LANES];
-            let groups = i / LANES;
-            for group in 0..groups {
-                let at = group * LANES..(group + 1) * LANES;
-                // The written streams as local arrays, so that the compiler sees no aliasing
-                // and vectorises the group.
-                let mut g = lanes(&g_k[at.clone()]);
-                let mut da = lanes(&da_k[at.clone()]);
-                let mut q_a = lanes(&qa[at.clone()]);
-                let mut g_b = lanes(&gb[at.clone()]);
-                let (dyv, e, hp, ht) = (
-                    lanes(&dy_t[at.clone()]),
-                    lanes(&e_k[at.clone()]),
-                    lanes(&h_prev[at.clone()]),
-                    lanes(&h_t[at.clone()]),
-                );
-                let (a, dt, dx) = (
-                    lanes(&a_k[at.clone()]),
-                    lanes(&dt_t[at.clone()]),
-                    lanes(&dtx[at.clone()]),
-                );
-                for j in 0..LANES {
-                    let gv = madd::<FMA>(dyv[j], ck, g[j]);
-                    let q = gv * e[j] * hp[j];
-                    da[j] = madd::<FMA>(dt[j], q, da[j]);
-                    q_a[j] = madd::<FMA>(q, a[j], q_a[j]);
-                    g_b[j] = madd::<FMA>(gv, bk, g_b[j]);
-                    sum_b[j] = madd::<FMA>(dx[j], gv, sum_b[j]);
-                    sum_c[j] = madd::<FMA>(dyv[j], ht[j], sum_c[j]);
-                    g[j] = gv * e[j];
+        forward_row_impl::<FMA>(s, inp, rates.a2, delta, row, h, y, Some((hs, es)));
+        let a_ni = rates.a;
+        // Through the gate: ∂y_pre and ∂z.
+        let rows = rows_of(s, row);
+        let dy: &[f32] = match (inp.z, out.z) {
+            (Some(z), Some(dz)) => {
+                for (((p, dz), (&gv, &zv)), &yv) in dy_pre
+                    .iter_mut()
+                    .zip(dz.iter_mut())
+                    .zip(up.dy[rows.clone()].iter().zip(&z[rows]))
+                    .zip(y.iter())
+                {
+                    let sig = sigmoid_fast(zv);
+                    *p = gv * zv * sig;
+                    *dz = gv * yv * sig * (1.0 + zv * (1.0 - sig));
                 }
-                g_k[at.clone()].copy_from_slice(&g);
-                da_k[at.clone()].copy_from_slice(&da);
-                qa[at.clone()].copy_from_slice(&q_a);
-                gb[at].copy_from_slice(&g_b);
+                dy_pre
             }
-            let (mut tail_b, mut tail_c) = (0.0f32, 0.0f32);
-            for c in groups * LANES..i {
-                let gv = madd::<FMA>(dy_t[c], ck, g_k[c]);
-                let q = gv * e_k[c] * h_prev[c];
-                da_k[c] = madd::<FMA>(dt_t[c], q, da_k[c]);
-                qa[c] = madd::<FMA>(q, a_k[c], qa[c]);
-                gb[c] = madd::<FMA>(gv, bk, gb[c]);
-                tail_b = madd::<FMA>(dtx[c], gv, tail_b);
-                tail_c = madd::<FMA>(dy_t[c], h_t[c], tail_c);
-                g_k[c] = gv * e_k[c];
+            _ => &up.dy[rows],
+        };
+
+        // g = ∂L/∂h, state-major [n, i]; ∂A accumulated as [n, i].
+        match up.dh_last {
+            Some(dh) => state_major_into(&dh[row * i * n..(row + 1) * i * n], i, n, g),
+            None => g.fill(0.0),
+        }
+        for t in (0..l).rev() {
+            let at = t * i;
+            let x_t = &inp.x[row * l * i + at..row * l * i + at + i];
+            let dt_t = &delta[at..at + i];
+            let dy_t = &dy[at..at + i];
+            let bn = (row * l + t) * n;
+            for ((d, &x), &dt) in dtx.iter_mut().zip(x_t).zip(dt_t) {
+                *d = dt * x;
             }
-            out.b[t * n + k] = sum_b.iter().sum::<f32>() + tail_b;
-            out.c[t * n + k] = sum_c.iter().sum::<f32>() + tail_c;
+            qa.fill(0.0);
+            gb.fill(0.0);
+            for k in 0..n {
+                let (bk, ck) = (inp.b[bn + k], inp.c[bn + k]);
+                let off = (t * n + k) * i;
+                let e_k = &es[off..off + i];
+                let h_prev = &hs[off..off + i];
+                let h_t = &hs[off + n * i..off + n * i + i];
+                let a_k = &a_ni[k * i..(k + 1) * i];
+                let g_k = &mut g[k * i..(k + 1) * i];
+                let da_k = &mut da_ni[k * i..(k + 1) * i];
+                // One pass over the channels: g ← ∂L/∂h_t; q = g ⊙ e_t ⊙ h_{t−1}; the per-channel
+                // accumulations; the two sums over channels, ∂B_t = ⟨Δx, g⟩ and ∂C_t = ⟨∂y, h_t⟩,
+                // in [`LANES`] partial sums; and g ← g ⊙ e_t (∂L/∂h_{t−1}).
+                let mut sum_b = [0.0f32; LANES];
+                let mut sum_c = [0.0f32; LANES];
+                let groups = i / LANES;
+                for group in 0..groups {
+                    let at = group * LANES..(group + 1) * LANES;
+                    // The written streams as local arrays, so that the compiler sees no aliasing
+                    // and vectorises the group.
+                    let mut g = lanes(&g_k[at.clone()]);
+                    let mut da = lanes(&da_k[at.clone()]);
+                    let mut q_a = lanes(&qa[at.clone()]);
+                    let mut g_b = lanes(&gb[at.clone()]);
+                    let (dyv, e, hp, ht) = (
+                        lanes(&dy_t[at.clone()]),
+                        lanes(&e_k[at.clone()]),
+                        lanes(&h_prev[at.clone()]),
+                        lanes(&h_t[at.clone()]),
+                    );
+                    let (a, dt, dx) = (
+                        lanes(&a_k[at.clone()]),
+                        lanes(&dt_t[at.clone()]),
+                        lanes(&dtx[at.clone()]),
+                    );
+                    for j in 0..LANES {
+                        let gv = madd::<FMA>(dyv[j], ck, g[j]);
+                        let q = gv * e[j] * hp[j];
+                        da[j] = madd::<FMA>(dt[j], q, da[j]);
+                        q_a[j] = madd::<FMA>(q, a[j], q_a[j]);
+                        g_b[j] = madd::<FMA>(gv, bk, g_b[j]);
+                        sum_b[j] = madd::<FMA>(dx[j], gv, sum_b[j]);
+                        sum_c[j] = madd::<FMA>(dyv[j], ht[j], sum_c[j]);
+                        g[j] = gv * e[j];
+                    }
+                    g_k[at.clone()].copy_from_slice(&g);
+                    da_k[at.clone()].copy_from_slice(&da);
+                    qa[at.clone()].copy_from_slice(&q_a);
+                    gb[at].copy_from_slice(&g_b);
+                }
+                let (mut tail_b, mut tail_c) = (0.0f32, 0.0f32);
+                for c in groups * LANES..i {
+                    let gv = madd::<FMA>(dy_t[c], ck, g_k[c]);
+                    let q = gv * e_k[c] * h_prev[c];
+                    da_k[c] = madd::<FMA>(dt_t[c], q, da_k[c]);
+                    qa[c] = madd::<FMA>(q, a_k[c], qa[c]);
+                    gb[c] = madd::<FMA>(gv, bk, gb[c]);
+                    tail_b = madd::<FMA>(dtx[c], gv, tail_b);
+                    tail_c = madd::<FMA>(dy_t[c], h_t[c], tail_c);
+                    g_k[c] = gv * e_k[c];
+                }
+                out.b[t * n + k] = sum_b.iter().sum::<f32>() + tail_b;
+                out.c[t * n + k] = sum_c.iter().sum::<f32>() + tail_c;
+            }
+            for c in 0..i {
+                out.delta[at + c] = x_t[c] * gb[c] + qa[c];
+                out.x[at + c] = dy_t[c] * inp.d[c] + dt_t[c] * gb[c];
+                dd[c] += dy_t[c] * x_t[c];
+            }
         }
-        for c in 0..i {
-            out.delta[at + c] = x_t[c] * gb[c] + qa[c];
-            out.x[at + c] = dy_t[c] * inp.d[c] + dt_t[c] * gb[c];
-            dd[c] += dy_t[c] * x_t[c];
+        if inp.softplus {
+            // ∂raw = ∂Δ · softplus'(raw) = ∂Δ · σ(raw).
+            for (d, &raw) in out.delta.iter_mut().zip(&inp.delta[rows_of(s, row)]) {
+                *d *= sigmoid_fast(raw);
+            }
         }
-    }
-    if inp.softplus {
-        // ∂raw = ∂Δ · softplus'(raw) = ∂Δ · σ(raw).
-        for (d, &raw) in out.delta.iter_mut().zip(&inp.delta[rows_of(s, row)]) {
-            *d *= sigmoid_fast(raw);
+        if let Some(dh0) = out.h0 {
+            transpose_into(g, n, i, dh0);
         }
-    }
-    if let Some(dh0) = out.h0 {
-        transpose_into(g, n, i, dh0);
     }
 }
 

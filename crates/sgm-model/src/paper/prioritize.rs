@@ -263,6 +263,16 @@ mod tests {
     use super::*;
     use crate::mamba::scan::tests::device;
 
+    fn floats<const D: usize>(values: Vec<f32>, shape: [usize; D], device: &Device) -> Tensor<D> {
+        Tensor::from_data(TensorData::new(values, shape), device)
+    }
+
+    /// A one-scene mask `[1, n]`.
+    fn present(values: Vec<bool>, device: &Device) -> Tensor<2, Bool> {
+        let n = values.len();
+        Tensor::from_data(TensorData::new(values, [1, n]), device)
+    }
+
     fn ints(t: Tensor<3, Int>) -> Vec<i64> {
         t.into_data().convert::<i64>().try_to_vec::<i64>().unwrap()
     }
@@ -270,21 +280,12 @@ mod tests {
     #[test]
     fn ascending_with_padding_last_and_inverse_restores() {
         let device = device();
-        let scores = Tensor::<3>::from_data(
-            TensorData::new(vec![3.0f32, 0.5, 9.0, 1.0], [1, 1, 4]),
-            &device,
-        );
-        let mask = Tensor::<2, Bool>::from_data(
-            TensorData::new(vec![true, true, false, true], [1, 4]),
-            &device,
-        );
+        let scores = floats(vec![3.0f32, 0.5, 9.0, 1.0], [1, 1, 4], &device);
+        let mask = present(vec![true, true, false, true], &device);
         let p = NodePrioritizerConfig::new().init();
         let o = p.order(scores, mask, None);
         assert_eq!(ints(o.order.clone()), vec![1, 3, 0, 2]);
-        let x = Tensor::<4>::from_data(
-            TensorData::new(vec![10.0f32, 11.0, 12.0, 13.0], [1, 1, 4, 1]),
-            &device,
-        );
+        let x = floats(vec![10.0f32, 11.0, 12.0, 13.0], [1, 1, 4, 1], &device);
         let seq: Vec<f32> = o.apply(x.clone()).into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(seq, vec![11.0, 13.0, 10.0, 12.0]);
         o.restore(o.apply(x.clone()))
@@ -297,13 +298,11 @@ mod tests {
         let device = device();
         // Agents 0,2 in community 1 (scores 5, 6), agents 1,3 in community 0 (scores 1, 9):
         // community means 5.5 vs 5 → community 0 first: [1, 3] then [0, 2].
-        let scores = Tensor::<3>::from_data(
-            TensorData::new(vec![5.0f32, 1.0, 6.0, 9.0], [1, 1, 4]),
-            &device,
-        );
-        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 4], [1, 4]), &device);
-        let s = Tensor::<3>::from_data(
-            TensorData::new(vec![0.1f32, 0.9, 0.8, 0.2, 0.3, 0.7, 0.6, 0.4], [1, 4, 2]),
+        let scores = floats(vec![5.0f32, 1.0, 6.0, 9.0], [1, 1, 4], &device);
+        let mask = present(vec![true; 4], &device);
+        let s = floats(
+            vec![0.1f32, 0.9, 0.8, 0.2, 0.3, 0.7, 0.6, 0.4],
+            [1, 4, 2],
             &device,
         );
         let o = NodePrioritizerConfig::new()
@@ -322,13 +321,10 @@ mod tests {
         // Agents 0 and 1 differ by float rounding (a two-person scene's equal degrees), either
         // way round: both orders put agent 0 first. Agent 2 is a real 1e-3 ahead of them.
         let device = device();
-        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 4], [1, 4]), &device);
+        let mask = present(vec![true; 4], &device);
         let p = NodePrioritizerConfig::new().init();
         for (a, b) in [(0.7f32, 0.700_000_1), (0.700_000_1, 0.7)] {
-            let scores = Tensor::<3>::from_data(
-                TensorData::new(vec![a, b, 0.699, 0.701], [1, 1, 4]),
-                &device,
-            );
+            let scores = floats(vec![a, b, 0.699, 0.701], [1, 1, 4], &device);
             let o = p.order(scores.clone(), mask.clone(), None);
             assert_eq!(ints(o.order.clone()), vec![2, 0, 1, 3], "{a} {b}");
             assert_eq!(ints(o.inverse), vec![1, 2, 0, 3]);
@@ -338,19 +334,14 @@ mod tests {
             assert_eq!(ints(o.order), vec![2, 0, 1, 3], "chunked {a} {b}");
         }
         // Two communities whose means tie within the grid: the one with the lower index first.
-        let scores = Tensor::<3>::from_data(
-            TensorData::new(vec![0.5f32, 0.500_000_1], [1, 1, 2]),
-            &device,
-        );
-        let mask2 = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 2], [1, 2]), &device);
-        let s = Tensor::<3>::from_data(
-            TensorData::new(vec![0.0f32, 1.0, 1.0, 0.0], [1, 2, 2]),
-            &device,
-        );
+        let scores = floats(vec![0.5f32, 0.500_000_1], [1, 1, 2], &device);
+        let mask2 = present(vec![true; 2], &device);
+        let s = floats(vec![0.0f32, 1.0, 1.0, 0.0], [1, 2, 2], &device);
         let o = p.order(scores, mask2, Some(s));
         assert_eq!(ints(o.order), vec![1, 0], "community 0 (agent 1) first");
-        let many = Tensor::<3>::from_data(
-            TensorData::new(vec![3.0f32, 3.0, 1.0, 3.000_01, 2.0, 1.0], [1, 1, 6]),
+        let many = floats(
+            vec![3.0f32, 3.0, 1.0, 3.000_01, 2.0, 1.0],
+            [1, 1, 6],
             &device,
         );
         let mut ranks = ints(tie_ranks(many));
@@ -363,17 +354,16 @@ mod tests {
     fn noise_only_in_training() {
         let device = device();
         let p = NodePrioritizerConfig::new().init();
-        let scores =
-            Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 1, 3]), &device);
-        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &device);
+        let scores = floats(vec![1.0f32, 2.0, 3.0], [1, 1, 3], &device);
+        let mask = present(vec![true; 3], &device);
         // A plain (non-autodiff) device is evaluation: scores untouched.
         p.perturb(scores.clone(), mask.clone(), false, None)
             .into_data()
             .assert_eq(&scores.clone().into_data(), true);
         let ad = device.autodiff();
         ad.seed(3);
-        let s_ad = Tensor::<3>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 1, 3]), &ad);
-        let m_ad = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &ad);
+        let s_ad = floats(vec![1.0f32, 2.0, 3.0], [1, 1, 3], &ad);
+        let m_ad = present(vec![true; 3], &ad);
         let noisy = p.perturb(s_ad.clone(), m_ad, false, None);
         let diff = (noisy - s_ad).abs().max().into_scalar::<f32>();
         // std of scores is 0.816, noise std 0.08: non-zero but small.
@@ -385,11 +375,8 @@ mod tests {
     fn seeded_noise_ignores_the_device_generator() {
         let ad = device().autodiff();
         let p = NodePrioritizerConfig::new().init();
-        let scores = Tensor::<3>::from_data(
-            TensorData::new(vec![1.0f32, 2.0, 3.0, 5.0, 4.0, 0.0], [1, 2, 3]),
-            &ad,
-        );
-        let mask = Tensor::<2, Bool>::from_data(TensorData::new(vec![true; 3], [1, 3]), &ad);
+        let scores = floats(vec![1.0f32, 2.0, 3.0, 5.0, 4.0, 0.0], [1, 2, 3], &ad);
+        let mask = present(vec![true; 3], &ad);
         let draw = |device_seed: u64, seed: u64| {
             ad.seed(device_seed);
             p.perturb(scores.clone(), mask.clone(), false, Some(seed))

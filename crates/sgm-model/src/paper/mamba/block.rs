@@ -611,6 +611,14 @@ mod tests {
         MambaConfig::new(8).with_d_state(4).with_d_conv(3)
     }
 
+    /// The device seeded with `seed`, and a [`small`] block drawn from it.
+    fn small_block(seed: u64) -> (Device, MambaBlock) {
+        let device = device();
+        device.seed(seed);
+        let block = small().init(&device);
+        (device, block)
+    }
+
     /// The host pass ([`HostMixer`](crate::kernels::host_mixer::HostMixer)) on a plain device
     /// (ndarray, and flex where it is built) equals the tensor route (the same parameters
     /// under autodiff with `fused_mixer` off), for a plain forward and a cycle, with
@@ -757,9 +765,7 @@ mod tests {
     #[test]
     fn forward_continues_from_a_state() {
         // forward(x[..5]) then forward_with_state(x[5..]) = forward(x).
-        let device = device();
-        device.seed(4);
-        let block = small().init(&device);
+        let (device, block) = small_block(4);
         let x = Tensor::<3>::random([1, 9, 8], Distribution::Normal(0.0, 1.0), &device);
         let whole = block.forward(x.clone());
         let (head, state) = block.forward_with_state(x.clone().narrow(1, 0, 5), None);
@@ -772,9 +778,7 @@ mod tests {
     #[test]
     fn conv_and_block_are_causal() {
         // Changing inputs after t leaves outputs up to t untouched.
-        let device = device();
-        device.seed(5);
-        let block = small().init(&device);
+        let (device, block) = small_block(5);
         let x = Tensor::<3>::random([1, 6, 8], Distribution::Normal(0.0, 1.0), &device);
         let noise = Tensor::<3>::random([1, 3, 8], Distribution::Normal(0.0, 5.0), &device);
         let x2 = Tensor::cat(vec![x.clone().narrow(1, 0, 3), noise], 1);
