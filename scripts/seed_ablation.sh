@@ -12,6 +12,9 @@
 #   RUNS=elsewhere scripts/seed_ablation.sh configs/collision
 #   NO_BUILD=1 CARGO_TARGET_DIR=... scripts/seed_ablation.sh ...  # binaries built elsewhere
 #   TRAIN_THREADS=1 ...                                 # threads per run (default: all cores)
+#   ONLY="off" scripts/seed_ablation.sh configs/collision  # only these configs of the set
+#   EVAL_ARGS="--scene-modes" EVAL_JSON=test_scene_modes.json scripts/seed_ablation.sh ...
+#                                   # score the same runs another way (finished runs are kept)
 #
 # The seeds are the outer loop, so an ablation cut short has every config at its first seeds.
 # An interrupted run resumes from its last checkpoint when the script is run again, and a
@@ -27,6 +30,9 @@ dir="${dir%/}"
 configs=("$dir"/*.toml)
 [[ -e "${configs[0]}" ]] || { echo "$0: $dir holds no *.toml" >&2; exit 2; }
 seeds="${SEEDS:-42 43 44}"
+# Extra sgm-eval arguments, and the file each run's scores go to (test.json by default).
+read -r -a eval_args <<< "${EVAL_ARGS:-}"
+eval_json="${EVAL_JSON:-test.json}"
 runs="${RUNS:-runs/$(basename "$dir")}"
 bin="${CARGO_TARGET_DIR:-target}/release"
 threads=()
@@ -38,7 +44,11 @@ fi
 if [[ -z "${NO_BUILD:-}" ]]; then cargo build --release --locked --workspace; fi
 mkdir -p "$runs"
 names=()
-for config in "${configs[@]}"; do names+=("$(basename "$config" .toml)"); done
+for config in "${configs[@]}"; do
+    name="$(basename "$config" .toml)"
+    if [[ -z "${ONLY:-}" || " $ONLY " == *" $name "* ]]; then names+=("$name"); fi
+done
+[[ ${#names[@]} -gt 0 ]] || { echo "$0: ONLY=$ONLY names no config of $dir" >&2; exit 2; }
 
 for seed in $seeds; do
     for name in "${names[@]}"; do
@@ -48,13 +58,14 @@ for seed in $seeds; do
         "${threads[@]}" "$bin/sgm-train" --config "$dir/$name.toml" --out "$out" --seed "$seed" \
             --resume --quiet
         echo "== $(basename "$out") took $(( $(date +%s) - start )) s"
-        "${threads[@]}" "$bin/sgm-eval" --checkpoint "$out" --json "$out/test.json" > /dev/null
+        "${threads[@]}" "$bin/sgm-eval" --checkpoint "$out" "${eval_args[@]}" \
+            --json "$out/$eval_json" > /dev/null
     done
 done
 
-python3 - "$runs" "${names[*]}" $seeds <<'EOF'
+python3 - "$runs" "$eval_json" "${names[*]}" $seeds <<'EOF'
 import csv, json, os, statistics, sys
-runs, names, seeds = sys.argv[1], sys.argv[2].split(), sys.argv[3:]
+runs, eval_json, names, seeds = sys.argv[1], sys.argv[2], sys.argv[3].split(), sys.argv[4:]
 
 def stat(values, scale=1.0, digits=3):
     v = [x * scale for x in values]
@@ -74,7 +85,7 @@ reports, per_config = None, {}
 for name in names:
     rows, seconds = [], []
     for seed in seeds:
-        d = json.load(open(f"{runs}/{name}_seed{seed}/test.json"))
+        d = json.load(open(f"{runs}/{name}_seed{seed}/{eval_json}"))
         reports = reports or d
         rows.append(d["average"])
         with open(f"{runs}/{name}_seed{seed}/metrics.csv") as f:

@@ -28,6 +28,7 @@ pub mod forecast;
 pub mod metrics;
 pub mod report;
 pub mod run;
+pub mod scene_modes;
 pub mod score;
 pub mod shipped;
 

@@ -23,6 +23,7 @@ use crate::forecast::{Evaluation, Forecaster, WindowForecast, evaluate};
 use crate::metrics::AgentErrors;
 use crate::report::{Report, SceneResult};
 use crate::run::{RunDir, check_windowing};
+use crate::scene_modes::{SceneModes, SceneModesConfig};
 
 /// A table built scene by scene: the forecaster's row for each scene and, on the same windows,
 /// one row per baseline.
@@ -165,6 +166,10 @@ pub struct ScoreOptions {
     pub split: Split,
     /// The model's most probable modes to score; `None` (the default): all it has.
     pub k: Option<usize>,
+    /// Pick the model's most probable modes with the scene-modes rule
+    /// ([`crate::scene_modes`]), and score CVM-S with it too where `compare` asks for CVM-S.
+    /// Default `None`: each agent's own most probable mode.
+    pub scene_modes: Option<SceneModesConfig>,
     /// Windows per forward pass. Default 64.
     pub batch_size: usize,
     /// Score CVM and CVM-S (K = the modes scored) on the same windows. Default false.
@@ -177,6 +182,7 @@ impl Default for ScoreOptions {
             dataset: None,
             split: Split::Test,
             k: None,
+            scene_modes: None,
             batch_size: 64,
             compare: false,
         }
@@ -212,7 +218,7 @@ pub fn score_run(
         .load(data_dir, split)
         .with_context(|| format!("loading {} {}", dataset.scene_label(), split.name()))?
         .windows;
-    let (config, mut f) = run.forecaster(device, k)?;
+    let (config, f) = run.forecaster(device, k)?;
     check_windowing(
         &config,
         &run.model_dir.display().to_string(),
@@ -220,15 +226,26 @@ pub fn score_run(
         &format!("{} {}", dataset.scene_label(), split.name()),
     )?;
     let params = f.inner.model.num_params();
+    let k = f.k;
     let mut baselines = if compare {
-        standard_baselines(f.k)
+        standard_baselines(k)
     } else {
         Vec::new()
     };
-    let mut table = ReportBuilder::new(f.k);
+    let mut f: Box<dyn Forecaster> = match options.scene_modes {
+        Some(rule) => {
+            if compare {
+                let cvm_s = Box::new(ConstantVelocity::cvm_s(k, CVM_S_SEED));
+                baselines.push(Box::new(SceneModes::new(cvm_s, rule)));
+            }
+            Box::new(SceneModes::new(Box::new(f), rule))
+        }
+        None => Box::new(f),
+    };
+    let mut table = ReportBuilder::new(k);
     table.scene(
         &dataset.scene_label(),
-        &mut f,
+        f.as_mut(),
         &mut baselines,
         &windows,
         batch_size,

@@ -8,6 +8,7 @@
 //! sgm-eval --dataset sim                      # runs/sim on the simulated test split
 //! sgm-eval --scene all --baseline cvm-s       # no checkpoint
 //! sgm-eval --scene all --baseline cv-anchors  # anchors fitted on each scene's train split
+//! sgm-eval --scene all --scene-modes         # most probable modes that do not collide
 //! sgm-eval --checkpoint runs/x --json r.json --export-predictions p.csv
 //! sgm-eval --ablation runs/ablation --markdown  # the two ablation tables (scripts/ablation.sh)
 //! sgm-eval --flow runs/a,runs/b               # how far neighbours move each forecast
@@ -17,6 +18,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
+use sgm_core::scene_modes::{SceneModes, SceneModesConfig};
 use sgm_core::{ConstantVelocity, Forecaster, ReportBuilder, RunDir, device};
 use sgm_data::{
     DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split, Window, data_dir,
@@ -95,6 +97,15 @@ struct Args {
     /// Windows per forward pass.
     #[arg(long, default_value_t = 64)]
     batch_size: usize,
+    /// Pick each agent's most probable mode so that the scene's most probable modes do not
+    /// walk through each other (a decoding rule, not in the paper), for the model and for an
+    /// extra CVM-S row; the K modes and minADE / minFDE stay as they are.
+    #[arg(long)]
+    scene_modes: bool,
+    /// With --scene-modes: the least probability a mode may have, as a share of the agent's
+    /// top one, to be picked in its place.
+    #[arg(long, default_value_t = SceneModesConfig::default().min_ratio, requires = "scene_modes")]
+    scene_min_ratio: f32,
     /// Seed of CVM-S.
     #[arg(long, default_value_t = sgm_core::baselines::CVM_S_SEED)]
     seed: u64,
@@ -128,6 +139,14 @@ struct Args {
 }
 
 impl Args {
+    /// The scene-modes rule, when `--scene-modes` asks for it.
+    fn scene_modes(&self) -> Option<SceneModesConfig> {
+        self.scene_modes.then(|| SceneModesConfig {
+            min_ratio: self.scene_min_ratio,
+            ..SceneModesConfig::default()
+        })
+    }
+
     /// The dataset asked for, or ETH/UCY.
     fn dataset_name(&self) -> DatasetName {
         self.dataset.unwrap_or(DatasetName::EthUcy)
@@ -305,6 +324,9 @@ fn run() -> Result<()> {
     let mut table = ReportBuilder::new(args.k);
     for scene in scenes(&args)? {
         let (mut f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
+        if let Some(rule) = args.scene_modes() {
+            f = Box::new(SceneModes::new(f, rule));
+        }
         let method = f.name();
         let windows = load_windows(&dataset, &data, split)?;
         if let Some(cfg) = &model_cfg {
@@ -320,6 +342,13 @@ fn run() -> Result<()> {
             .iter()
             .map(|&b| baseline(b, &args, &dataset, &data))
             .collect::<Result<Vec<_>>>()?;
+        if let Some(rule) = args
+            .scene_modes()
+            .filter(|_| compare.contains(&Baseline::CvmS))
+        {
+            let cvm_s = baseline(Baseline::CvmS, &args, &dataset, &data)?;
+            baselines.push(Box::new(SceneModes::new(cvm_s, rule)));
+        }
         let mut kept = std::collections::BTreeMap::new();
         let eval = table.scene(
             &scene,

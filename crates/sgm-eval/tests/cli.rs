@@ -48,6 +48,14 @@ fn toy_run(dir: &Path) -> SgmConfig {
     tiny_run(dir, "toy", 4, 3)
 }
 
+/// A temporary directory holding a [`toy_run`], and the path of a JSON report inside it.
+fn toy_dir() -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    toy_run(dir.path());
+    let json = dir.path().join("r.json");
+    (dir, json)
+}
+
 fn sgm_eval(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_sgm-eval"))
         .args(args)
@@ -82,10 +90,8 @@ fn sgm_eval_json(args: &[&str], json: &Path) -> (String, serde_json::Value) {
 
 #[test]
 fn evaluates_a_run_and_exports_every_prediction() {
-    let dir = tempfile::tempdir().unwrap();
-    toy_run(dir.path());
+    let (dir, json) = toy_dir();
     let d = dir.path().to_str().unwrap();
-    let json = dir.path().join("r.json");
     let csv = dir.path().join("p.csv");
     let (stdout, report) = sgm_eval_json(
         &[
@@ -183,6 +189,51 @@ fn evaluates_a_run_and_exports_every_prediction() {
     // --k 2 keeps the two most probable modes.
     let out = sgm_eval(&["--checkpoint", d, "--data-dir", d, "--k", "2", "--markdown"]);
     assert!(String::from_utf8_lossy(&out.stdout).contains("minADE_2"));
+}
+
+#[test]
+fn scene_modes_rescore_the_most_probable_modes_and_add_a_cvm_s_row() {
+    let (dir, json) = toy_dir();
+    let d = dir.path().to_str().unwrap();
+    let (_, plain) = sgm_eval_json(&["--checkpoint", d, "--data-dir", d], &json);
+    let (stdout, report) = sgm_eval_json(
+        &["--checkpoint", d, "--data-dir", d, "--scene-modes"],
+        &json,
+    );
+    assert!(stdout.contains("+ scene modes"), "{stdout}");
+    assert!(
+        report["method"]
+            .as_str()
+            .unwrap()
+            .ends_with("+ scene modes"),
+        "{report}"
+    );
+    // Each agent keeps its paths, so minADE / minFDE stay; only which path is the most probable
+    // can change.
+    for key in ["min_ade", "min_fde", "agents"] {
+        assert_eq!(
+            report["scenes"]["toy"][key], plain["scenes"]["toy"][key],
+            "{key}"
+        );
+    }
+    let names: Vec<&str> = report["baselines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["method"].as_str().unwrap())
+        .collect();
+    assert_eq!(names.len(), 3, "{names:?}");
+    assert!(names[1].starts_with("CVM-S") && !names[1].contains("scene modes"));
+    assert!(names[2].starts_with("CVM-S") && names[2].ends_with("+ scene modes"));
+    let err = sgm_eval_refused(&[
+        "--checkpoint",
+        d,
+        "--data-dir",
+        d,
+        "--scene-min-ratio",
+        "0.5",
+    ]);
+    assert!(err.contains("--scene-modes"), "{err}");
 }
 
 #[test]

@@ -359,9 +359,11 @@ fn data_error(e: anyhow::Error) -> PyErr {
     }
 }
 
-/// `sgm-eval`'s scores of a model on a split, as the JSON text `sgm-eval --json` writes.
+/// `sgm-eval`'s scores of a model on a split, as the JSON text `sgm-eval --json` writes;
+/// `scene_modes` is `sgm-eval --scene-modes` (most probable modes that do not collide).
 #[pyfunction]
-#[pyo3(signature = (model, data_dir, scene = None, split = "test", device = "cpu", compare = true))]
+#[pyo3(signature = (model, data_dir, scene = None, split = "test", device = "cpu", compare = true, scene_modes = false))]
+#[allow(clippy::too_many_arguments)]
 fn evaluate(
     py: Python<'_>,
     model: &str,
@@ -370,6 +372,7 @@ fn evaluate(
     split: &str,
     device: &str,
     compare: bool,
+    scene_modes: bool,
 ) -> PyResult<String> {
     let dir = model_dir(model)?;
     let data = scene.map(dataset).transpose()?;
@@ -381,6 +384,7 @@ fn evaluate(
             dataset: data,
             split,
             compare,
+            scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
             ..Default::default()
         };
         let scored = sgm_core::score_run(&dir, &data_dir, &device, &options)?;

@@ -413,6 +413,15 @@ def test_evaluate_obeys_its_split_scene_and_compare_options():
     assert other["scenes"]["zara1"]["agents"] == int(zmask.sum())
     with pytest.raises(ValueError, match="split"):
         sgm.evaluate("hotel", data_dir=data, split="dev")
+    # Scene-consistent most probable modes: the same minADE, hotel's test Col-I down to 0.0 %
+    # (from 4.0 %), and a CVM-S row with the same rule beside the other two.
+    scene = sgm.evaluate("hotel", data_dir=data, scene_modes=True)
+    plain = sgm.evaluate("hotel", data_dir=data)
+    assert scene["method"].endswith("+ scene modes")
+    assert scene["scenes"]["hotel"]["min_ade"] == plain["scenes"]["hotel"]["min_ade"]
+    assert plain["scenes"]["hotel"]["collisions"]["col_i"] > 0.03
+    assert scene["scenes"]["hotel"]["collisions"]["col_i"] < 0.005
+    assert [b["method"].endswith("+ scene modes") for b in scene["baselines"]] == [False, False, True]
 
 
 def test_sdd_windows_are_the_csv_in_meters_and_score_in_pixels():

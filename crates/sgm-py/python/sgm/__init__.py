@@ -234,6 +234,7 @@ def evaluate(
     split: str = "test",
     device: str = "cpu",
     compare: bool = True,
+    scene_modes: bool = False,
 ) -> Dict[str, Any]:
     """Scores a model on a split: the dict ``sgm-eval --json`` writes.
 
@@ -243,10 +244,15 @@ def evaluate(
         scene: an ETH/UCY scene, ``"sdd"`` or ``"sim"``; ``None``: the model's own.
         split: ``"train"``, ``"val"`` or ``"test"``.
         compare: also score CVM and CVM-S on the same windows (``"baselines"``).
+        scene_modes: pick each agent's most probable mode so that the scene's most probable
+            modes do not walk through each other (``sgm-eval --scene-modes``), and add CVM-S
+            with the same rule to the baselines; minADE / minFDE do not change.
     """
     if data_dir is None:
         data_dir = os.environ.get("SGM_DATA_DIR", "datasets")
-    text = _sgm.evaluate(os.fspath(model), os.fspath(data_dir), scene, split, device, compare)
+    text = _sgm.evaluate(
+        os.fspath(model), os.fspath(data_dir), scene, split, device, compare, scene_modes
+    )
     return json.loads(text)
 
 

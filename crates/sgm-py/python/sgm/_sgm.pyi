@@ -43,6 +43,7 @@ def evaluate(
     split: str = "test",
     device: str = "cpu",
     compare: bool = True,
+    scene_modes: bool = False,
 ) -> str: ...
 def windows(
     data_dir: str, scene: str, split: str = "test"
