@@ -192,27 +192,15 @@ pub fn train_epoch(
             bail!("stopped after {} steps (stop_after_steps)", t.state.step);
         }
         if stop_requested(opts) && acc.batches < batches.len() {
-            t.state.partial = Some(PartialEpoch {
-                seconds: acc.seconds + epoch_start.elapsed().as_secs_f64(),
-                ..acc.clone()
-            });
-            save_last(
-                &run.paths,
-                &run.model_cfg,
-                &t.model.valid(),
-                &t.optim,
-                &t.state,
-            )?;
-            progress.finish();
-            bail!(
-                "stopped on request at epoch {} step {} ({} of its {} batches); {} holds it: continue with `sgm-train --config <this config> --out {} --resume`",
-                epoch + 1,
-                t.state.step,
-                acc.batches,
+            return Err(stop_on_request(
+                run,
+                &mut t,
+                &acc,
+                epoch_start,
+                epoch,
                 batches.len(),
-                run.paths.last().display(),
-                run.paths.root.display()
-            );
+                progress,
+            ));
         }
     }
     Ok((
@@ -223,6 +211,43 @@ pub fn train_epoch(
             started: epoch_start,
         },
     ))
+}
+
+/// Saves a run stopped on request inside `epoch` into last/, with the sums of the batches it
+/// trained (so that `--resume` picks up after them), and returns the error that says so and how
+/// to continue (or the error that saving gave).
+fn stop_on_request(
+    run: &RunSetup,
+    t: &mut Training,
+    acc: &PartialEpoch,
+    started: Instant,
+    epoch: usize,
+    batches: usize,
+    progress: &Progress,
+) -> anyhow::Error {
+    t.state.partial = Some(PartialEpoch {
+        seconds: acc.seconds + started.elapsed().as_secs_f64(),
+        ..acc.clone()
+    });
+    let saved = save_last(
+        &run.paths,
+        &run.model_cfg,
+        &t.model.valid(),
+        &t.optim,
+        &t.state,
+    );
+    progress.finish();
+    match saved {
+        Err(e) => e,
+        Ok(()) => anyhow!(
+            "stopped on request at epoch {} step {} ({} of its {batches} batches); {} holds it: continue with `sgm-train --config <this config> --out {} --resume`",
+            epoch + 1,
+            t.state.step,
+            acc.batches,
+            run.paths.last().display(),
+            run.paths.root.display()
+        ),
+    }
 }
 
 /// The val split's scores of `model` (K modes; the most probable mode's ADE / FDE).
