@@ -18,7 +18,8 @@
 //! which path is the most probable (its ADE / FDE, Col-I and Col-II), and the joint rows, which
 //! pair mode k of every agent, can move a little. Positions
 //! are compared in meters (model coordinates) as [`crate::collision`] does. [`SceneModes`]
-//! wraps any [`Forecaster`]; `sgm-eval --scene-modes` scores a model (and CVM-S) with it.
+//! wraps any [`Forecaster`]; `sgm-eval --scene-modes` scores a model (and CVM-S) with it, and
+//! `sgm-predict --scene-modes` applies it to each frame of a live stream ([`apply_to_frame`]).
 //!
 //! Dimension legend: N agents of a window, K modes, T' predicted steps.
 
@@ -130,6 +131,36 @@ pub fn apply(window: &Window, forecast: &mut WindowForecast, cfg: &SceneModesCon
     }
 }
 
+/// Applies the rule to the live predictor's forecasts of one frame (paths in meters, each
+/// person's modes most probable first): each person's picked path trades places with its first
+/// mode's path, so the first mode is still the one of the top probability.
+pub fn apply_to_frame(people: &mut [sgm_model::predictor::Forecast], cfg: &SceneModesConfig) {
+    let meters: Vec<Vec<Vec<[f32; 2]>>> = people
+        .iter()
+        .map(|p| {
+            p.modes
+                .iter()
+                .map(|m| m.path.iter().map(|&[x, y]| [x as f32, y as f32]).collect())
+                .collect()
+        })
+        .collect();
+    let probs: Vec<Vec<f32>> = people
+        .iter()
+        .map(|p| p.modes.iter().map(|m| m.probability).collect())
+        .collect();
+    for ((person, p), pick) in people
+        .iter_mut()
+        .zip(&probs)
+        .zip(pick_modes(&meters, &probs, cfg))
+    {
+        let top = argmax(p);
+        if pick != top {
+            let path = std::mem::take(&mut person.modes[pick].path);
+            person.modes[pick].path = std::mem::replace(&mut person.modes[top].path, path);
+        }
+    }
+}
+
 /// A [`Forecaster`] whose most probable modes are chosen by the rule.
 pub struct SceneModes {
     inner: Box<dyn Forecaster>,
@@ -212,6 +243,48 @@ mod tests {
         ];
         let probs = vec![vec![1.0], vec![1.0], vec![0.6, 0.4]];
         assert_eq!(pick_modes(&modes, &probs, &cfg), vec![0, 0, 1]);
+    }
+
+    #[test]
+    fn a_live_frame_keeps_its_probabilities_and_gets_the_free_path_first() {
+        use sgm_model::predictor::{Forecast, Mode};
+        let path = |from: [f64; 2], step: [f64; 2]| -> Vec<[f64; 2]> {
+            (0..4)
+                .map(|t| [from[0] + step[0] * t as f64, from[1] + step[1] * t as f64])
+                .collect()
+        };
+        let person = |id, modes: Vec<(f32, Vec<[f64; 2]>)>| Forecast {
+            id,
+            times: vec![0.4, 0.8, 1.2, 1.6],
+            modes: modes
+                .into_iter()
+                .map(|(probability, path)| Mode { probability, path })
+                .collect(),
+        };
+        let mut frame = vec![
+            person(7, vec![(0.9, path([0.0, 0.0], [1.0, 0.0]))]),
+            person(
+                8,
+                vec![
+                    (0.7, path([3.0, 0.0], [-1.0, 0.0])),
+                    (0.3, path([3.0, 1.0], [-1.0, 0.0])),
+                ],
+            ),
+        ];
+        apply_to_frame(&mut frame, &SceneModesConfig::default());
+        assert_eq!(frame[0].modes[0].path, path([0.0, 0.0], [1.0, 0.0]));
+        let second: Vec<(f32, Vec<[f64; 2]>)> = frame[1]
+            .modes
+            .iter()
+            .map(|m| (m.probability, m.path.clone()))
+            .collect();
+        assert_eq!(
+            second,
+            vec![
+                (0.7, path([3.0, 1.0], [-1.0, 0.0])),
+                (0.3, path([3.0, 0.0], [-1.0, 0.0])),
+            ]
+        );
     }
 
     #[test]

@@ -59,6 +59,11 @@ struct Args {
     /// Keep each person's most probable N modes (default: all K).
     #[arg(long)]
     top: Option<usize>,
+    /// Reorder each frame's paths so that the people's first (most probable) modes do not walk
+    /// through each other: each person, most confident first, gets the most probable of its
+    /// paths (at least a tenth as likely as its top one) that clears the others' by 0.2 m.
+    #[arg(long)]
+    scene_modes: bool,
     /// Frames per second of `frame,agent,x,y` input.
     #[arg(long)]
     fps: Option<f64>,
@@ -122,6 +127,9 @@ fn run_stream() -> Result<()> {
     let opts = StreamOptions {
         fps: args.fps,
         top: args.top,
+        scene_modes: args
+            .scene_modes
+            .then(sgm_core::scene_modes::SceneModesConfig::default),
         format: args.format,
         strict: args.strict,
         scale: args.scale,

@@ -11,6 +11,7 @@
 use std::io::{BufRead, Write};
 
 use anyhow::{Context, Result, bail};
+use sgm_core::scene_modes::{SceneModesConfig, apply_to_frame};
 use sgm_model::{Observation, Predictor, PredictorSettings};
 
 use crate::ids::{IdMap, TrackId};
@@ -25,6 +26,10 @@ pub struct StreamOptions {
     pub fps: Option<f64>,
     /// Keep each person's most probable `top` modes (all K when `None`).
     pub top: Option<usize>,
+    /// Reorder each frame's paths by the scene-modes rule, so that the people's first modes do
+    /// not walk through each other ([`sgm_core::scene_modes`]). `None` (the default): as the
+    /// model gives them.
+    pub scene_modes: Option<SceneModesConfig>,
     /// Output format.
     pub format: OutputFormat,
     /// Stop at the first bad row or refused frame.
@@ -43,6 +48,7 @@ impl Default for StreamOptions {
         StreamOptions {
             fps: None,
             top: None,
+            scene_modes: None,
             format: OutputFormat::Json,
             strict: false,
             scale: 1.0,
@@ -125,7 +131,10 @@ impl Stream<'_> {
                     .map_err(|e| format!("line {}: reading the forecast: {e:?}", p.line))
             });
         match taken {
-            Ok(people) => {
+            Ok(mut people) => {
+                if let Some(rule) = &self.opts.scene_modes {
+                    apply_to_frame(&mut people, rule);
+                }
                 self.stats
                     .latency
                     .record(start.elapsed().as_secs_f64() * 1e3);

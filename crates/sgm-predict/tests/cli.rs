@@ -121,6 +121,85 @@ fn the_sample_stream_through_the_shipped_zara1_model() {
     assert!(csv.starts_with("time,id,mode,probability,step,t,x,y\n"));
 }
 
+#[test]
+fn scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide() {
+    let sample = std::fs::read(root().join("examples/streaming/zara1_tracks.csv")).unwrap();
+    let frames = |extra: &[&str]| -> Vec<serde_json::Value> {
+        let args = [&["--checkpoint", "models/zara1"], extra].concat();
+        let (stdout, _) = succeeds(&args, &sample);
+        stdout
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect()
+    };
+    let path = |mode: &serde_json::Value| -> Vec<[f32; 2]> {
+        mode["path"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|q| [q[0].as_f64().unwrap() as f32, q[1].as_f64().unwrap() as f32])
+            .collect()
+    };
+    // Pairs of people whose first modes come within 0.2 m, over the stream.
+    let collisions = |frames: &[serde_json::Value]| -> usize {
+        frames
+            .iter()
+            .map(|f| {
+                let firsts: Vec<Vec<[f32; 2]>> = f["people"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|p| path(&p["modes"][0]))
+                    .collect();
+                (0..firsts.len())
+                    .flat_map(|i| (i + 1..firsts.len()).map(move |j| (i, j)))
+                    .filter(|&(i, j)| {
+                        sgm_core::collision::paths_collide(&firsts[i], &firsts[j], 0.1, 2)
+                    })
+                    .count()
+            })
+            .sum()
+    };
+    let plain = frames(&[]);
+    let scene = frames(&["--scene-modes"]);
+    assert_eq!(plain.len(), scene.len());
+    for (a, b) in plain.iter().zip(&scene) {
+        for (p, q) in a["people"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .zip(b["people"].as_array().unwrap())
+        {
+            let probs = |p: &serde_json::Value| -> Vec<f64> {
+                let modes = p["modes"].as_array().unwrap();
+                modes
+                    .iter()
+                    .map(|m| m["probability"].as_f64().unwrap())
+                    .collect()
+            };
+            assert_eq!(probs(p), probs(q), "the probabilities stay in place");
+            let paths = |p: &serde_json::Value| -> Vec<String> {
+                let mut v: Vec<String> = p["modes"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|m| format!("{:?}", path(m)))
+                    .collect();
+                v.sort();
+                v
+            };
+            assert_eq!(paths(p), paths(q), "the same paths, reordered");
+        }
+    }
+    let (before, after) = (collisions(&plain), collisions(&scene));
+    eprintln!("first-mode collisions over the stream: {before} -> {after}");
+    assert!(
+        before > 0,
+        "the sample stream has colliding first modes to fix"
+    );
+    assert_eq!(after, 0);
+}
+
 /// The forecasts `sgm_model::Predictor` makes of `models/zara1` fed a `time,id,x,y` CSV one frame
 /// (one time) at a time, on the backend `--device cpu` picks: (time, forecasts) per frame.
 fn reference_forecasts(csv: &[u8]) -> Vec<(f64, Vec<sgm_model::Forecast>)> {
