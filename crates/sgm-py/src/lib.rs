@@ -98,6 +98,8 @@ struct Predictor {
     modes: usize,
     t_pred: usize,
     dt: f64,
+    /// The scene-modes rule applied to every forecast, when asked for.
+    scene_modes: Option<sgm_core::scene_modes::SceneModesConfig>,
 }
 
 impl Predictor {
@@ -119,13 +121,14 @@ type ForecastArrays<'py> = (
 #[pymethods]
 impl Predictor {
     #[new]
-    #[pyo3(signature = (model, device = "cpu", robot = None, max_unseen = 1.0, max_speed = 12.0))]
+    #[pyo3(signature = (model, device = "cpu", robot = None, max_unseen = 1.0, max_speed = 12.0, scene_modes = false))]
     fn new(
         model: &str,
         device: &str,
         robot: Option<i64>,
         max_unseen: f64,
         max_speed: f64,
+        scene_modes: bool,
     ) -> PyResult<Self> {
         for (name, v) in [("max_unseen", max_unseen), ("max_speed", max_speed)] {
             if !(v.is_finite() && v > 0.0) {
@@ -149,6 +152,7 @@ impl Predictor {
             modes: config.modes(),
             t_pred: config.t_pred,
             dt: config.dt,
+            scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
         })
     }
 
@@ -184,9 +188,12 @@ impl Predictor {
     fn forecast<'py>(&self, py: Python<'py>) -> PyResult<ForecastArrays<'py>> {
         let predictor = self.lock()?;
         let now = predictor.now();
-        let forecasts = py
+        let mut forecasts = py
             .detach(|| predictor.forecast())
             .map_err(|e| PyRuntimeError::new_err(format!("reading the forecast: {e:?}")))?;
+        if let Some(rule) = &self.scene_modes {
+            sgm_core::scene_modes::apply_to_frame(&mut forecasts, rule);
+        }
         let (m, k, tp) = (forecasts.len(), self.modes, self.t_pred);
         let mut paths = Vec::with_capacity(m * k * tp * 2);
         let mut probs = Vec::with_capacity(m * k);

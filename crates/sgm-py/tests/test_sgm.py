@@ -36,6 +36,34 @@ def run(predictor, stream, ids=lambda ids: ids):
     return got
 
 
+def first_mode_collisions(forecast):
+    """Pairs of people whose first modes come within 0.2 m at the two ends or the middle of
+    some step (Col-I's test), in one frame's forecast."""
+    first = forecast.paths[:, 0].astype(np.float32)  # [M, T', 2]
+    gap = first[:, None] - first[None, :]  # [M, M, T', 2]
+    start, end = gap[:, :, :-1], gap[:, :, 1:]
+    near = np.zeros(gap.shape[:2], dtype=bool)
+    for part in (0.0, 0.5, 1.0):
+        p = start + np.float32(part) * (end - start)
+        near |= ((p * p).sum(axis=-1) <= np.float32(0.04)).any(axis=-1)
+    return int(np.triu(near, k=1).sum())
+
+
+def test_scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide():
+    stream = frames()
+    plain = run(sgm.Predictor("zara1"), stream)
+    scene = run(sgm.Predictor("zara1", scene_modes=True), stream)
+    for a, b in zip(plain, scene):
+        assert np.array_equal(a.ids, b.ids)
+        assert np.array_equal(a.probs, b.probs), "the probabilities stay in place"
+        for pa, pb in zip(a.paths, b.paths):  # each person's K paths, reordered
+            order = lambda paths: sorted(map(bytes, paths))
+            assert order(pa) == order(pb)
+    before = sum(first_mode_collisions(f) for f in plain)
+    after = sum(first_mode_collisions(f) for f in scene)
+    assert before > 0 and after == 0, (before, after)
+
+
 def data_dir():
     for d in [os.environ.get("SGM_DATA_DIR"), ROOT.parent / "shared" / "datasets", ROOT / "datasets"]:
         if d and (Path(d) / "eth_ucy" / "hotel").is_dir():

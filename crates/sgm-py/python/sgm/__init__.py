@@ -79,6 +79,9 @@ class Predictor:
         max_unseen: seconds an id may go unseen before it is dropped.
         max_speed: m/s; an id moving faster between two of its observations is refused (a
             tracker's id switch).
+        scene_modes: reorder each person's paths so that the people's first (most probable)
+            modes do not walk through each other (``sgm-predict --scene-modes``); the
+            probabilities stay in place.
 
     Ids are int64 (any integer dtype is converted; values must fit) or strings, which are
     echoed back unchanged; one predictor takes one kind. A refused frame raises ``ValueError``
@@ -93,6 +96,7 @@ class Predictor:
         robot: Optional[Union[int, str]] = None,
         max_unseen: float = 1.0,
         max_speed: float = 12.0,
+        scene_modes: bool = False,
     ) -> None:
         self._names: Dict[str, int] = {}
         self._strings: List[str] = []
@@ -106,7 +110,12 @@ class Predictor:
             self._kind = "int"
             internal_robot = int(robot)
         self._inner = _sgm.Predictor(
-            os.fspath(model), device, internal_robot, float(max_unseen), float(max_speed)
+            os.fspath(model),
+            device,
+            internal_robot,
+            float(max_unseen),
+            float(max_speed),
+            bool(scene_modes),
         )
 
     def _intern(self, names: Sequence[str]) -> List[int]:

@@ -13,6 +13,7 @@ class Predictor:
         robot: Optional[int] = None,
         max_unseen: float = 1.0,
         max_speed: float = 12.0,
+        scene_modes: bool = False,
     ) -> None: ...
     def update(
         self, t: float, ids: npt.NDArray[np.int64], xy: npt.NDArray[np.float64]
