@@ -26,6 +26,7 @@
 use anyhow::Result;
 use sgm_data::Window;
 
+use crate::baselines::ConstantVelocity;
 use crate::collision::{INTER_PARTS, PERSON_RADIUS, paths_collide};
 use crate::forecast::{Forecaster, WindowForecast};
 use crate::metrics::argmax;
@@ -171,6 +172,12 @@ impl SceneModes {
     /// `inner`'s forecasts, with the rule applied to every window.
     pub fn new(inner: Box<dyn Forecaster>, cfg: SceneModesConfig) -> Self {
         Self { inner, cfg }
+    }
+
+    /// CVM-S (`k` headings drawn from `seed`) with the rule: the baseline printed beside a
+    /// model scored with it.
+    pub fn cvm_s(k: usize, seed: u64, cfg: SceneModesConfig) -> Self {
+        Self::new(Box::new(ConstantVelocity::cvm_s(k, seed)), cfg)
     }
 }
 

@@ -235,8 +235,7 @@ pub fn score_run(
     let mut f: Box<dyn Forecaster> = match options.scene_modes {
         Some(rule) => {
             if compare {
-                let cvm_s = Box::new(ConstantVelocity::cvm_s(k, CVM_S_SEED));
-                baselines.push(Box::new(SceneModes::new(cvm_s, rule)));
+                baselines.push(Box::new(SceneModes::cvm_s(k, CVM_S_SEED, rule)));
             }
             Box::new(SceneModes::new(Box::new(f), rule))
         }

@@ -346,8 +346,7 @@ fn run() -> Result<()> {
             .scene_modes()
             .filter(|_| compare.contains(&Baseline::CvmS))
         {
-            let cvm_s = baseline(Baseline::CvmS, &args, &dataset, &data)?;
-            baselines.push(Box::new(SceneModes::new(cvm_s, rule)));
+            baselines.push(Box::new(SceneModes::cvm_s(args.k, args.seed, rule)));
         }
         let mut kept = std::collections::BTreeMap::new();
         let eval = table.scene(

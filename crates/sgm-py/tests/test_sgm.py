@@ -36,17 +36,25 @@ def run(predictor, stream, ids=lambda ids: ids):
     return got
 
 
+def collide(a, b):
+    """TrajNet++'s collision test, written again in numpy from its definition: a_i and b_j
+    collide when, at the two ends or the middle of some step, they are within 0.2 m.
+    a [W, N, T, 2], b [W, N, T, 2] -> [W, N, N]."""
+    f32 = np.float32
+    gap = a[:, :, None] - b[:, None, :]  # [W, N, N, T, 2]
+    start, end = gap[..., :-1, :], gap[..., 1:, :]
+    near = np.zeros(gap.shape[:3], dtype=bool)
+    for part in (f32(0.0), f32(0.5), f32(1.0)):
+        p = start + part * (end - start)
+        d2 = p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1]
+        near |= (d2 <= f32(0.2) * f32(0.2)).any(axis=-1)
+    return near
+
+
 def first_mode_collisions(forecast):
-    """Pairs of people whose first modes come within 0.2 m at the two ends or the middle of
-    some step (Col-I's test), in one frame's forecast."""
-    first = forecast.paths[:, 0].astype(np.float32)  # [M, T', 2]
-    gap = first[:, None] - first[None, :]  # [M, M, T', 2]
-    start, end = gap[:, :, :-1], gap[:, :, 1:]
-    near = np.zeros(gap.shape[:2], dtype=bool)
-    for part in (0.0, 0.5, 1.0):
-        p = start + np.float32(part) * (end - start)
-        near |= ((p * p).sum(axis=-1) <= np.float32(0.04)).any(axis=-1)
-    return int(np.triu(near, k=1).sum())
+    """Pairs of people whose first modes collide (:func:`collide`) in one frame's forecast."""
+    first = forecast.paths[None, :, 0].astype(np.float32)  # [1, M, T', 2]
+    return int(np.triu(collide(first, first)[0], k=1).sum())
 
 
 def test_scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide():
@@ -341,21 +349,8 @@ def test_one_predictor_shared_by_a_feeding_thread_and_forecasting_threads():
 
 
 def collision_rates(top, truth, mask):
-    """TrajNet++'s Col-I, Col-II and the truth's own rate, written again in numpy from its
-    definition: two paths collide when, at the two ends or the middle of some step, they are
-    within 0.2 m; each agent of a window with two or more agents counts once."""
-    f32 = np.float32
-
-    def collide(a, b):  # a [W, N, T, 2], b [W, N, T, 2] -> [W, N, N]: a_i against b_j
-        gap = a[:, :, None] - b[:, None, :]  # [W, N, N, T, 2]
-        start, end = gap[..., :-1, :], gap[..., 1:, :]
-        near = np.zeros(gap.shape[:3], dtype=bool)
-        for part in (f32(0.0), f32(0.5), f32(1.0)):
-            p = start + part * (end - start)
-            d2 = p[..., 0] * p[..., 0] + p[..., 1] * p[..., 1]
-            near |= (d2 <= f32(0.2) * f32(0.2)).any(axis=-1)
-        return near
-
+    """TrajNet++'s Col-I, Col-II and the truth's own rate (:func:`collide`); each agent of a window
+    with two or more agents counts once."""
     n = mask.shape[1]
     others = mask[:, :, None] & mask[:, None, :] & ~np.eye(n, dtype=bool)[None]
     counted = mask & (mask.sum(axis=1, keepdims=True) >= 2)

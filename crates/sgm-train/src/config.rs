@@ -262,11 +262,13 @@ impl TrainConfig {
             ("lambda_col", self.lambda_col, true),
             ("select_top1_weight", self.select_top1_weight, true),
         ] {
-            match (v.is_finite() && v >= 0.0, zero_ok) {
-                (true, true) => {}
-                (true, false) if v > 0.0 => {}
-                (_, false) => bail!("train.{name} must be a positive number, found {v}"),
-                (false, true) => bail!("train.{name} must be ≥ 0, found {v}"),
+            let (in_range, wanted) = if zero_ok {
+                (v >= 0.0, "≥ 0")
+            } else {
+                (v > 0.0, "a positive number")
+            };
+            if !(v.is_finite() && in_range) {
+                bail!("train.{name} must be {wanted}, found {v}");
             }
         }
         if self.min_lr > self.lr {
