@@ -11,6 +11,8 @@
 //!   metric functions ([`metrics`], design §10), TrajNet++'s collision rates ([`collision`]),
 //!   constant velocity and CVM-S ([`baselines`]), and community recovery against true groups
 //!   ([`community`]);
+//! - the decoding rules that choose each agent's most probable mode ([`decoding`]): the
+//!   minimum-risk mode ([`top_mode`]) and scene-consistent modes ([`scene_modes`]);
 //! - the anchors of the motion prior and their CV + anchors baseline ([`anchors`]);
 //! - backend selection by name ([`device`]), and the shipped models and how a tool picks one
 //!   ([`shipped`]);
@@ -21,6 +23,7 @@ pub mod anchors;
 pub mod baselines;
 pub mod collision;
 pub mod community;
+pub mod decoding;
 pub mod device;
 pub mod epoch_log;
 pub mod figure;
@@ -31,6 +34,7 @@ pub mod run;
 pub mod scene_modes;
 pub mod score;
 pub mod shipped;
+pub mod top_mode;
 
 pub use baselines::ConstantVelocity;
 pub use collision::CollisionRates;

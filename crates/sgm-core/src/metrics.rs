@@ -73,23 +73,35 @@ pub struct AgentErrors {
     pub medoid: usize,
 }
 
+/// Each mode's expected ADE to the others under the probabilities,
+/// `risk_k = Σ_j π_j · ADE(modes[k], modes[j])`, plus `w · ADE(modes[k], path)` where `prior`
+/// is `Some((path, w))`: a point forecast's risk under the mixture (and a prior path of weight
+/// `w`), which [`medoid_mode`] and [`crate::top_mode`] minimise.
+pub fn mode_risks(
+    modes: &[Vec<[f32; 2]>],
+    prob: &[f32],
+    prior: Option<(&[[f32; 2]], f32)>,
+) -> Vec<f32> {
+    modes
+        .iter()
+        .map(|a| {
+            let mixture: f32 = modes
+                .iter()
+                .zip(prob)
+                .map(|(b, &p)| p * ade_fde(a, b).0)
+                .sum();
+            mixture + prior.map_or(0.0, |(path, w)| w * ade_fde(a, path).0)
+        })
+        .collect()
+}
+
 /// The mode with the least expected ADE to the others under the probabilities,
 /// `argmin_k Σ_j π_j · ADE(modes[k], modes[j])` (first on ties): the point forecast that
 /// minimises the expected ADE if the mixture were the truth. Where one mode holds most of the
 /// probability it is that mode; where the probability is spread over a fan of modes it is the
 /// one in the middle of the fan rather than the one edge mode that is a little more likely.
 pub fn medoid_mode(modes: &[Vec<[f32; 2]>], prob: &[f32]) -> usize {
-    let risk: Vec<f32> = modes
-        .iter()
-        .map(|a| {
-            modes
-                .iter()
-                .zip(prob)
-                .map(|(b, &p)| p * ade_fde(a, b).0)
-                .sum()
-        })
-        .collect();
-    argmin(&risk)
+    argmin(&mode_risks(modes, prob, None))
 }
 
 impl AgentErrors {

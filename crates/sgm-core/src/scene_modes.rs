@@ -17,18 +17,17 @@
 //! two of its paths at most trade places, so minADE_K / minFDE_K do not change; what changes is
 //! which path is the most probable (its ADE / FDE, Col-I and Col-II), and the joint rows, which
 //! pair mode k of every agent, can move a little. Positions
-//! are compared in meters (model coordinates) as [`crate::collision`] does. [`SceneModes`]
-//! wraps any [`Forecaster`]; `sgm-eval --scene-modes` scores a model (and CVM-S) with it, and
-//! `sgm-predict --scene-modes` applies it to each frame of a live stream ([`apply_to_frame`]).
+//! are compared in meters (model coordinates) as [`crate::collision`] does.
+//! [`crate::decoding::Decoding`] applies the rule to any forecaster's windows ([`apply`]);
+//! `sgm-eval --scene-modes` scores a model (and CVM-S) with it, and `sgm-predict
+//! --scene-modes` applies it to each frame of a live stream ([`apply_to_frame`]).
 //!
 //! Dimension legend: N agents of a window, K modes, T' predicted steps.
 
-use anyhow::Result;
 use sgm_data::Window;
 
-use crate::baselines::ConstantVelocity;
 use crate::collision::{INTER_PARTS, PERSON_RADIUS, paths_collide};
-use crate::forecast::{Forecaster, WindowForecast};
+use crate::forecast::WindowForecast;
 use crate::metrics::argmax;
 
 /// The rule's parameters.
@@ -159,39 +158,6 @@ pub fn apply_to_frame(people: &mut [sgm_model::predictor::Forecast], cfg: &Scene
             let path = std::mem::take(&mut person.modes[pick].path);
             person.modes[pick].path = std::mem::replace(&mut person.modes[top].path, path);
         }
-    }
-}
-
-/// A [`Forecaster`] whose most probable modes are chosen by the rule.
-pub struct SceneModes {
-    inner: Box<dyn Forecaster>,
-    cfg: SceneModesConfig,
-}
-
-impl SceneModes {
-    /// `inner`'s forecasts, with the rule applied to every window.
-    pub fn new(inner: Box<dyn Forecaster>, cfg: SceneModesConfig) -> Self {
-        Self { inner, cfg }
-    }
-
-    /// CVM-S (`k` headings drawn from `seed`) with the rule: the baseline printed beside a
-    /// model scored with it.
-    pub fn cvm_s(k: usize, seed: u64, cfg: SceneModesConfig) -> Self {
-        Self::new(Box::new(ConstantVelocity::cvm_s(k, seed)), cfg)
-    }
-}
-
-impl Forecaster for SceneModes {
-    fn name(&self) -> String {
-        format!("{} + scene modes", self.inner.name())
-    }
-
-    fn forecast(&mut self, windows: &[Window]) -> Result<Vec<WindowForecast>> {
-        let mut out = self.inner.forecast(windows)?;
-        for (w, f) in windows.iter().zip(&mut out) {
-            apply(w, f, &self.cfg);
-        }
-        Ok(out)
     }
 }
 

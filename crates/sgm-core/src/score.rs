@@ -19,11 +19,11 @@ use sgm_data::{DatasetConfig, Split, Window};
 use sgm_model::SgmConfig;
 
 use crate::baselines::{CVM_S_SEED, ConstantVelocity};
+use crate::decoding::Decoding;
 use crate::forecast::{Evaluation, Forecaster, WindowForecast, evaluate};
 use crate::metrics::AgentErrors;
 use crate::report::{Report, SceneResult};
 use crate::run::{RunDir, check_windowing};
-use crate::scene_modes::{SceneModes, SceneModesConfig};
 
 /// A table built scene by scene: the forecaster's row for each scene and, on the same windows,
 /// one row per baseline.
@@ -166,10 +166,9 @@ pub struct ScoreOptions {
     pub split: Split,
     /// The model's most probable modes to score; `None` (the default): all it has.
     pub k: Option<usize>,
-    /// Pick the model's most probable modes with the scene-modes rule
-    /// ([`crate::scene_modes`]), and score CVM-S with it too where `compare` asks for CVM-S.
-    /// Default `None`: each agent's own most probable mode.
-    pub scene_modes: Option<SceneModesConfig>,
+    /// The rules that pick the model's most probable modes ([`crate::decoding`]), applied to
+    /// CVM-S too where `compare` asks for it. Default none: each agent's own most probable mode.
+    pub decoding: Decoding,
     /// Windows per forward pass. Default 64.
     pub batch_size: usize,
     /// Score CVM and CVM-S (K = the modes scored) on the same windows. Default false.
@@ -182,7 +181,7 @@ impl Default for ScoreOptions {
             dataset: None,
             split: Split::Test,
             k: None,
-            scene_modes: None,
+            decoding: Decoding::default(),
             batch_size: 64,
             compare: false,
         }
@@ -232,15 +231,10 @@ pub fn score_run(
     } else {
         Vec::new()
     };
-    let mut f: Box<dyn Forecaster> = match options.scene_modes {
-        Some(rule) => {
-            if compare {
-                baselines.push(Box::new(SceneModes::cvm_s(k, CVM_S_SEED, rule)));
-            }
-            Box::new(SceneModes::new(Box::new(f), rule))
-        }
-        None => Box::new(f),
-    };
+    if compare {
+        baselines.extend(options.decoding.cvm_s(k, CVM_S_SEED));
+    }
+    let mut f = options.decoding.wrap(Box::new(f));
     let mut table = ReportBuilder::new(k);
     table.scene(
         &dataset.scene_label(),

@@ -18,7 +18,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Parser, ValueEnum};
-use sgm_core::scene_modes::{SceneModes, SceneModesConfig};
+use sgm_core::decoding::Decoding;
+use sgm_core::scene_modes::SceneModesConfig;
+use sgm_core::top_mode::TopModeConfig;
 use sgm_core::{ConstantVelocity, Forecaster, ReportBuilder, RunDir, device};
 use sgm_data::{
     DatasetConfig, EthUcyConfig, EthUcyScene, SddConfig, SimConfig, Split, Window, data_dir,
@@ -106,6 +108,15 @@ struct Args {
     /// top one, to be picked in its place.
     #[arg(long, default_value_t = SceneModesConfig::default().min_ratio, requires = "scene_modes")]
     scene_min_ratio: f32,
+    /// Report as each agent's most probable mode its mode of least expected ADE under its own
+    /// mixture and a constant-velocity prior (a decoding rule, not in the paper), for the model
+    /// and for an extra CVM-S row; applied before --scene-modes. The K modes and minADE /
+    /// minFDE stay as they are.
+    #[arg(long)]
+    min_risk: bool,
+    /// With --min-risk: the constant-velocity prior's weight, against the mixture's 1.
+    #[arg(long, default_value_t = TopModeConfig::default().cv_weight, requires = "min_risk")]
+    cv_weight: f32,
     /// Seed of CVM-S.
     #[arg(long, default_value_t = sgm_core::baselines::CVM_S_SEED)]
     seed: u64,
@@ -139,12 +150,17 @@ struct Args {
 }
 
 impl Args {
-    /// The scene-modes rule, when `--scene-modes` asks for it.
-    fn scene_modes(&self) -> Option<SceneModesConfig> {
-        self.scene_modes.then(|| SceneModesConfig {
-            min_ratio: self.scene_min_ratio,
-            ..SceneModesConfig::default()
-        })
+    /// The decoding rules `--min-risk` and `--scene-modes` ask for.
+    fn decoding(&self) -> Decoding {
+        Decoding {
+            top_mode: self.min_risk.then_some(TopModeConfig {
+                cv_weight: self.cv_weight,
+            }),
+            scene_modes: self.scene_modes.then_some(SceneModesConfig {
+                min_ratio: self.scene_min_ratio,
+                ..SceneModesConfig::default()
+            }),
+        }
     }
 
     /// The dataset asked for, or ETH/UCY.
@@ -323,10 +339,8 @@ fn run() -> Result<()> {
     };
     let mut table = ReportBuilder::new(args.k);
     for scene in scenes(&args)? {
-        let (mut f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
-        if let Some(rule) = args.scene_modes() {
-            f = Box::new(SceneModes::new(f, rule));
-        }
+        let (f, dataset, model_cfg) = forecaster(&args, scene.as_deref(), &data)?;
+        let mut f = args.decoding().wrap(f);
         let method = f.name();
         let windows = load_windows(&dataset, &data, split)?;
         if let Some(cfg) = &model_cfg {
@@ -342,11 +356,8 @@ fn run() -> Result<()> {
             .iter()
             .map(|&b| baseline(b, &args, &dataset, &data))
             .collect::<Result<Vec<_>>>()?;
-        if let Some(rule) = args
-            .scene_modes()
-            .filter(|_| compare.contains(&Baseline::CvmS))
-        {
-            baselines.push(Box::new(SceneModes::cvm_s(args.k, args.seed, rule)));
+        if compare.contains(&Baseline::CvmS) {
+            baselines.extend(args.decoding().cvm_s(args.k, args.seed));
         }
         let mut kept = std::collections::BTreeMap::new();
         let eval = table.scene(

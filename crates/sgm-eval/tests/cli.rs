@@ -191,6 +191,16 @@ fn evaluates_a_run_and_exports_every_prediction() {
     assert!(String::from_utf8_lossy(&out.stdout).contains("minADE_2"));
 }
 
+/// The method names of a report's baseline rows.
+fn baseline_names(report: &serde_json::Value) -> Vec<&str> {
+    report["baselines"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| b["method"].as_str().unwrap())
+        .collect()
+}
+
 #[test]
 fn scene_modes_rescore_the_most_probable_modes_and_add_a_cvm_s_row() {
     let (dir, json) = toy_dir();
@@ -216,12 +226,7 @@ fn scene_modes_rescore_the_most_probable_modes_and_add_a_cvm_s_row() {
             "{key}"
         );
     }
-    let names: Vec<&str> = report["baselines"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|b| b["method"].as_str().unwrap())
-        .collect();
+    let names = baseline_names(&report);
     assert_eq!(names.len(), 3, "{names:?}");
     assert!(names[1].starts_with("CVM-S") && !names[1].contains("scene modes"));
     assert!(names[2].starts_with("CVM-S") && names[2].ends_with("+ scene modes"));
@@ -234,6 +239,66 @@ fn scene_modes_rescore_the_most_probable_modes_and_add_a_cvm_s_row() {
         "0.5",
     ]);
     assert!(err.contains("--scene-modes"), "{err}");
+}
+
+#[test]
+fn min_risk_reports_the_medoid_as_the_most_probable_mode_and_adds_a_cvm_s_row() {
+    let (dir, json) = toy_dir();
+    let d = dir.path().to_str().unwrap();
+    let (_, plain) = sgm_eval_json(&["--checkpoint", d, "--data-dir", d], &json);
+    let (stdout, report) =
+        sgm_eval_json(&["--checkpoint", d, "--data-dir", d, "--min-risk"], &json);
+    assert!(stdout.contains("+ min-risk"), "{stdout}");
+    let (toy, plain_toy) = (&report["scenes"]["toy"], &plain["scenes"]["toy"]);
+    for key in ["min_ade", "min_fde", "agents"] {
+        assert_eq!(toy[key], plain_toy[key], "{key}");
+    }
+    // With no prior (the default weight 0) the rule's pick is the medoid the plain table scores.
+    assert_eq!(toy["ade"], plain_toy["medoid_ade"]);
+    assert_eq!(toy["fde"], plain_toy["medoid_fde"]);
+    // With a prior the modes stay too (which pick it moves is top_mode's unit tests': the toy
+    // model's modes all but coincide).
+    let (_, prior) = sgm_eval_json(
+        &[
+            "--checkpoint",
+            d,
+            "--data-dir",
+            d,
+            "--min-risk",
+            "--cv-weight",
+            "100",
+        ],
+        &json,
+    );
+    assert_eq!(prior["scenes"]["toy"]["min_ade"], plain_toy["min_ade"]);
+    // Both rules: the per-agent one first, and a CVM-S row with both.
+    let (_, both) = sgm_eval_json(
+        &[
+            "--checkpoint",
+            d,
+            "--data-dir",
+            d,
+            "--min-risk",
+            "--scene-modes",
+        ],
+        &json,
+    );
+    assert_eq!(
+        baseline_names(&both),
+        [
+            "CVM",
+            "CVM-S (K=20)",
+            "CVM-S (K=20) + min-risk + scene modes"
+        ]
+    );
+    assert!(
+        both["method"]
+            .as_str()
+            .unwrap()
+            .ends_with("+ min-risk + scene modes")
+    );
+    let err = sgm_eval_refused(&["--checkpoint", d, "--data-dir", d, "--cv-weight", "1"]);
+    assert!(err.contains("--min-risk"), "{err}");
 }
 
 #[test]

@@ -367,9 +367,11 @@ fn data_error(e: anyhow::Error) -> PyErr {
 }
 
 /// `sgm-eval`'s scores of a model on a split, as the JSON text `sgm-eval --json` writes;
-/// `scene_modes` is `sgm-eval --scene-modes` (most probable modes that do not collide).
+/// `min_risk` and `cv_weight` are `sgm-eval --min-risk --cv-weight W` (the most probable mode of
+/// least expected ADE) and `scene_modes` is `sgm-eval --scene-modes` (most probable modes that
+/// do not collide).
 #[pyfunction]
-#[pyo3(signature = (model, data_dir, scene = None, split = "test", device = "cpu", compare = true, scene_modes = false))]
+#[pyo3(signature = (model, data_dir, scene = None, split = "test", device = "cpu", compare = true, scene_modes = false, min_risk = false, cv_weight = 0.0))]
 #[allow(clippy::too_many_arguments)]
 fn evaluate(
     py: Python<'_>,
@@ -380,6 +382,8 @@ fn evaluate(
     device: &str,
     compare: bool,
     scene_modes: bool,
+    min_risk: bool,
+    cv_weight: f32,
 ) -> PyResult<String> {
     let dir = model_dir(model)?;
     let data = scene.map(dataset).transpose()?;
@@ -391,7 +395,10 @@ fn evaluate(
             dataset: data,
             split,
             compare,
-            scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
+            decoding: sgm_core::decoding::Decoding {
+                top_mode: min_risk.then_some(sgm_core::top_mode::TopModeConfig { cv_weight }),
+                scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
+            },
             ..Default::default()
         };
         let scored = sgm_core::score_run(&dir, &data_dir, &device, &options)?;

@@ -445,6 +445,14 @@ def test_evaluate_obeys_its_split_scene_and_compare_options():
     assert plain["scenes"]["hotel"]["collisions"]["col_i"] > 0.03
     assert scene["scenes"]["hotel"]["collisions"]["col_i"] < 0.005
     assert [b["method"].endswith("+ scene modes") for b in scene["baselines"]] == [False, False, True]
+    # The minimum-risk most probable mode: the plain table's medoid becomes the most probable
+    # mode; with both rules the CVM-S row is named for both.
+    risk = sgm.evaluate("hotel", data_dir=data, compare=False, min_risk=True)
+    hotel, plain_hotel = risk["scenes"]["hotel"], plain["scenes"]["hotel"]
+    assert hotel["min_ade"] == plain_hotel["min_ade"]
+    assert hotel["ade"] == plain_hotel["medoid_ade"] != plain_hotel["ade"]
+    both = sgm.evaluate("hotel", data_dir=data, scene_modes=True, min_risk=True)
+    assert both["baselines"][-1]["method"] == "CVM-S (K=20) + min-risk + scene modes"
 
 
 def test_sdd_windows_are_the_csv_in_meters_and_score_in_pixels():

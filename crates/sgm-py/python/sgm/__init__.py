@@ -244,6 +244,8 @@ def evaluate(
     device: str = "cpu",
     compare: bool = True,
     scene_modes: bool = False,
+    min_risk: bool = False,
+    cv_weight: float = 0.0,
 ) -> Dict[str, Any]:
     """Scores a model on a split: the dict ``sgm-eval --json`` writes.
 
@@ -256,11 +258,24 @@ def evaluate(
         scene_modes: pick each agent's most probable mode so that the scene's most probable
             modes do not walk through each other (``sgm-eval --scene-modes``), and add CVM-S
             with the same rule to the baselines; minADE / minFDE do not change.
+        min_risk: report as each agent's most probable mode its mode of least expected ADE
+            under its own mixture (``sgm-eval --min-risk``), before ``scene_modes``; the
+            baselines get CVM-S with the same rules.
+        cv_weight: with ``min_risk``, the weight of a constant-velocity prior in that risk
+            (``--cv-weight``; 0, the value chosen on val, is the mixture alone).
     """
     if data_dir is None:
         data_dir = os.environ.get("SGM_DATA_DIR", "datasets")
     text = _sgm.evaluate(
-        os.fspath(model), os.fspath(data_dir), scene, split, device, compare, scene_modes
+        os.fspath(model),
+        os.fspath(data_dir),
+        scene,
+        split,
+        device,
+        compare,
+        scene_modes,
+        min_risk,
+        float(cv_weight),
     )
     return json.loads(text)
 

@@ -45,6 +45,8 @@ def evaluate(
     device: str = "cpu",
     compare: bool = True,
     scene_modes: bool = False,
+    min_risk: bool = False,
+    cv_weight: float = 0.0,
 ) -> str: ...
 def windows(
     data_dir: str, scene: str, split: str = "test"
