@@ -45,6 +45,21 @@ impl Decoding {
         }
     }
 
+    /// Applies the rules, in order, to the live predictor's forecasts of one frame, with
+    /// `history` the tracks they were forecast from ([`sgm_model::Predictor::history`]).
+    pub fn apply_to_frame(
+        &self,
+        people: &mut [sgm_model::predictor::Forecast],
+        history: &[(i64, Vec<[f64; 2]>)],
+    ) {
+        if let Some(rule) = &self.top_mode {
+            top_mode::apply_to_frame(people, history, rule);
+        }
+        if let Some(rule) = &self.scene_modes {
+            scene_modes::apply_to_frame(people, rule);
+        }
+    }
+
     /// `f` with the rules applied to its forecasts (`f` itself where no rule is on).
     pub fn wrap(&self, f: Box<dyn Forecaster>) -> Box<dyn Forecaster> {
         if self.any() {

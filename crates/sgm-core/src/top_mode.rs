@@ -76,6 +76,37 @@ pub fn apply(window: &Window, forecast: &mut WindowForecast, cfg: &TopModeConfig
     }
 }
 
+/// Applies the rule to the live predictor's forecasts of one frame (paths in meters, each
+/// person's modes most probable first), with `history` the observed tracks the predictor
+/// forecast them from ([`sgm_model::Predictor::history`]): each person's picked path trades
+/// places with its first mode's path, so the first mode is still the one of the top
+/// probability. A person without a history of two points keeps its order.
+pub fn apply_to_frame(
+    people: &mut [sgm_model::predictor::Forecast],
+    history: &[(i64, Vec<[f64; 2]>)],
+    cfg: &TopModeConfig,
+) {
+    let f32s = |path: &[[f64; 2]]| -> Vec<[f32; 2]> {
+        path.iter().map(|&[x, y]| [x as f32, y as f32]).collect()
+    };
+    for person in people.iter_mut() {
+        let Some((_, observed)) = history
+            .iter()
+            .find(|(id, h)| *id == person.id && h.len() >= 2)
+        else {
+            continue;
+        };
+        let modes: Vec<Vec<[f32; 2]>> = person.modes.iter().map(|m| f32s(&m.path)).collect();
+        let probs: Vec<f32> = person.modes.iter().map(|m| m.probability).collect();
+        let cv = constant_velocity(&f32s(observed), person.times.len(), 0.0);
+        let (top, pick) = (argmax(&probs), pick_mode(&modes, &probs, &cv, cfg));
+        if pick != top {
+            let path = std::mem::take(&mut person.modes[pick].path);
+            person.modes[pick].path = std::mem::replace(&mut person.modes[top].path, path);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,5 +176,47 @@ mod tests {
         };
         apply(&window, &mut g, &TopModeConfig::default());
         assert_eq!(g.modes[0], modes);
+    }
+
+    #[test]
+    fn a_live_frame_gets_the_pick_first_with_its_probabilities_in_place() {
+        use sgm_model::predictor::{Forecast, Mode};
+        let f64s = |path: Vec<[f32; 2]>| -> Vec<[f64; 2]> {
+            path.into_iter()
+                .map(|[x, y]| [x as f64, y as f64])
+                .collect()
+        };
+        let person = |id| Forecast {
+            id,
+            times: vec![0.4, 0.8, 1.2, 1.6],
+            modes: left_and_three_straight()
+                .into_iter()
+                .zip([0.7, 0.1, 0.1, 0.1])
+                .map(|(path, probability)| Mode {
+                    probability,
+                    path: f64s(path),
+                })
+                .collect(),
+        };
+        // Person 1 walked along +x (its constant-velocity future is the straight mode), person
+        // 2 along +y (the left turn), person 3 has no history.
+        let walked = |step: [f64; 2]| {
+            (0..10)
+                .map(|t| [step[0] * (t as f64 - 9.0), step[1] * (t as f64 - 9.0)])
+                .collect()
+        };
+        let history = vec![(1, walked([1.0, 0.0])), (2, walked([0.0, 1.0]))];
+        let mut frame = vec![person(1), person(2), person(3)];
+        apply_to_frame(&mut frame, &history, &TopModeConfig { cv_weight: 4.0 });
+        let straight = f64s(line([1.0, 0.0]));
+        let left = f64s(line([0.0, 1.0]));
+        assert_eq!(frame[0].modes[0].path, straight);
+        assert_eq!(frame[0].modes[1].path, left);
+        assert_eq!(frame[1].modes[0].path, left);
+        assert_eq!(frame[2], person(3));
+        for p in &frame {
+            let probs: Vec<f32> = p.modes.iter().map(|m| m.probability).collect();
+            assert_eq!(probs, vec![0.7, 0.1, 0.1, 0.1]);
+        }
     }
 }

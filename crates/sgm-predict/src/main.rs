@@ -64,6 +64,14 @@ struct Args {
     /// paths (at least a tenth as likely as its top one) that clears the others' by 0.2 m.
     #[arg(long)]
     scene_modes: bool,
+    /// Put first each person's path of least expected error under its own probabilities
+    /// (`sgm-eval --min-risk`), before --scene-modes; the probabilities stay in place.
+    #[arg(long)]
+    min_risk: bool,
+    /// With --min-risk: the weight of a constant-velocity prior in that error (0: none, the
+    /// value chosen on val).
+    #[arg(long, default_value_t = sgm_core::top_mode::TopModeConfig::default().cv_weight, requires = "min_risk")]
+    cv_weight: f32,
     /// Frames per second of `frame,agent,x,y` input.
     #[arg(long)]
     fps: Option<f64>,
@@ -127,9 +135,14 @@ fn run_stream() -> Result<()> {
     let opts = StreamOptions {
         fps: args.fps,
         top: args.top,
-        scene_modes: args
-            .scene_modes
-            .then(sgm_core::scene_modes::SceneModesConfig::default),
+        decoding: sgm_core::decoding::Decoding {
+            top_mode: args.min_risk.then_some(sgm_core::top_mode::TopModeConfig {
+                cv_weight: args.cv_weight,
+            }),
+            scene_modes: args
+                .scene_modes
+                .then(sgm_core::scene_modes::SceneModesConfig::default),
+        },
         format: args.format,
         strict: args.strict,
         scale: args.scale,

@@ -11,7 +11,7 @@
 use std::io::{BufRead, Write};
 
 use anyhow::{Context, Result, bail};
-use sgm_core::scene_modes::{SceneModesConfig, apply_to_frame};
+use sgm_core::decoding::Decoding;
 use sgm_model::{Observation, Predictor, PredictorSettings};
 
 use crate::ids::{IdMap, TrackId};
@@ -26,10 +26,10 @@ pub struct StreamOptions {
     pub fps: Option<f64>,
     /// Keep each person's most probable `top` modes (all K when `None`).
     pub top: Option<usize>,
-    /// Reorder each frame's paths by the scene-modes rule, so that the people's first modes do
-    /// not walk through each other ([`sgm_core::scene_modes`]). `None` (the default): as the
-    /// model gives them.
-    pub scene_modes: Option<SceneModesConfig>,
+    /// The rules that reorder each frame's paths ([`sgm_core::decoding`]): each person's path
+    /// of least expected error first, then the people's first modes so that they do not walk
+    /// through each other. Default none: as the model gives them.
+    pub decoding: Decoding,
     /// Output format.
     pub format: OutputFormat,
     /// Stop at the first bad row or refused frame.
@@ -48,7 +48,7 @@ impl Default for StreamOptions {
         StreamOptions {
             fps: None,
             top: None,
-            scene_modes: None,
+            decoding: Decoding::default(),
             format: OutputFormat::Json,
             strict: false,
             scale: 1.0,
@@ -132,8 +132,9 @@ impl Stream<'_> {
             });
         match taken {
             Ok(mut people) => {
-                if let Some(rule) = &self.opts.scene_modes {
-                    apply_to_frame(&mut people, rule);
+                if self.opts.decoding.any() {
+                    let history = self.predictor.history();
+                    self.opts.decoding.apply_to_frame(&mut people, &history);
                 }
                 self.stats
                     .latency

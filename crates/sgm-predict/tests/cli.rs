@@ -121,25 +121,71 @@ fn the_sample_stream_through_the_shipped_zara1_model() {
     assert!(csv.starts_with("time,id,mode,probability,step,t,x,y\n"));
 }
 
-#[test]
-fn scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide() {
+/// The JSON frames `sgm-predict --checkpoint models/zara1 EXTRA` writes for the sample stream.
+fn sample_frames(extra: &[&str]) -> Vec<serde_json::Value> {
     let sample = std::fs::read(root().join("examples/streaming/zara1_tracks.csv")).unwrap();
-    let frames = |extra: &[&str]| -> Vec<serde_json::Value> {
-        let args = [&["--checkpoint", "models/zara1"], extra].concat();
-        let (stdout, _) = succeeds(&args, &sample);
-        stdout
-            .lines()
-            .map(|l| serde_json::from_str(l).unwrap())
-            .collect()
+    let args = [&["--checkpoint", "models/zara1"], extra].concat();
+    let (stdout, _) = succeeds(&args, &sample);
+    stdout
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+/// One JSON mode's path.
+fn path(mode: &serde_json::Value) -> Vec<[f32; 2]> {
+    mode["path"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|q| [q[0].as_f64().unwrap() as f32, q[1].as_f64().unwrap() as f32])
+        .collect()
+}
+
+/// One JSON person's probabilities, in order.
+fn probs(person: &serde_json::Value) -> Vec<f32> {
+    person["modes"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["probability"].as_f64().unwrap() as f32)
+        .collect()
+}
+
+/// One person's K paths.
+type Paths = Vec<Vec<[f32; 2]>>;
+
+/// Asserts that `b` is `a` with each person's paths reordered and the probabilities in place;
+/// returns (person's paths in `a`, in `b`) of each person of each frame.
+fn reordered(a: &[serde_json::Value], b: &[serde_json::Value]) -> Vec<(Paths, Paths)> {
+    assert_eq!(a.len(), b.len());
+    let paths = |p: &serde_json::Value| -> Paths {
+        p["modes"].as_array().unwrap().iter().map(path).collect()
     };
-    let path = |mode: &serde_json::Value| -> Vec<[f32; 2]> {
-        mode["path"]
+    let mut people = Vec::new();
+    for (fa, fb) in a.iter().zip(b) {
+        for (p, q) in fa["people"]
             .as_array()
             .unwrap()
             .iter()
-            .map(|q| [q[0].as_f64().unwrap() as f32, q[1].as_f64().unwrap() as f32])
-            .collect()
-    };
+            .zip(fb["people"].as_array().unwrap())
+        {
+            assert_eq!(probs(p), probs(q), "the probabilities stay in place");
+            let (pp, qp) = (paths(p), paths(q));
+            let sorted = |v: &[Vec<[f32; 2]>]| {
+                let mut v: Vec<String> = v.iter().map(|m| format!("{m:?}")).collect();
+                v.sort();
+                v
+            };
+            assert_eq!(sorted(&pp), sorted(&qp), "the same paths, reordered");
+            people.push((pp, qp));
+        }
+    }
+    people
+}
+
+#[test]
+fn scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide() {
     // Pairs of people whose first modes come within 0.2 m, over the stream.
     let collisions = |frames: &[serde_json::Value]| -> usize {
         frames
@@ -160,37 +206,9 @@ fn scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide() {
             })
             .sum()
     };
-    let plain = frames(&[]);
-    let scene = frames(&["--scene-modes"]);
-    assert_eq!(plain.len(), scene.len());
-    for (a, b) in plain.iter().zip(&scene) {
-        for (p, q) in a["people"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .zip(b["people"].as_array().unwrap())
-        {
-            let probs = |p: &serde_json::Value| -> Vec<f64> {
-                let modes = p["modes"].as_array().unwrap();
-                modes
-                    .iter()
-                    .map(|m| m["probability"].as_f64().unwrap())
-                    .collect()
-            };
-            assert_eq!(probs(p), probs(q), "the probabilities stay in place");
-            let paths = |p: &serde_json::Value| -> Vec<String> {
-                let mut v: Vec<String> = p["modes"]
-                    .as_array()
-                    .unwrap()
-                    .iter()
-                    .map(|m| format!("{:?}", path(m)))
-                    .collect();
-                v.sort();
-                v
-            };
-            assert_eq!(paths(p), paths(q), "the same paths, reordered");
-        }
-    }
+    let plain = sample_frames(&[]);
+    let scene = sample_frames(&["--scene-modes"]);
+    reordered(&plain, &scene);
     let (before, after) = (collisions(&plain), collisions(&scene));
     eprintln!("first-mode collisions over the stream: {before} -> {after}");
     assert!(
@@ -198,6 +216,31 @@ fn scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide() {
         "the sample stream has colliding first modes to fix"
     );
     assert_eq!(after, 0);
+}
+
+#[test]
+fn min_risk_puts_each_persons_medoid_first() {
+    let plain = sample_frames(&[]);
+    let risk = sample_frames(&["--min-risk"]);
+    let people = reordered(&plain, &risk);
+    let mut moved = 0;
+    for ((before, after), p) in people.iter().zip(
+        plain
+            .iter()
+            .flat_map(|f| f["people"].as_array().unwrap().clone()),
+    ) {
+        // The first path is the medoid of the model's paths under their probabilities.
+        let medoid = sgm_core::metrics::medoid_mode(before, &probs(&p));
+        assert_eq!(after[0], before[medoid]);
+        moved += usize::from(medoid != 0);
+    }
+    eprintln!(
+        "people-frames whose first path moved: {moved} of {}",
+        people.len()
+    );
+    assert!(moved > 0, "the rule changes some first modes of the stream");
+    let err = fails(&["--checkpoint", "models/zara1", "--cv-weight", "1"], b"");
+    assert!(err.contains("--min-risk"), "{err}");
 }
 
 /// The forecasts `sgm_model::Predictor` makes of `models/zara1` fed a `time,id,x,y` CSV one frame

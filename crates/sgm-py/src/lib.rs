@@ -81,6 +81,14 @@ fn shape_error(e: numpy::ndarray::ShapeError) -> PyErr {
 }
 
 /// Loads a model directory in eval mode.
+/// The decoding rules the Python flags ask for (`--scene-modes`, `--min-risk --cv-weight`).
+fn decoding(scene_modes: bool, min_risk: bool, cv_weight: f32) -> sgm_core::decoding::Decoding {
+    sgm_core::decoding::Decoding {
+        top_mode: min_risk.then_some(sgm_core::top_mode::TopModeConfig { cv_weight }),
+        scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
+    }
+}
+
 fn load(dir: &Path, device: &Device) -> PyResult<(SgmConfig, Sgm)> {
     let (config, model) = load_model(dir, device).map_err(|e| match e {
         sgm_model::CheckpointError::Io { .. } => PyFileNotFoundError::new_err(e.to_string()),
@@ -98,8 +106,8 @@ struct Predictor {
     modes: usize,
     t_pred: usize,
     dt: f64,
-    /// The scene-modes rule applied to every forecast, when asked for.
-    scene_modes: Option<sgm_core::scene_modes::SceneModesConfig>,
+    /// The decoding rules applied to every forecast (none unless asked for).
+    decoding: sgm_core::decoding::Decoding,
 }
 
 impl Predictor {
@@ -121,7 +129,8 @@ type ForecastArrays<'py> = (
 #[pymethods]
 impl Predictor {
     #[new]
-    #[pyo3(signature = (model, device = "cpu", robot = None, max_unseen = 1.0, max_speed = 12.0, scene_modes = false))]
+    #[pyo3(signature = (model, device = "cpu", robot = None, max_unseen = 1.0, max_speed = 12.0, scene_modes = false, min_risk = false, cv_weight = 0.0))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         model: &str,
         device: &str,
@@ -129,6 +138,8 @@ impl Predictor {
         max_unseen: f64,
         max_speed: f64,
         scene_modes: bool,
+        min_risk: bool,
+        cv_weight: f32,
     ) -> PyResult<Self> {
         for (name, v) in [("max_unseen", max_unseen), ("max_speed", max_speed)] {
             if !(v.is_finite() && v > 0.0) {
@@ -152,7 +163,7 @@ impl Predictor {
             modes: config.modes(),
             t_pred: config.t_pred,
             dt: config.dt,
-            scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
+            decoding: decoding(scene_modes, min_risk, cv_weight),
         })
     }
 
@@ -191,8 +202,9 @@ impl Predictor {
         let mut forecasts = py
             .detach(|| predictor.forecast())
             .map_err(|e| PyRuntimeError::new_err(format!("reading the forecast: {e:?}")))?;
-        if let Some(rule) = &self.scene_modes {
-            sgm_core::scene_modes::apply_to_frame(&mut forecasts, rule);
+        if self.decoding.any() {
+            self.decoding
+                .apply_to_frame(&mut forecasts, &predictor.history());
         }
         let (m, k, tp) = (forecasts.len(), self.modes, self.t_pred);
         let mut paths = Vec::with_capacity(m * k * tp * 2);
@@ -395,10 +407,7 @@ fn evaluate(
             dataset: data,
             split,
             compare,
-            decoding: sgm_core::decoding::Decoding {
-                top_mode: min_risk.then_some(sgm_core::top_mode::TopModeConfig { cv_weight }),
-                scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
-            },
+            decoding: decoding(scene_modes, min_risk, cv_weight),
             ..Default::default()
         };
         let scored = sgm_core::score_run(&dir, &data_dir, &device, &options)?;

@@ -57,19 +57,40 @@ def first_mode_collisions(forecast):
     return int(np.triu(collide(first, first)[0], k=1).sum())
 
 
+def assert_reordered(plain, ruled):
+    """Each person's K paths in ``ruled`` are ``plain``'s, reordered, with the probabilities in place."""
+    for a, b in zip(plain, ruled):
+        assert np.array_equal(a.ids, b.ids)
+        assert np.array_equal(a.probs, b.probs), "the probabilities stay in place"
+        for pa, pb in zip(a.paths, b.paths):
+            order = lambda paths: sorted(map(bytes, paths))
+            assert order(pa) == order(pb)
+
+
 def test_scene_modes_reorder_each_persons_paths_so_the_first_modes_do_not_collide():
     stream = frames()
     plain = run(sgm.Predictor("zara1"), stream)
     scene = run(sgm.Predictor("zara1", scene_modes=True), stream)
-    for a, b in zip(plain, scene):
-        assert np.array_equal(a.ids, b.ids)
-        assert np.array_equal(a.probs, b.probs), "the probabilities stay in place"
-        for pa, pb in zip(a.paths, b.paths):  # each person's K paths, reordered
-            order = lambda paths: sorted(map(bytes, paths))
-            assert order(pa) == order(pb)
+    assert_reordered(plain, scene)
     before = sum(first_mode_collisions(f) for f in plain)
     after = sum(first_mode_collisions(f) for f in scene)
     assert before > 0 and after == 0, (before, after)
+
+
+def test_min_risk_puts_each_persons_medoid_first():
+    stream = frames()
+    plain = run(sgm.Predictor("zara1"), stream)
+    risk = run(sgm.Predictor("zara1", min_risk=True), stream)
+    assert_reordered(plain, risk)
+    moved = 0
+    for a, b in zip(plain, risk):
+        for paths, probs, ruled in zip(a.paths, a.probs, b.paths):
+            # risk_k = sum_j p_j ADE(k, j), in numpy; its argmin is the first path.
+            ade = np.linalg.norm(paths[:, None] - paths[None, :], axis=-1).mean(-1)
+            medoid = int(np.argmin(ade @ probs))
+            assert np.array_equal(ruled[0], paths[medoid])
+            moved += medoid != 0
+    assert moved > 0
 
 
 def data_dir():

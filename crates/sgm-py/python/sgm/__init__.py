@@ -82,6 +82,10 @@ class Predictor:
         scene_modes: reorder each person's paths so that the people's first (most probable)
             modes do not walk through each other (``sgm-predict --scene-modes``); the
             probabilities stay in place.
+        min_risk: put first each person's path of least expected error under its own
+            probabilities (``sgm-predict --min-risk``), before ``scene_modes``.
+        cv_weight: with ``min_risk``, the weight of a constant-velocity prior in that error
+            (``--cv-weight``; 0, the value chosen on val, is none).
 
     Ids are int64 (any integer dtype is converted; values must fit) or strings, which are
     echoed back unchanged; one predictor takes one kind. A refused frame raises ``ValueError``
@@ -97,6 +101,8 @@ class Predictor:
         max_unseen: float = 1.0,
         max_speed: float = 12.0,
         scene_modes: bool = False,
+        min_risk: bool = False,
+        cv_weight: float = 0.0,
     ) -> None:
         self._names: Dict[str, int] = {}
         self._strings: List[str] = []
@@ -116,6 +122,8 @@ class Predictor:
             float(max_unseen),
             float(max_speed),
             bool(scene_modes),
+            bool(min_risk),
+            float(cv_weight),
         )
 
     def _intern(self, names: Sequence[str]) -> List[int]:

@@ -14,6 +14,8 @@ class Predictor:
         max_unseen: float = 1.0,
         max_speed: float = 12.0,
         scene_modes: bool = False,
+        min_risk: bool = False,
+        cv_weight: float = 0.0,
     ) -> None: ...
     def update(
         self, t: float, ids: npt.NDArray[np.int64], xy: npt.NDArray[np.float64]
