@@ -3,7 +3,7 @@
 //! error, under the model's own mixture and a constant-velocity prior, is the least.
 //!
 //! ```text
-//! risk_k = ( Σ_j p_j · ADE(y_k, y_j)  +  w · ADE(y_k, y_cv) ) / (1 + w)
+//! risk_k = Σ_j p_j · ADE(y_k, y_j)  +  w · ADE(y_k, y_cv)
 //! pick   = argmin_k risk_k            (the most probable mode on ties)
 //! the picked path and the path at argmax_k p_k trade places: the pick is the most probable mode
 //! ```
@@ -13,10 +13,11 @@
 //! ([`TopModeConfig::cv_weight`]). With `w = 0` this is minimum-Bayes-risk decoding for ADE,
 //! the medoid that the tables' medoid column scores ([`crate::metrics::medoid_mode`]; here the
 //! argmax wins ties): the mode of least expected error when the mixture is right, which is the
-//! argmax only when one mode holds most of the mass. The argmax of a mixture whose mass is spread over near-equal
-//! modes is a guess among them; the medoid is their centre. The constant-velocity term is what
-//! a forecaster over-turning straight walkers needs: it draws the pick towards the mode that
-//! keeps walking as the agent walked, by as much as `w` says (chosen on val).
+//! argmax only when one mode holds most of the mass. The argmax of a mixture whose mass is
+//! spread over near-equal modes is a guess among them; the medoid is their centre. The prior
+//! draws the pick towards the mode that keeps walking as the agent walked, by as much as `w`
+//! says; on the shipped models' val splits every `w > 0` made the pick worse, so the default is
+//! 0 (docs/results/collisions.md).
 //!
 //! The rule reads only the forecasts and the observed tracks (never the ground truth). Each
 //! agent keeps its K paths and its probabilities and two of its paths at most trade places, so
