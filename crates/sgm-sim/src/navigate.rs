@@ -35,6 +35,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, ensure};
 use glam::DVec2;
 use serde::{Deserialize, Serialize};
+use sgm_core::decoding::Decoding;
 use sgm_model::{Observation, Predictor, PredictorSettings};
 
 use crate::controller::{ControllerParams, Modes, Perceived, RobotState};
@@ -268,21 +269,37 @@ pub trait OnlineForecaster {
     fn step(&mut self, time: f64, frame: &[Observation]) -> Result<Vec<(i64, Modes)>>;
 }
 
-impl OnlineForecaster for Predictor {
+/// The live predictor with the decoding rules ([`sgm_core::decoding`]) applied to each frame's
+/// forecast before the robot reads it: `sgm-sim navigate --min-risk --scene-modes`. With no rule
+/// it is the predictor itself.
+#[derive(Debug)]
+pub struct SgmOnline {
+    /// The model, fed the crowd frame by frame.
+    pub predictor: Predictor,
+    /// The rules.
+    pub decoding: Decoding,
+}
+
+impl OnlineForecaster for SgmOnline {
     fn reset(&mut self, robot: Option<i64>) {
         let settings = PredictorSettings {
             robot,
-            ..self.settings().clone()
+            ..self.predictor.settings().clone()
         };
-        self.clear();
-        self.set_settings(settings);
+        self.predictor.clear();
+        self.predictor.set_settings(settings);
     }
 
     fn step(&mut self, time: f64, frame: &[Observation]) -> Result<Vec<(i64, Modes)>> {
-        self.update(time, frame)?;
-        let forecasts = self
+        self.predictor.update(time, frame)?;
+        let mut forecasts = self
+            .predictor
             .forecast()
             .map_err(|e| anyhow::anyhow!("reading SGM's forecast: {e:?}"))?;
+        if self.decoding.any() {
+            let history = self.predictor.history();
+            self.decoding.apply_to_frame(&mut forecasts, &history);
+        }
         Ok(forecasts
             .into_iter()
             .map(|f| {

@@ -150,13 +150,14 @@ fn the_cpu_recipe_module_ablation_is_configs_cpu_sim_toml_with_one_module_off() 
 }
 
 #[test]
-fn the_triplet_ablations_are_the_cpu_recipes_with_the_triplet_off() {
+fn the_triplet_ablations_are_their_recipes_with_the_triplet_off() {
     let configs = common::configs_dir();
-    for scene in ["hotel", "univ"] {
+    // The real scenes' CPU recipes, and the simulated crowd's offline default.
+    for (scene, recipe) in [("hotel", "cpu/hotel"), ("univ", "cpu/univ"), ("sim", "sim")] {
         let dir = format!("triplet_{scene}");
         check_module_ablation(&dir, "", &["full", "no_triplet"]);
         let full = TrainFile::load(&configs.join(&dir).join("full.toml")).unwrap();
-        let recipe = TrainFile::load(&configs.join(format!("cpu/{scene}.toml"))).unwrap();
+        let recipe = TrainFile::load(&configs.join(format!("{recipe}.toml"))).unwrap();
         assert_eq!(
             (full.data, full.model, full.train),
             (recipe.data, recipe.model, recipe.train),
@@ -320,14 +321,25 @@ evaluate_test = true
         time_limit: 2.0,
         ..Default::default()
     };
-    let mut sgm = sgm_model::Predictor::new(
-        model,
-        &model_cfg,
-        &device,
-        sgm_model::PredictorSettings::default(),
-    );
+    let mut sgm = sgm_sim::navigate::SgmOnline {
+        predictor: sgm_model::Predictor::new(
+            model,
+            &model_cfg,
+            &device,
+            sgm_model::PredictorSettings::default(),
+        ),
+        decoding: Default::default(),
+    };
     let world = sgm_sim::navigate::trial_world(&nav.scenario, 0, 0);
-    let r = sgm_sim::navigate::run_trial(world, &nav, Some(&mut sgm), None).unwrap();
+    let r = sgm_sim::navigate::run_trial(world.clone(), &nav, Some(&mut sgm), None).unwrap();
     assert_eq!(r.frames, 20, "2 s at 10 FPS, the goal being 14 m away");
     assert!(!r.reached && r.predict_ms > 0.0 && r.min_clearance.is_finite());
+    // The same trial steered by the forecasts the decoding rules reorder.
+    sgm.decoding = sgm_core::decoding::Decoding {
+        top_mode: Some(Default::default()),
+        scene_modes: Some(Default::default()),
+    };
+    let ruled = sgm_sim::navigate::run_trial(world, &nav, Some(&mut sgm), None).unwrap();
+    assert_eq!(ruled.frames, 20);
+    assert!(ruled.min_clearance.is_finite());
 }

@@ -10,11 +10,14 @@ use std::time::Instant;
 use anyhow::{Context, Result, ensure};
 use clap::{Parser, Subcommand};
 use sgm_core::RunDir;
+use sgm_core::decoding::Decoding;
+use sgm_core::scene_modes::SceneModesConfig;
+use sgm_core::top_mode::TopModeConfig;
 use sgm_model::{Predictor, PredictorSettings};
 use sgm_sim::nav_plot::Panel;
 use sgm_sim::navigate::{
-    NavConfig, NavParams, OnlineConstantVelocity, OnlineForecaster, Steering, Summary, TrialResult,
-    TrialTrace, Variant, run_trial, table, trial_world,
+    NavConfig, NavParams, OnlineConstantVelocity, OnlineForecaster, SgmOnline, Steering, Summary,
+    TrialResult, TrialTrace, Variant, run_trial, table, trial_world,
 };
 use sgm_sim::{ScenarioConfig, generate};
 
@@ -85,6 +88,14 @@ struct NavigateArgs {
     /// Which trial --plot draws.
     #[arg(long, default_value_t = 0)]
     plot_trial: usize,
+    /// Apply `sgm-eval --min-risk` to SGM's forecast of each frame: each pedestrian's path of
+    /// least expected error carries its top probability.
+    #[arg(long)]
+    min_risk: bool,
+    /// Apply `sgm-eval --scene-modes` to SGM's forecast of each frame (after --min-risk): the
+    /// pedestrians' most probable paths do not walk through each other.
+    #[arg(long)]
+    scene_modes: bool,
     /// Print a markdown table.
     #[arg(long)]
     markdown: bool,
@@ -146,8 +157,10 @@ fn navigate(a: NavigateArgs) -> Result<()> {
                 dir.display(),
                 model_cfg.dt
             );
-            let predictor =
-                Predictor::new(model, &model_cfg, &device, PredictorSettings::default());
+            let predictor = SgmOnline {
+                predictor: Predictor::new(model, &model_cfg, &device, PredictorSettings::default()),
+                decoding: a.decoding(),
+            };
             (model_cfg.t_pred, Some(Box::new(predictor)))
         }
         None => {
@@ -208,6 +221,17 @@ fn navigate(a: NavigateArgs) -> Result<()> {
         a.seed,
         started.elapsed().as_secs_f64()
     );
+    let rules = a.decoding();
+    if a.checkpoint.is_some() && rules.any() {
+        let named: Vec<&str> = [
+            rules.top_mode.map(|_| "min-risk"),
+            rules.scene_modes.map(|_| "scene modes"),
+        ]
+        .into_iter()
+        .flatten()
+        .collect();
+        println!("SGM's forecasts reordered by: {}", named.join(" + "));
+    }
     if let Some(path) = &a.plot {
         let world = trial_world(&cfg.scenario, a.seed, a.plot_trial);
         let goal = world
@@ -250,6 +274,16 @@ fn navigate(a: NavigateArgs) -> Result<()> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     Ok(())
+}
+
+impl NavigateArgs {
+    /// The decoding rules `--min-risk` and `--scene-modes` ask for (their defaults).
+    fn decoding(&self) -> Decoding {
+        Decoding {
+            top_mode: self.min_risk.then(TopModeConfig::default),
+            scene_modes: self.scene_modes.then(SceneModesConfig::default),
+        }
+    }
 }
 
 /// The parameters a run used, for its JSON.
