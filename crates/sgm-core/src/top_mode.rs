@@ -48,6 +48,35 @@ impl Default for TopModeConfig {
     }
 }
 
+impl TopModeConfig {
+    /// The rule with prior weight `cv_weight`.
+    ///
+    /// # Errors
+    /// A weight that is negative or not finite, named in the message.
+    pub fn new(cv_weight: f32) -> Result<Self, String> {
+        if cv_weight.is_finite() && cv_weight >= 0.0 {
+            Ok(Self { cv_weight })
+        } else {
+            Err(format!(
+                "the constant-velocity weight must be a finite number >= 0, got {cv_weight}"
+            ))
+        }
+    }
+
+    /// A command line's `--cv-weight` value, checked as [`new`](Self::new) does (clap's
+    /// `value_parser`).
+    ///
+    /// # Errors
+    /// Not a number, or a weight [`new`](Self::new) refuses.
+    pub fn parse_weight(text: &str) -> Result<f32, String> {
+        let w: f32 = text
+            .trim()
+            .parse()
+            .map_err(|_| format!("not a number: {text:?}"))?;
+        Self::new(w).map(|c| c.cv_weight)
+    }
+}
+
 /// The rule's pick among one agent's modes `modes[k]` (T' points each) with probabilities
 /// `probs[k]` and constant-velocity future `cv` (T' points): the least risk
 /// ([`mode_risks`]), the most probable mode on ties.
@@ -127,6 +156,22 @@ mod tests {
             line([1.0, 0.0]),
             line([1.0, 0.0]),
         ]
+    }
+
+    #[test]
+    fn a_negative_or_non_finite_weight_is_refused_by_name() {
+        assert_eq!(TopModeConfig::new(0.5).unwrap().cv_weight, 0.5);
+        for bad in [-1.0, f32::NAN, f32::INFINITY] {
+            let err = TopModeConfig::new(bad).unwrap_err();
+            assert!(err.contains("constant-velocity weight"), "{err}");
+        }
+        assert_eq!(TopModeConfig::parse_weight(" 2 "), Ok(2.0));
+        assert!(
+            TopModeConfig::parse_weight("x")
+                .unwrap_err()
+                .contains("\"x\"")
+        );
+        assert!(TopModeConfig::parse_weight("-0.1").is_err());
     }
 
     #[test]

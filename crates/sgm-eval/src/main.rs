@@ -115,7 +115,7 @@ struct Args {
     #[arg(long)]
     min_risk: bool,
     /// With --min-risk: the constant-velocity prior's weight, against the mixture's 1.
-    #[arg(long, default_value_t = TopModeConfig::default().cv_weight, requires = "min_risk")]
+    #[arg(long, default_value_t = TopModeConfig::default().cv_weight, requires = "min_risk", value_parser = sgm_core::top_mode::TopModeConfig::parse_weight)]
     cv_weight: f32,
     /// Seed of CVM-S.
     #[arg(long, default_value_t = sgm_core::baselines::CVM_S_SEED)]

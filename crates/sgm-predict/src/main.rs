@@ -70,7 +70,7 @@ struct Args {
     min_risk: bool,
     /// With --min-risk: the weight of a constant-velocity prior in that error (0: none, the
     /// value chosen on val).
-    #[arg(long, default_value_t = sgm_core::top_mode::TopModeConfig::default().cv_weight, requires = "min_risk")]
+    #[arg(long, default_value_t = sgm_core::top_mode::TopModeConfig::default().cv_weight, requires = "min_risk", value_parser = sgm_core::top_mode::TopModeConfig::parse_weight)]
     cv_weight: f32,
     /// Frames per second of `frame,agent,x,y` input.
     #[arg(long)]

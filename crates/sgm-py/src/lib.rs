@@ -82,11 +82,16 @@ fn shape_error(e: numpy::ndarray::ShapeError) -> PyErr {
 
 /// Loads a model directory in eval mode.
 /// The decoding rules the Python flags ask for (`--scene-modes`, `--min-risk --cv-weight`).
-fn decoding(scene_modes: bool, min_risk: bool, cv_weight: f32) -> sgm_core::decoding::Decoding {
-    sgm_core::decoding::Decoding {
-        top_mode: min_risk.then_some(sgm_core::top_mode::TopModeConfig { cv_weight }),
+fn decoding(
+    scene_modes: bool,
+    min_risk: bool,
+    cv_weight: f32,
+) -> PyResult<sgm_core::decoding::Decoding> {
+    let top_mode = sgm_core::top_mode::TopModeConfig::new(cv_weight).map_err(value_error)?;
+    Ok(sgm_core::decoding::Decoding {
+        top_mode: min_risk.then_some(top_mode),
         scene_modes: scene_modes.then(sgm_core::scene_modes::SceneModesConfig::default),
-    }
+    })
 }
 
 fn load(dir: &Path, device: &Device) -> PyResult<(SgmConfig, Sgm)> {
@@ -163,7 +168,7 @@ impl Predictor {
             modes: config.modes(),
             t_pred: config.t_pred,
             dt: config.dt,
-            decoding: decoding(scene_modes, min_risk, cv_weight),
+            decoding: decoding(scene_modes, min_risk, cv_weight)?,
         })
     }
 
@@ -402,12 +407,13 @@ fn evaluate(
     let split = self::split(split)?;
     let device = self::device(device)?;
     let data_dir = PathBuf::from(data_dir);
+    let decoding = decoding(scene_modes, min_risk, cv_weight)?;
     let run = || -> anyhow::Result<String> {
         let options = sgm_core::ScoreOptions {
             dataset: data,
             split,
             compare,
-            decoding: decoding(scene_modes, min_risk, cv_weight),
+            decoding,
             ..Default::default()
         };
         let scored = sgm_core::score_run(&dir, &data_dir, &device, &options)?;

@@ -474,6 +474,8 @@ def test_evaluate_obeys_its_split_scene_and_compare_options():
     assert hotel["ade"] == plain_hotel["medoid_ade"] != plain_hotel["ade"]
     both = sgm.evaluate("hotel", data_dir=data, scene_modes=True, min_risk=True)
     assert both["baselines"][-1]["method"] == "CVM-S (K=20) + min-risk + scene modes"
+    with pytest.raises(ValueError, match="constant-velocity weight"):
+        sgm.evaluate("hotel", data_dir=data, min_risk=True, cv_weight=-1.0)
 
 
 def test_sdd_windows_are_the_csv_in_meters_and_score_in_pixels():
