@@ -299,14 +299,8 @@ fn min_risk_reports_the_medoid_as_the_most_probable_mode_and_adds_a_cvm_s_row() 
     );
     let err = sgm_eval_refused(&["--checkpoint", d, "--data-dir", d, "--cv-weight", "1"]);
     assert!(err.contains("--min-risk"), "{err}");
-    let err = sgm_eval_refused(&[
-        "--checkpoint",
-        d,
-        "--data-dir",
-        d,
-        "--min-risk",
-        "--cv-weight=-1",
-    ]);
+    let run = ["--checkpoint", d, "--data-dir", d];
+    let err = sgm_eval_refused(&[&run[..], &["--min-risk", "--cv-weight=-1"]].concat());
     assert!(
         err.contains("--cv-weight") && err.contains("finite number >= 0"),
         "{err}"
