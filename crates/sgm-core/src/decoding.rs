@@ -35,6 +35,19 @@ impl Decoding {
         self.top_mode.is_some() || self.scene_modes.is_some()
     }
 
+    /// The rules' names as a table row's suffix, in order (`" + min-risk + scene modes"`;
+    /// empty where none is on).
+    pub fn suffix(&self) -> String {
+        let mut s = String::new();
+        if self.top_mode.is_some() {
+            s.push_str(" + min-risk");
+        }
+        if self.scene_modes.is_some() {
+            s.push_str(" + scene modes");
+        }
+        s
+    }
+
     /// Applies the rules, in order, to one window's forecast.
     pub fn apply(&self, window: &Window, forecast: &mut WindowForecast) {
         if let Some(rule) = &self.top_mode {
@@ -88,14 +101,7 @@ struct Decoded {
 
 impl Forecaster for Decoded {
     fn name(&self) -> String {
-        let mut name = self.inner.name();
-        if self.rules.top_mode.is_some() {
-            name.push_str(" + min-risk");
-        }
-        if self.rules.scene_modes.is_some() {
-            name.push_str(" + scene modes");
-        }
-        name
+        self.inner.name() + &self.rules.suffix()
     }
 
     fn forecast(&mut self, windows: &[Window]) -> Result<Vec<WindowForecast>> {

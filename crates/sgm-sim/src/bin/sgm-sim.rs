@@ -223,14 +223,11 @@ fn navigate(a: NavigateArgs) -> Result<()> {
     );
     let rules = a.decoding();
     if a.checkpoint.is_some() && rules.any() {
-        let named: Vec<&str> = [
-            rules.top_mode.map(|_| "min-risk"),
-            rules.scene_modes.map(|_| "scene modes"),
-        ]
-        .into_iter()
-        .flatten()
-        .collect();
-        println!("SGM's forecasts reordered by: {}", named.join(" + "));
+        let named = rules.suffix();
+        println!(
+            "SGM's forecasts reordered by: {}",
+            named.trim_start_matches(" + ")
+        );
     }
     if let Some(path) = &a.plot {
         let world = trial_world(&cfg.scenario, a.seed, a.plot_trial);
